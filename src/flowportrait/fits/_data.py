@@ -1,0 +1,265 @@
+"""The data contract shared by every phase-portrait fit method.
+
+Every method in the registry (:func:`flowportrait.fits.get_method`) takes one
+:class:`WindowData` (a stack of ``n`` windows of ``M`` cells each) and returns one
+:class:`FitResult` with per-window arrays. Positions and linear systems are in
+input-frame pixel coordinates (x = column, y = row, origin at the top-left pixel
+centre), vectors in pixels per frame: ``v = A p + b``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+__all__ = [
+    "WindowData",
+    "FitResult",
+    "STATUS_OK",
+    "STATUS_TOO_FEW_CELLS",
+    "STATUS_SINGULAR",
+    "STATUS_NOT_CONVERGED",
+    "STATUS_NAMES",
+    "STATUS_MESSAGES",
+    "MIN_CELLS",
+]
+
+#: Fewest cells with motion for which an affine system (6 unknowns) is fitted.
+MIN_CELLS = 3
+
+STATUS_OK = 0
+STATUS_TOO_FEW_CELLS = 1
+STATUS_SINGULAR = 2
+STATUS_NOT_CONVERGED = 3
+
+STATUS_NAMES = {
+    STATUS_OK: "ok",
+    STATUS_TOO_FEW_CELLS: "too_few_cells",
+    STATUS_SINGULAR: "singular",
+    STATUS_NOT_CONVERGED: "not_converged",
+}
+
+STATUS_MESSAGES = {
+    STATUS_OK: "fit succeeded",
+    STATUS_TOO_FEW_CELLS: f"fewer than {MIN_CELLS} cells with motion above the noise threshold",
+    STATUS_SINGULAR: "the cells with motion are collinear: the affine system is singular",
+    STATUS_NOT_CONVERGED: "the optimiser did not converge",
+}
+
+
+@dataclass(frozen=True)
+class WindowData:
+    """A stack of ``n`` windows of ``M`` cells, the input of every fit method.
+
+    Attributes
+    ----------
+    positions : (n, M, 2) float64
+        Cell centres ``(x, y)`` in input-frame pixels.
+    vectors : (n, M, 2) float64
+        Dominant flow vector of each cell, ``(dx, dy)`` in pixels per frame,
+        direction restored (METHOD 2). Zero where the cell has no motion.
+    orientation : (n, M) float64
+        Dominant orientation ``theta`` in ``[0, pi)`` (modulo pi).
+    weights : (n, M) float64
+        Non-negative cell weights; 0 for cells below the noise threshold or
+        masked. Every method ignores zero-weight cells.
+    x, y, width, height : (n,) int64
+        Each window's rectangle in input-frame pixels (``x, y`` = top-left
+        corner of its first cell's block).
+    cell_size : float
+        Side of one cell in input pixels (the block size ``B``).
+    grid_shape : tuple of int or None
+        ``(rows, cols)`` of the window grid when the windows tile a field.
+    """
+
+    positions: np.ndarray
+    vectors: np.ndarray
+    orientation: np.ndarray
+    weights: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    width: np.ndarray
+    height: np.ndarray
+    cell_size: float = 1.0
+    grid_shape: tuple[int, int] | None = None
+
+    def __post_init__(self) -> None:
+        n, m = self.weights.shape
+        if self.positions.shape != (n, m, 2) or self.vectors.shape != (n, m, 2):
+            raise ValueError(
+                "WindowData arrays disagree: positions "
+                f"{self.positions.shape}, vectors {self.vectors.shape}, weights {self.weights.shape}"
+            )
+        if self.orientation.shape != (n, m):
+            raise ValueError(f"orientation must have shape {(n, m)}, got {self.orientation.shape}")
+
+    @property
+    def n_windows(self) -> int:
+        return int(self.weights.shape[0])
+
+    @property
+    def n_cells(self) -> int:
+        """Cells per window, ``M``."""
+        return int(self.weights.shape[1])
+
+    @property
+    def unit(self) -> np.ndarray:
+        """(n, M, 2) unit orientation vectors ``(cos theta, sin theta)``."""
+        return np.stack([np.cos(self.orientation), np.sin(self.orientation)], axis=-1)
+
+    @property
+    def magnitude(self) -> np.ndarray:
+        """(n, M) length of each cell's dominant vector."""
+        return np.hypot(self.vectors[..., 0], self.vectors[..., 1])
+
+    def subset(self, index) -> "WindowData":
+        """The windows selected by ``index`` (an int array or boolean mask)."""
+        index = np.asarray(index)
+        if index.dtype == bool:
+            index = np.flatnonzero(index)
+        return WindowData(
+            positions=self.positions[index],
+            vectors=self.vectors[index],
+            orientation=self.orientation[index],
+            weights=self.weights[index],
+            x=self.x[index],
+            y=self.y[index],
+            width=self.width[index],
+            height=self.height[index],
+            cell_size=self.cell_size,
+            grid_shape=None,
+        )
+
+    @classmethod
+    def from_points(cls, positions, vectors, weights=None, cell_size: float = 1.0) -> "WindowData":
+        """Build windows from raw points and vectors, for use on any vector field.
+
+        Parameters
+        ----------
+        positions : (n, M, 2) or (M, 2) array_like
+            Point coordinates ``(x, y)``.
+        vectors : same shape as ``positions``
+            Vectors ``(dx, dy)`` at those points.
+        weights : (n, M) or (M,) array_like, optional
+            Defaults to 1 where the vector is non-zero and finite.
+        """
+        p = np.asarray(positions, dtype=np.float64)
+        v = np.asarray(vectors, dtype=np.float64)
+        if p.ndim == 2:
+            p, v = p[None], v[None]
+            if weights is not None:
+                weights = np.asarray(weights, dtype=np.float64)[None]
+        if p.shape != v.shape or p.ndim != 3 or p.shape[-1] != 2:
+            raise ValueError(
+                f"positions and vectors must both have shape (n, M, 2) or (M, 2); got {p.shape} and {v.shape}"
+            )
+        finite = np.isfinite(v).all(-1) & np.isfinite(p).all(-1)
+        v = np.where(finite[..., None], v, 0.0)
+        mag = np.hypot(v[..., 0], v[..., 1])
+        if weights is None:
+            w = (finite & (mag > 0)).astype(np.float64)
+        else:
+            w = np.where(finite, np.asarray(weights, dtype=np.float64), 0.0)
+        theta = np.mod(np.arctan2(v[..., 1], v[..., 0]), np.pi)
+        lo = np.nanmin(np.where(finite[..., None], p, np.nan), axis=1)
+        hi = np.nanmax(np.where(finite[..., None], p, np.nan), axis=1)
+        lo = np.nan_to_num(lo)
+        hi = np.nan_to_num(hi)
+        half = cell_size / 2.0
+        x0 = np.floor(lo[:, 0] - half + 0.5).astype(np.int64)
+        y0 = np.floor(lo[:, 1] - half + 0.5).astype(np.int64)
+        width = np.ceil(hi[:, 0] - lo[:, 0] + cell_size).astype(np.int64)
+        height = np.ceil(hi[:, 1] - lo[:, 1] + cell_size).astype(np.int64)
+        return cls(p, v, theta, w, x0, y0, width, height, float(cell_size), None)
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Per-window result of a phase-portrait fit (``v = A p + b``).
+
+    Attributes
+    ----------
+    method : str
+        Registry name of the method that produced it.
+    A : (n, 2, 2) float64
+        Linear part, in input pixel coordinates (1 / frame).
+    b : (n, 2) float64
+        Offset, px / frame.
+    fit : (n,) float64
+        Fit ``C`` of eq. 4.27 in ``[0, 1]``, 1 = perfect; NaN where not fitted.
+    status : (n,) int8
+        :data:`STATUS_NAMES` code of each window; see :meth:`message`.
+    signed : bool
+        True when the method knows the sign of ``(A, b)`` (vector fits). False
+        for orientation-only fits, whose ``(A, b)`` are known up to a non-zero
+        scale of either sign: stability and rotation are then unknown.
+    uniform : (n,) bool
+        The model-selection verdict that a pure translation explains the
+        window as well as the affine system, given the residual noise.
+    cov : (n, 4, 4) float64 or None
+        Covariance of ``(a, b, c, d) = A.ravel()`` when the method estimates
+        it; the classifier uses it to decide the exact-equality types.
+    n_cells : (n,) int64
+        Cells with non-zero weight used by the fit.
+    residual : (n,) float64
+        Root-mean-square residual of the fit (px / frame for vector fits, the
+        mean ``|sin|`` orientation error for orientation fits).
+    extras : dict
+        Method-specific diagnostics (iterations, objective, ...).
+    """
+
+    method: str
+    A: np.ndarray
+    b: np.ndarray
+    fit: np.ndarray
+    status: np.ndarray
+    signed: bool
+    uniform: np.ndarray
+    n_cells: np.ndarray
+    residual: np.ndarray
+    cov: np.ndarray | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_windows(self) -> int:
+        return int(self.status.shape[0])
+
+    @property
+    def ok(self) -> np.ndarray:
+        """(n,) bool, windows whose fit succeeded."""
+        return self.status == STATUS_OK
+
+    @property
+    def critical_point(self) -> np.ndarray:
+        """(n, 2) ``p0 = -A^-1 b``; NaN where ``A`` is singular or the fit failed."""
+        return critical_points(self.A, self.b, self.ok)
+
+    def status_name(self, i: int) -> str:
+        return STATUS_NAMES[int(self.status[i])]
+
+    def message(self, i: int) -> str:
+        return STATUS_MESSAGES[int(self.status[i])]
+
+
+def critical_points(A: np.ndarray, b: np.ndarray, valid: np.ndarray | None = None, rtol: float = 1e-9) -> np.ndarray:
+    """Critical points ``-A^-1 b`` of a stack of systems, NaN where ``A`` is singular.
+
+    Uses the closed-form 2x2 inverse; ``A`` counts as singular when
+    ``|det A| <= rtol * ||A||_F^2``.
+    """
+    A = np.asarray(A, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    a11, a12, a21, a22 = A[..., 0, 0], A[..., 0, 1], A[..., 1, 0], A[..., 1, 1]
+    det = a11 * a22 - a12 * a21
+    scale = np.einsum("...ij,...ij->...", A, A)
+    good = np.abs(det) > rtol * scale
+    if valid is not None:
+        good &= valid
+    safe = np.where(good, det, 1.0)
+    x = -(a22 * b[..., 0] - a12 * b[..., 1]) / safe
+    y = -(-a21 * b[..., 0] + a11 * b[..., 1]) / safe
+    out = np.stack([x, y], axis=-1)
+    out[~good] = np.nan
+    return out
