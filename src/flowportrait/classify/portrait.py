@@ -1,0 +1,270 @@
+"""Phase-portrait classification (METHOD 5; thesis 3.3, 4.3.3, Fig. 4.16-4.17)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+from scipy import stats
+
+from .._validate import check_float_range
+from ..fits._data import STATUS_OK, FitResult, critical_points
+from ._types import (
+    CCW,
+    CENTER,
+    CW,
+    DEGENERATE,
+    IMPROPER_NODE,
+    NEUTRAL,
+    NODE,
+    PORTRAIT_TYPES,
+    ROTATION_NAMES,
+    SADDLE,
+    SPIRAL,
+    STABILITY_NAMES,
+    STABLE,
+    STAR_NODE,
+    STILL,
+    UNIFORM,
+    UNKNOWN,
+    UNSTABLE,
+)
+
+__all__ = ["Tolerances", "Portraits", "classify", "classify_matrices"]
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Scale-free tolerances for the exact-equality types.
+
+    A quantity counts as zero when it is below its relative tolerance *or*
+    (when the fit gives the covariance of ``A``) within ``z`` standard errors
+    of zero. With ``A`` of eigenvalues ``l1, l2``:
+
+    Attributes
+    ----------
+    degenerate : float
+        ``|det A| <= degenerate * ||A||_F^2 / 2`` -> degenerate (for a
+        symmetric ``A`` the left side is ``2|l1 l2| / (l1^2 + l2^2)``).
+    star : float
+        ``||A - tr(A)/2 I||_F <= star * ||A||_F`` -> star node.
+    equal : float
+        ``|tr^2 - 4 det| <= equal * ||A||_F^2`` -> repeated eigenvalue
+        (improper node when not a star).
+    center : float
+        ``|Re l| <= center * |l|`` for complex ``l`` -> center.
+    z : float
+        Standard errors for the significance tests (2: about 95 %).
+    """
+
+    degenerate: float = 0.02
+    star: float = 0.15
+    equal: float = 0.08
+    center: float = 0.15
+    z: float = 2.0
+
+    def __post_init__(self):
+        for f in fields(self):
+            check_float_range(f.name, getattr(self, f.name), 0.0, np.inf, hi_open=True)
+
+
+@dataclass(frozen=True)
+class Portraits:
+    """Per-window classification.
+
+    Attributes
+    ----------
+    type : (n,) int8
+        Code into :data:`PORTRAIT_TYPES`.
+    stability : (n,) int8
+        ``STABLE`` (sink), ``UNSTABLE`` (source), ``NEUTRAL`` (center) or
+        ``UNKNOWN`` (saddle, degenerate, still, uniform, or a fit that does not
+        know the sign of ``A``).
+    rotation : (n,) int8
+        ``CW``/``CCW`` (on screen, y down) for centers and spirals of signed
+        fits, else ``UNKNOWN``.
+    critical_point : (n, 2) float64
+        ``-A^-1 b``; NaN for still, uniform and degenerate windows.
+    eigenvalues : (n, 2) complex128
+    """
+
+    type: np.ndarray
+    stability: np.ndarray
+    rotation: np.ndarray
+    critical_point: np.ndarray
+    eigenvalues: np.ndarray
+
+    @property
+    def names(self) -> list[str]:
+        return [PORTRAIT_TYPES[int(t)] for t in self.type]
+
+    @property
+    def stability_names(self) -> list[str | None]:
+        return [STABILITY_NAMES[int(s)] for s in self.stability]
+
+    @property
+    def rotation_names(self) -> list[str | None]:
+        return [ROTATION_NAMES[int(r)] for r in self.rotation]
+
+
+def _se(g: np.ndarray, cov: np.ndarray | None) -> np.ndarray:
+    if cov is None:
+        return np.zeros(g.shape[:-1])
+    v = np.einsum("ni,nij,nj->n", g, cov, g)
+    return np.sqrt(np.clip(np.nan_to_num(v), 0.0, None))
+
+
+def classify_matrices(
+    A,
+    b=None,
+    *,
+    cov=None,
+    uniform=None,
+    ok=None,
+    signed: bool = True,
+    tolerances: Tolerances | None = None,
+) -> Portraits:
+    """Classify stacked linear systems ``v = A p + b`` into phase portraits.
+
+    Parameters
+    ----------
+    A : (..., 2, 2) array_like
+    b : (..., 2) array_like, optional
+        Needed for the critical points (NaN without it).
+    cov : (..., 4, 4) array_like, optional
+        Covariance of ``A.ravel()``; enables the significance tests.
+    uniform : (...,) bool, optional
+        The fit's model-selection verdict that a translation suffices.
+    ok : (...,) bool, optional
+        Windows whose fit succeeded; the others are ``still``.
+    signed : bool
+        Whether the sign of ``A`` is known (stability, rotation).
+    tolerances : Tolerances, optional
+
+    Returns
+    -------
+    Portraits
+        Arrays of shape ``(...,)`` flattened to ``(n,)``.
+
+    Notes
+    -----
+    The rule, in order, with ``p = tr A``, ``q = det A``,
+    ``D = p^2 - 4q`` (Fig. 4.16-4.17) and "~ 0" meaning below the relative
+    tolerance or within ``z`` standard errors (see :class:`Tolerances`):
+
+    1. fit failed (too few cells, collinear cells) -> ``still``;
+    2. ``uniform`` (model selection in the fit) or ``A = 0`` -> ``uniform``;
+    3. ``q ~ 0`` -> ``degenerate`` (a line of fixed points, a shear);
+    4. ``q < 0`` -> ``saddle``;
+    5. traceless part ``A - p/2 I ~ 0`` -> ``star_node``;
+    6. ``D ~ 0`` -> ``improper_node``;
+    7. ``D > 0`` -> ``node``;
+    8. ``D < 0``: ``p ~ 0`` -> ``center``, else ``spiral``.
+
+    Stability (signed fits only): ``p < 0`` stable (sink), ``p > 0``
+    unstable (source) for nodes and spirals, ``neutral`` for centers.
+    Rotation: ``A[1,0] - A[0,1] > 0`` is clockwise on screen (y points down).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> classify_matrices(np.array([[[0., 1.], [1., 0.]], [[-1., -2.], [2., -1.]]])).names
+    ['saddle', 'spiral']
+    """
+    tol = tolerances or Tolerances()
+    A = np.asarray(A, dtype=np.float64)
+    if A.shape[-2:] != (2, 2):
+        raise ValueError(f"A must have shape (..., 2, 2), got {A.shape}")
+    A = A.reshape(-1, 2, 2)
+    n = A.shape[0]
+    a, bb, c, d = A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1]
+    if cov is not None:
+        cov = np.asarray(cov, dtype=np.float64).reshape(n, 4, 4)
+    ok = np.ones(n, bool) if ok is None else np.asarray(ok, bool).reshape(n)
+    uni = np.zeros(n, bool) if uniform is None else np.asarray(uniform, bool).reshape(n)
+    ok = ok & np.isfinite(A).all(axis=(1, 2))
+
+    p = a + d
+    q = a * d - bb * c
+    D = p * p - 4.0 * q
+    nrm2 = a * a + bb * bb + c * c + d * d
+    zero = nrm2 == 0.0
+
+    se_q = _se(np.stack([d, -c, -bb, a], -1), cov)
+    se_p = _se(np.broadcast_to(np.array([1.0, 0.0, 0.0, 1.0]), (n, 4)), cov)
+    se_D = _se(np.stack([2 * (a - d), 4 * c, 4 * bb, -2 * (a - d)], -1), cov)
+    q_zero = np.abs(q) <= np.maximum(tol.degenerate * nrm2 / 2.0, tol.z * se_q)
+    # Star: the traceless part t = ((a-d)/2, b, c) is zero: relative size or chi^2(3) test.
+    t = np.stack([(a - d) / 2.0, bb, c], -1)
+    t_rel = np.sqrt((a - d) ** 2 / 2.0 + bb * bb + c * c) <= tol.star * np.sqrt(nrm2)
+    if cov is not None:
+        J = np.array([[0.5, 0, 0, -0.5], [0, 1.0, 0, 0], [0, 0, 1.0, 0]])
+        St = np.einsum("ij,njk,lk->nil", J, np.nan_to_num(cov), J) + 1e-300 * np.eye(3)
+        with np.errstate(all="ignore"):
+            chi2 = np.einsum("ni,ni->n", t, np.linalg.solve(St, t[..., None])[..., 0])
+        crit = stats.chi2.isf(2 * stats.norm.sf(tol.z), 3)
+        t_stat = np.isfinite(chi2) & (chi2 <= crit)
+    else:
+        t_stat = np.zeros(n, bool)
+    star = t_rel | t_stat
+    D_zero = np.abs(D) <= np.maximum(tol.equal * nrm2, tol.z * se_D)
+    sq = np.sqrt(np.clip(q, 0.0, None))
+    p_zero = np.abs(p) <= np.maximum(tol.center * 2.0 * sq, tol.z * se_p)
+
+    typ = np.full(n, NODE, dtype=np.int8)
+    rest = np.ones(n, bool)
+
+    def assign(mask, code):
+        nonlocal rest
+        m = rest & mask
+        typ[m] = code
+        rest = rest & ~m
+
+    assign(~ok, STILL)
+    assign(uni | zero, UNIFORM)
+    assign(q_zero, DEGENERATE)
+    assign(q < 0, SADDLE)
+    assign(star, STAR_NODE)
+    assign(D_zero, IMPROPER_NODE)
+    assign(D > 0, NODE)
+    assign(p_zero, CENTER)
+    assign(np.ones(n, bool), SPIRAL)
+
+    stability = np.full(n, UNKNOWN, dtype=np.int8)
+    rotation = np.full(n, UNKNOWN, dtype=np.int8)
+    if signed:
+        has_stab = np.isin(typ, (NODE, STAR_NODE, IMPROPER_NODE, SPIRAL))
+        stability[has_stab & (p < 0)] = STABLE
+        stability[has_stab & (p > 0)] = UNSTABLE
+        stability[typ == CENTER] = NEUTRAL
+        rot = np.isin(typ, (CENTER, SPIRAL))
+        curl = c - bb
+        rotation[rot & (curl > 0)] = CW
+        rotation[rot & (curl < 0)] = CCW
+
+    if b is None:
+        cp = np.full((n, 2), np.nan)
+    else:
+        cp = critical_points(A, np.asarray(b, dtype=np.float64).reshape(n, 2))
+    cp[np.isin(typ, (STILL, UNIFORM, DEGENERATE))] = np.nan
+    eig = np.stack([(p + np.sqrt(D + 0j)) / 2.0, (p - np.sqrt(D + 0j)) / 2.0], -1)
+    return Portraits(type=typ, stability=stability, rotation=rotation, critical_point=cp, eigenvalues=eig)
+
+
+def classify(result: FitResult, tolerances: Tolerances | None = None) -> Portraits:
+    """Classify every window of a :class:`~flowportrait.fits.FitResult`.
+
+    Uses the fit's covariance (significance tests), its uniform verdict, its
+    status (failed fits are ``still``) and whether it knows the sign of ``A``
+    (orientation-only fits report stability and rotation as unknown). See
+    :func:`classify_matrices` for the rule.
+    """
+    return classify_matrices(
+        result.A,
+        result.b,
+        cov=result.cov,
+        uniform=result.uniform,
+        ok=result.status == STATUS_OK,
+        signed=result.signed,
+        tolerances=tolerances,
+    )

@@ -1,0 +1,1 @@
+"""The ``flowportrait`` command line (thin: parse, build a config, call the library)."""

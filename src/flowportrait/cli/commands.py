@@ -1,0 +1,10 @@
+"""The subcommands of ``flowportrait``; each parses options and calls the library."""
+
+from __future__ import annotations
+
+import click
+
+from .main import cli, dump_json
+from ._fit import fit_command  # noqa: F401
+
+__all__ = ["cli", "dump_json"]

@@ -1,0 +1,113 @@
+"""Windows over the reduced field (METHOD 3; thesis 4.1 "Flow classification by region")."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validate import check_positive_int
+from ..errors import FlowPortraitError
+from ..fits._data import WindowData
+from .orientation import OrientationField
+
+__all__ = ["make_windows", "window_grid"]
+
+
+def _pair(name: str, value, limit: tuple[int, int]) -> tuple[int, int]:
+    if isinstance(value, (tuple, list)):
+        if len(value) != 2:
+            raise FlowPortraitError(f"`{name}` must be an int or a (rows, cols) pair, got {value!r}")
+        r, c = value
+    else:
+        r = c = value
+    h, w = limit
+    r = check_positive_int(name, r)
+    c = check_positive_int(name, c)
+    return r, c
+
+
+def window_grid(shape: tuple[int, int], size, stride=None) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    """Top-left cell indices of the windows scanned over a field of ``shape``.
+
+    Parameters
+    ----------
+    shape : (h, w)
+        Reduced field shape in cells.
+    size : int or (rows, cols) or None
+        Window size ``N`` in cells; None = the whole field is one window.
+    stride : int or (rows, cols) or None
+        Step between windows in cells; None = the window size
+        (non-overlapping). Windows that would run past the field are not made,
+        so a remainder smaller than a window at the bottom/right is unused.
+
+    Returns
+    -------
+    rows, cols : (n,) int64
+        Top-left cell of each window, row-major order.
+    (nr, nc) : grid shape of the windows.
+    """
+    h, w = shape
+    if size is None:
+        size = (h, w)
+    nr_, nc_ = _pair("window", size, shape)
+    if nr_ > h or nc_ > w:
+        raise FlowPortraitError(
+            f"`window` must be a positive int no larger than the field ({w}x{h} cells), got {nr_}x{nc_}"
+            if nr_ != nc_ else
+            f"`window` must be a positive int no larger than the field ({w}x{h} cells), got {nr_}"
+        )
+    sr, sc = (nr_, nc_) if stride is None else _pair("stride", stride, shape)
+    r0 = np.arange(0, h - nr_ + 1, sr)
+    c0 = np.arange(0, w - nc_ + 1, sc)
+    R, C = np.meshgrid(r0, c0, indexing="ij")
+    return R.ravel().astype(np.int64), C.ravel().astype(np.int64), (len(r0), len(c0))
+
+
+def make_windows(field: OrientationField, size=None, stride=None) -> WindowData:
+    """Cut the orientation field into windows of ``size`` cells.
+
+    Parameters
+    ----------
+    field : OrientationField
+    size, stride : see :func:`window_grid`.
+
+    Returns
+    -------
+    WindowData
+        ``n`` windows, ``M = rows * cols`` cells each (row-major inside the
+        window), positions in input-frame pixels, windows' rectangles in input
+        pixels.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from flowportrait.field import dominant_orientation
+    >>> f = dominant_orientation(np.ones((240, 320, 2), np.float32), block=8)
+    >>> d = make_windows(f, 10)
+    >>> d.n_windows, d.n_cells, int(d.x[1]), int(d.width[0])
+    (12, 100, 80, 80)
+    """
+    rows, cols, grid = window_grid(field.shape, size, stride)
+    if size is None:
+        nr, nc = field.shape
+    else:
+        nr, nc = (size, size) if not isinstance(size, (tuple, list)) else size
+    dr, dc = np.meshgrid(np.arange(nr), np.arange(nc), indexing="ij")
+    ri = rows[:, None] + dr.ravel()[None, :]
+    ci = cols[:, None] + dc.ravel()[None, :]
+    pos = field.positions()[ri, ci]
+    vec = field.vectors[ri, ci]
+    theta = field.theta[ri, ci]
+    wts = field.weights[ri, ci]
+    B = field.block
+    return WindowData(
+        positions=pos,
+        vectors=vec,
+        orientation=theta,
+        weights=wts,
+        x=cols * B,
+        y=rows * B,
+        width=np.full(rows.shape, nc * B, dtype=np.int64),
+        height=np.full(rows.shape, nr * B, dtype=np.int64),
+        cell_size=float(B),
+        grid_shape=grid,
+    )

@@ -1,0 +1,384 @@
+"""The Rao-Jain orientation objective and the helpers shared by the orientation fits.
+
+The fit ``C`` (thesis eq. 4.27) and the triangle-area sum ``S`` (eq. 4.5-4.6) are
+computed here with *unit* vectors: at every cell the observed orientation
+``theta_obs`` (modulo pi) and the orientation ``theta_pred`` of the predicted
+vector ``A p + b`` span a triangle of area ``|sin(theta_obs - theta_pred)| / 2``.
+With weights ``w``::
+
+    S = 1/2 * sum_i w_i |sin(theta_obs_i - theta_pred_i)|
+    C = 1 - S / (sum_i w_i / 2) = 1 - sum_i w_i |sin(.)| / sum_i w_i
+
+which is eq. 4.27 (``C = 1 - S / (N^2 / 2)``) for ``N x N`` windows with unit
+weights. ``C`` is in ``[0, 1]``; 1 is a perfect fit. A cell where the prediction
+is exactly zero (the critical point itself) has no predicted orientation and
+contributes ``|sin| = 0``.
+
+The remaining helpers implement the conventions every orientation-only method
+(``linear``, ``lm``, ``cmaes``) shares:
+
+* positions are normalised per window, ``p_n = (p - c) / s`` with ``c`` the
+  centre of the window's cells and ``s`` half their larger extent, so that the
+  optimisers see coordinates in ``[-1, 1]``; results are converted back with
+  :func:`to_pixels`;
+* the orientation field fixes ``(A, b)`` only up to a non-zero factor of either
+  sign, so the returned system is normalised to ``||(A_n, b_n)||_F = 1`` *in the
+  normalised coordinates* (then converted to pixels) with its sign chosen to
+  agree with the cells' restored directions where the data carry them
+  (:func:`normalise_scale`); the methods still report ``signed=False``;
+* the ``uniform`` verdict is a model selection on orientations
+  (:func:`uniform_test`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import stats
+
+from ..errors import FlowPortraitError
+from ._data import (
+    MIN_CELLS,
+    STATUS_OK,
+    STATUS_SINGULAR,
+    STATUS_TOO_FEW_CELLS,
+    FitResult,
+    WindowData,
+)
+
+__all__ = [
+    "fit_quality",
+    "abs_sin",
+    "area_sum",
+    "Prepared",
+    "prepare",
+    "to_pixels",
+    "normalise_scale",
+    "uniform_test",
+    "orientation_result",
+    "COLLINEAR_RTOL",
+    "ORIENTATION_NOISE_FLOOR",
+]
+
+#: The smaller principal spread of the weighted cell positions below this
+#: fraction of the larger one makes a window singular (collinear cells).
+COLLINEAR_RTOL = 1e-8
+#: Orientation residuals below this (radians, per cell) count as exact in the
+#: uniform-vs-affine model selection.
+ORIENTATION_NOISE_FLOOR = 1e-6
+
+
+def abs_sin(theta: np.ndarray, pred: np.ndarray) -> np.ndarray:
+    """``|sin(theta - angle(pred))|`` for orientations ``theta`` and vectors ``pred``.
+
+    Parameters
+    ----------
+    theta : (..., M) float
+        Observed orientations (any representative modulo pi).
+    pred : (..., M, 2) float
+        Predicted vectors.
+
+    Returns
+    -------
+    (..., M) float
+        In ``[0, 1]``; 0 where ``pred`` is exactly zero.
+    """
+    cross = pred[..., 0] * np.sin(theta) - pred[..., 1] * np.cos(theta)
+    norm = np.hypot(pred[..., 0], pred[..., 1])
+    return np.divide(np.abs(cross), norm, out=np.zeros_like(norm), where=norm > 0)
+
+
+def _clean(data: WindowData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions, orientations and weights with non-finite cells given zero weight."""
+    p = np.asarray(data.positions, dtype=np.float64)
+    th = np.asarray(data.orientation, dtype=np.float64)
+    w = np.asarray(data.weights, dtype=np.float64)
+    ok = np.isfinite(p).all(-1) & np.isfinite(th) & np.isfinite(w) & (w > 0)
+    return np.where(ok[..., None], p, 0.0), np.where(ok, th, 0.0), np.where(ok, w, 0.0)
+
+
+def fit_quality(data: WindowData, A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Fit ``C`` (eq. 4.27) of the systems ``v = A p + b`` to the windows' orientations.
+
+    Parameters
+    ----------
+    data : WindowData
+        ``n`` windows; uses ``positions``, ``orientation`` and ``weights``.
+    A : (n, 2, 2) float
+        Linear parts, input pixel coordinates.
+    b : (n, 2) float
+        Offsets.
+
+    Returns
+    -------
+    C : (n,) float64
+        ``1 - sum_w |sin(theta_obs - theta_pred)| / sum_w`` in ``[0, 1]``;
+        NaN for windows with no weight or a non-finite system.
+
+    Notes
+    -----
+    Eq. 4.27 of the thesis, ``C = 1 - S / (N^2 / 2)``, with ``S`` the sum of the
+    triangle areas ``|sin| / 2`` between unit observed and unit predicted
+    vectors (eq. 4.5-4.6), generalised to cell weights. Independent of the sign
+    and scale of ``(A, b)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from flowportrait.fits._data import WindowData
+    >>> xy = np.stack(np.meshgrid(np.arange(3.0), np.arange(3.0)), -1).reshape(1, 9, 2)
+    >>> A = np.array([[[1.0, 0.0], [0.0, -1.0]]]); b = np.array([[-1.0, 1.0]])
+    >>> d = WindowData.from_points(xy, xy @ A[0].T + b[0])
+    >>> float(fit_quality(d, A, b)[0])
+    1.0
+    """
+    p, th, w = _clean(data)
+    A = np.asarray(A, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    pred = np.einsum("nij,nmj->nmi", A, p) + b[:, None, :]
+    s = abs_sin(th, pred)
+    sw = w.sum(1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        c = 1.0 - (w * s).sum(1) / sw
+    finite = np.isfinite(A).all((1, 2)) & np.isfinite(b).all(1)
+    return np.where((sw > 0) & finite, c, np.nan)
+
+
+def area_sum(params: np.ndarray, pn: np.ndarray, theta: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Rao-Jain area objective ``S`` (eq. 4.5-4.6, unit vectors) for stacks of parameters.
+
+    Parameters
+    ----------
+    params : (n, L, 6) float
+        ``L`` candidate parameter vectors ``(a, b, c, d, e, f)`` per window
+        (``A = [[a, b], [c, d]]``, offset ``(e, f)``), in the coordinates of ``pn``.
+    pn : (n, M, 2) float
+        Cell positions (normalised).
+    theta : (n, M) float
+        Observed orientations.
+    w : (n, M) float
+        Weights.
+
+    Returns
+    -------
+    S : (n, L) float
+        ``1/2 sum_i w_i |sin(theta_i - angle(A p_i + b))|``; invariant to a
+        non-zero rescaling of each parameter vector.
+    """
+    x = pn[:, None, :, 0]
+    y = pn[:, None, :, 1]
+    P = params[..., None]
+    vx = P[:, :, 0] * x + P[:, :, 1] * y + P[:, :, 4]
+    vy = P[:, :, 2] * x + P[:, :, 3] * y + P[:, :, 5]
+    c = np.cos(theta)[:, None, :]
+    s = np.sin(theta)[:, None, :]
+    cross = np.abs(vx * s - vy * c)
+    norm = np.sqrt(vx * vx + vy * vy)
+    ratio = np.divide(cross, norm, out=np.zeros_like(norm), where=norm > 0)
+    return 0.5 * np.einsum("nlm,nm->nl", ratio, w)
+
+
+class Prepared:
+    """Per-window normalised data shared by the orientation fits.
+
+    Attributes
+    ----------
+    p : (n, M, 2)  positions in input pixels (zero where the cell is unusable)
+    pn : (n, M, 2) normalised positions ``(p - c) / s``
+    c : (n, 2), s : (n,)  the normalisation
+    theta : (n, M), w : (n, M)  orientations and weights (0 for unusable cells)
+    n_cells : (n,) int64  cells with non-zero weight
+    status : (n,) int8  ok / too few cells / singular
+    """
+
+    def __init__(self, data: WindowData):
+        if not isinstance(data, WindowData):
+            raise FlowPortraitError(f"`data` must be a WindowData, got {type(data).__name__}")
+        raw_w = np.asarray(data.weights, dtype=np.float64)
+        if np.any(raw_w[np.isfinite(raw_w)] < 0):
+            raise FlowPortraitError("`data.weights` must be non-negative, got negative values")
+        p, th, w = _clean(data)
+        self.data = data
+        self.p, self.theta, self.w = p, th, w
+        n, m = w.shape
+        used = w > 0
+        self.n_cells = used.sum(1).astype(np.int64)
+        # normalisation by the extent of the window's finite cells
+        finite = np.isfinite(np.asarray(data.positions, dtype=np.float64)).all(-1)
+        big = np.where(finite[..., None], p, np.nan)
+        with np.errstate(invalid="ignore"):
+            lo = np.nanmin(np.where(np.isnan(big), np.inf, big), axis=1)
+            hi = np.nanmax(np.where(np.isnan(big), -np.inf, big), axis=1)
+        empty = ~finite.any(1)
+        lo[empty] = 0.0
+        hi[empty] = 0.0
+        self.c = (lo + hi) / 2.0
+        half = (hi - lo).max(1) / 2.0
+        self.s = np.where(half > 0, half, 1.0)
+        self.pn = np.where(used[..., None], (p - self.c[:, None, :]) / self.s[:, None, None], 0.0)
+        # status: too few cells, collinear cells
+        status = np.full(n, STATUS_OK, dtype=np.int8)
+        status[self.n_cells < MIN_CELLS] = STATUS_TOO_FEW_CELLS
+        sw = w.sum(1)
+        safe = np.where(sw > 0, sw, 1.0)
+        mu = np.einsum("nm,nmk->nk", w, self.pn) / safe[:, None]
+        q = self.pn - mu[:, None, :]
+        S = np.einsum("nm,nmi,nmj->nij", w, q, q) / safe[:, None, None]
+        tr = S[:, 0, 0] + S[:, 1, 1]
+        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] ** 2
+        # det / (tr/2)^2 = 4 l1 l2 / (l1 + l2)^2: 0 for collinear, 1 for isotropic
+        iso = np.divide(4.0 * det, tr * tr, out=np.zeros_like(tr), where=tr > 0)
+        status[(status == STATUS_OK) & (iso <= COLLINEAR_RTOL)] = STATUS_SINGULAR
+        self.status = status
+        self.good = status == STATUS_OK
+
+
+def prepare(data: WindowData) -> Prepared:
+    """Validate ``data`` and build the per-window normalisation (see :class:`Prepared`)."""
+    return Prepared(data)
+
+
+def to_pixels(An: np.ndarray, bn: np.ndarray, c: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Convert systems fitted in normalised coordinates ``p_n = (p - c) / s`` to pixels.
+
+    ``A_n p_n + b_n = (A_n / s) p + (b_n - A_n c / s)``.
+    """
+    A = An / s[:, None, None]
+    b = bn - np.einsum("nij,nj->ni", A, c)
+    return A, b
+
+
+def normalise_scale(params: np.ndarray, prep: Prepared) -> np.ndarray:
+    """Fix the arbitrary scale and sign of orientation-only parameter vectors.
+
+    Parameters
+    ----------
+    params : (n, 6) float
+        ``(a, b, c, d, e, f)`` in normalised coordinates.
+    prep : Prepared
+
+    Returns
+    -------
+    (n, 6) float
+        Unit Euclidean norm; the sign makes ``sum_i w_i (A p_i + b) . v_i >= 0``
+        for the cells' restored vectors ``v_i`` (the direction the data carry),
+        and where that sum is zero (no vectors) makes the largest-magnitude
+        entry positive.
+    """
+    params = np.asarray(params, dtype=np.float64)
+    norm = np.linalg.norm(params, axis=1)
+    out = params / np.where(norm > 0, norm, 1.0)[:, None]
+    v = np.asarray(prep.data.vectors, dtype=np.float64)
+    v = np.where(np.isfinite(v), v, 0.0)
+    pn = prep.pn
+    px = out[:, 0, None] * pn[..., 0] + out[:, 1, None] * pn[..., 1] + out[:, 4, None]
+    py = out[:, 2, None] * pn[..., 0] + out[:, 3, None] * pn[..., 1] + out[:, 5, None]
+    agree = (prep.w * (px * v[..., 0] + py * v[..., 1])).sum(1)
+    big = out[np.arange(out.shape[0]), np.abs(out).argmax(1)]
+    sign = np.where(agree != 0, np.sign(agree), np.where(big < 0, -1.0, 1.0))
+    return out * sign[:, None]
+
+
+def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+    """Model selection: is a single orientation as good as the affine orientation model?
+
+    Parameters
+    ----------
+    prep : Prepared
+    sin_affine : (n, M) float
+        ``sin(theta_obs - theta_pred)`` (or its absolute value) of the affine fit.
+    alpha : float
+        Significance level.
+
+    Returns
+    -------
+    uniform : (n,) bool
+    F : (n,) float
+        The F statistic.
+
+    Notes
+    -----
+    The constant model is the weighted doubled-angle mean orientation
+    ``theta_c = 1/2 atan2(sum w sin 2theta, sum w cos 2theta)``, which minimises
+    ``RSS_0 = sum w sin^2(theta - theta_c)`` (1 parameter). The affine model
+    has 5 free parameters (6 up to scale), ``RSS_1 = sum w sin^2(theta -
+    theta_pred)``. Weights are rescaled to count as cells (``m`` cells with
+    weight). With ``RSS_1`` floored at ``(m - 5) * ORIENTATION_NOISE_FLOOR^2``
+    (exact fits), the window is uniform when::
+
+        F = ((RSS_0 - RSS_1) / 4) / (RSS_1 / (m - 5)) < F_{1 - alpha}(4, m - 5)
+
+    i.e. when the affine model does not explain significantly more of the
+    orientation variation than a translation. With ``m <= 5`` cells the
+    affine model fits exactly and the window is uniform only when ``RSS_0`` is
+    itself below the floor. A noise-free window far from its critical point
+    (Tables 4.1-4.2: the saddle at (-30, -30) seen through a 4x4 window) has
+    ``RSS_1 ~ 0 < RSS_0`` and is not uniform.
+    """
+    w, th = prep.w, prep.theta
+    m = prep.n_cells.astype(np.float64)
+    sw = w.sum(1)
+    scale = np.divide(m, sw, out=np.zeros_like(sw), where=sw > 0)
+    C2 = (w * np.cos(2 * th)).sum(1)
+    S2 = (w * np.sin(2 * th)).sum(1)
+    thc = 0.5 * np.arctan2(S2, C2)
+    rss0 = (w * np.sin(th - thc[:, None]) ** 2).sum(1) * scale
+    rss1 = (w * np.asarray(sin_affine) ** 2).sum(1) * scale
+    df2 = m - 5
+    floor2 = ORIENTATION_NOISE_FLOOR**2
+    denom = np.maximum(rss1, np.maximum(df2, 1) * floor2) / np.maximum(df2, 1)
+    F = np.maximum(rss0 - rss1, 0.0) / 4.0 / denom
+    fcrit = stats.f.isf(alpha, 4, np.maximum(df2, 1))
+    uniform = np.where(df2 >= 1, F < fcrit, rss0 <= np.maximum(m, 1) * floor2)
+    return uniform & prep.good, F
+
+
+def orientation_result(
+    name: str,
+    prep: Prepared,
+    params: np.ndarray,
+    *,
+    status: np.ndarray | None = None,
+    uniform: np.ndarray | None = None,
+    alpha: float = 0.01,
+    extras: dict | None = None,
+) -> FitResult:
+    """Assemble the :class:`FitResult` of an orientation-only fit.
+
+    ``params`` (n, 6) are in normalised coordinates; they are scale/sign
+    normalised (:func:`normalise_scale`), converted to pixels, and the fit
+    ``C``, residual (weighted mean ``|sin|``) and uniform verdict computed.
+    Windows whose status is not ok get NaN ``A``, ``b``, fit and residual.
+    """
+    status = prep.status.copy() if status is None else status
+    good = status == STATUS_OK
+    params = np.where(good[:, None] & np.isfinite(params).all(1)[:, None], params, 0.0)
+    params = normalise_scale(params, prep)
+    An = params[:, :4].reshape(-1, 2, 2)
+    bn = params[:, 4:]
+    A, b = to_pixels(An, bn, prep.c, prep.s)
+    pred = np.einsum("nij,nmj->nmi", An, prep.pn) + bn[:, None, :]
+    s = abs_sin(prep.theta, pred)
+    sw = prep.w.sum(1)
+    resid = np.divide((prep.w * s).sum(1), sw, out=np.full_like(sw, np.nan), where=sw > 0)
+    fit = 1.0 - resid
+    uni_test, F = uniform_test(prep, s, alpha)
+    uniform = uni_test if uniform is None else (uniform | uni_test)
+    A[~good] = np.nan
+    b[~good] = np.nan
+    fit = np.where(good, fit, np.nan)
+    resid = np.where(good, resid, np.nan)
+    extras = dict(extras or {})
+    extras.setdefault("F_uniform", F)
+    return FitResult(
+        method=name,
+        A=A,
+        b=b,
+        fit=fit,
+        status=status.astype(np.int8),
+        signed=False,
+        uniform=np.asarray(uniform & good, dtype=bool),
+        n_cells=prep.n_cells,
+        residual=resid,
+        cov=None,
+        extras=extras,
+    )

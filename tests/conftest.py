@@ -1,0 +1,55 @@
+"""Shared test fixtures.
+
+Real data lives in ``../shared/data`` beside the repository (or wherever
+``FLOWPORTRAIT_DATA`` points). Tests that need it take the ``shared_data``
+fixture and are skipped cleanly when it is absent, as in a user's fresh clone.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _shared_data_dir() -> Path | None:
+    env = os.environ.get("FLOWPORTRAIT_DATA")
+    candidates = [Path(env)] if env else []
+    candidates.append(REPO.parent / "shared" / "data")
+    for c in candidates:
+        if c.is_dir():
+            return c
+    return None
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    d = _shared_data_dir()
+    if d is None:
+        pytest.skip("../shared/data not present (real-data tests run in CI only)")
+    return d
+
+
+@pytest.fixture(scope="session")
+def umn_root(shared_data) -> Path:
+    d = shared_data / "umn-unusual-crowd"
+    if not d.is_dir():
+        pytest.skip("UMN data not present")
+    return d
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def texture() -> np.ndarray:
+    """A real grayscale texture (scikit-image's camera photo), uint8 (512, 512)."""
+    from skimage import data
+
+    return data.camera()
