@@ -208,7 +208,7 @@ def test_flow_folder_detection_and_reading(tmp_path, rng):
 
 
 def test_flow_folder_resize_scales_vectors(tmp_path):
-    flowfile = pytest.importorskip("flowportrait.io.flowfile")
+    pytest.importorskip("flowportrait.io.flowfile")
     d = tmp_path / "flows"
     d.mkdir()
     f = np.empty((40, 80, 2), np.float32)
@@ -221,7 +221,6 @@ def test_flow_folder_resize_scales_vectors(tmp_path):
     ok = np.isfinite(out).all(axis=2)
     assert not ok[:5, :20].any() and ok[5:, :].all() and ok[:, 20:].all()
     np.testing.assert_allclose(out[ok], np.tile([2.0, -0.5], (ok.sum(), 1)), atol=1e-5)
-    assert flowfile is not None
 
 
 def test_kitti_png_folder_is_flow_and_plain_png_is_frames(tmp_path):
@@ -342,15 +341,38 @@ def test_apply_mask(rng):
 
 # --------------------------------------------------------------------- real data
 def test_umn_clip(umn_root):
+    # frame counts from the dataset's clips.csv (README: 320x240, 30 fps)
     with open(umn_root / "clips.csv", newline="") as fh:
-        rows = list(csv.DictReader(fh))
-    # README: scene1/test1.avi has 147 decoded frames, 320x240, 30 fps
-    path = umn_root / "scene1" / "test1.avi"
-    assert any("test1.avi" in " ".join(r.values()) for r in rows)
-    with open_source(path) as src:
+        row = next(r for r in csv.DictReader(fh) if r["umn_clip"] == "1")
+    assert row["onset_file"] == "scene1/test1.avi"
+    with open_source(umn_root / row["onset_file"]) as src:
         assert src.size == (320, 240)
         assert src.fps == pytest.approx(30.0, abs=0.1)
+        assert len(src) == int(row["onset_frames"])
         n = sum(1 for f in src if f.dtype == np.uint8 and f.shape == (240, 320))
-    assert n == 147
-    m = build_mask((240, 320), ["0,0,170,30"])
+    assert n == int(row["onset_frames"])  # 147
+    m = build_mask((240, 320), ["0,0,170,30"])  # the burned-in caption box
     assert m.sum() == 170 * 30
+
+
+# --------------------------------------------------------------------- properties
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_build_mask_rect_property(data):
+    h = data.draw(st.integers(1, 30))
+    w = data.draw(st.integers(1, 30))
+    x = data.draw(st.integers(0, w - 1))
+    y = data.draw(st.integers(0, h - 1))
+    rw = data.draw(st.integers(1, w - x))
+    rh = data.draw(st.integers(1, h - y))
+    m = build_mask((h, w), [f"{x},{y},{rw},{rh}"])
+    rows, cols = np.nonzero(m)
+    assert m.sum() == rw * rh
+    assert (rows.min(), rows.max(), cols.min(), cols.max()) == (y, y + rh - 1, x, x + rw - 1)
+    # scaling both frames by 2 keeps the same region, twice as large
+    m2 = build_mask((2 * h, 2 * w), [f"{x},{y},{rw},{rh}"], frame_size=(w, h))
+    np.testing.assert_array_equal(m2, np.kron(m, np.ones((2, 2), bool)))

@@ -287,7 +287,9 @@ def load_umn(root, labels: str | None = "onset") -> list[Sequence]:
                 missing.append(root / f)
         entries.append((clip, line, row, files, counts))
     if missing:
-        raise InputError(f"UMN video file(s) listed in clips.csv not found: {_list_missing(missing)}")
+        raise InputError(
+            f"UMN video file(s) listed in clips.csv not found: {_list_missing(missing)}"
+        )
 
     burned: dict[str, np.ndarray] = {}
     if convention == "burned":
@@ -351,7 +353,9 @@ def _read_umn_burned(path: Path) -> dict[str, np.ndarray]:
             )
         d = per.setdefault(row["file"], {})
         if fr in d:
-            raise InputError(f"{str(path)!r} line {line}: frame {fr} of {row['file']!r} listed twice")
+            raise InputError(
+                f"{str(path)!r} line {line}: frame {fr} of {row['file']!r} listed twice"
+            )
         d[fr] = v
     out = {}
     for f, d in per.items():

@@ -21,7 +21,6 @@ frame-level AUC customary since Mehran et al., CVPR 2009):
 from __future__ import annotations
 
 from collections.abc import Mapping
-from collections.abc import Sequence as _Seq
 from dataclasses import dataclass, field
 
 import numpy as np

@@ -63,6 +63,44 @@ class OrientationField:
             [self.magnitude * np.cos(self.direction), self.magnitude * np.sin(self.direction)], axis=-1
         )
 
+    @classmethod
+    def from_vectors(cls, vectors, *, block: int, input_shape, noise_threshold: float = 0.0,
+                     valid=None, coherence=None) -> "OrientationField":
+        """An orientation field from a reduced vector field (e.g. a temporal average).
+
+        Parameters
+        ----------
+        vectors : (h, w, 2) array_like
+            One vector per cell, px / frame; NaN cells are invalid.
+        block : int
+            Side of a cell in input pixels.
+        input_shape : (H, W)
+            The input frame's shape.
+        noise_threshold : float
+            Cells whose length is not above it get weight 0.
+        valid : (h, w) bool, optional
+            Cells with data (default: finite vectors).
+        coherence : (h, w) float, optional
+            Carried over as is (default 1 where there is motion).
+        """
+        v = np.asarray(vectors, dtype=np.float64)
+        ok = np.isfinite(v).all(-1) if valid is None else (np.asarray(valid, bool) & np.isfinite(v).all(-1))
+        v = np.where(ok[..., None], v, 0.0)
+        mag = np.hypot(v[..., 0], v[..., 1])
+        direction = np.arctan2(v[..., 1], v[..., 0])
+        coh = (mag > 0).astype(np.float64) if coherence is None else np.asarray(coherence, dtype=np.float64)
+        return cls(
+            theta=np.mod(direction, np.pi),
+            direction=direction,
+            magnitude=mag,
+            coherence=coh,
+            weights=(ok & (mag > noise_threshold)).astype(np.float64),
+            valid=ok,
+            block=int(block),
+            input_shape=tuple(int(s) for s in input_shape),
+            noise_threshold=float(noise_threshold),
+        )
+
     def positions(self) -> np.ndarray:
         """(h, w, 2) block centres ``(x, y)`` in input-frame pixels."""
         h, w = self.shape

@@ -171,10 +171,9 @@ def area_sum(params: np.ndarray, pn: np.ndarray, theta: np.ndarray, w: np.ndarra
     vy = P[:, :, 2] * x + P[:, :, 3] * y + P[:, :, 5]
     c = np.cos(theta)[:, None, :]
     s = np.sin(theta)[:, None, :]
-    cross = np.abs(vx * s - vy * c)
-    norm = np.sqrt(vx * vx + vy * vy)
-    ratio = np.divide(cross, norm, out=np.zeros_like(norm), where=norm > 0)
-    return 0.5 * np.einsum("nlm,nm->nl", ratio, w)
+    ratio = np.abs(vx * s - vy * c)
+    ratio /= np.maximum(np.sqrt(vx * vx + vy * vy), 1e-300)  # |cross| <= |v|: 0 where v = 0
+    return 0.5 * np.matmul(ratio, w[:, :, None])[..., 0]
 
 
 class Prepared:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import MissingOptionalDependency
+from ..errors import FlowPortraitError, MissingOptionalDependency
 from .interface import FlowMethod, Param, register
 
 __all__ = ["Farneback", "DIS", "TVL1"]
@@ -101,8 +101,6 @@ class DIS(FlowMethod):
             spec = self.DEFAULTS[key]
             self.params[key] = spec.type(val)
         if self.params["patch_stride"] > self.params["patch_size"]:
-            from ..errors import FlowPortraitError
-
             raise FlowPortraitError(
                 f"flow method 'dis': `patch_stride` must be <= `patch_size` "
                 f"({self.params['patch_size']}), got {self.params['patch_stride']}"

@@ -371,7 +371,7 @@ def _soft(d: np.ndarray) -> np.ndarray:
 
 def _walker_sprite(rng: np.random.Generator, src: np.ndarray) -> np.ndarray:
     """A person seen from a high camera: body ellipse and head disc, (h, w, 2) premultiplied."""
-    hgt = int(rng.integers(18, 29))
+    hgt = int(rng.integers(22, 35))
     wid = max(7, int(round(hgt * rng.uniform(0.38, 0.5))))
     h, w = hgt + 4, wid + 4
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
@@ -462,6 +462,27 @@ def _finish(frames: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
+def _periodic(img: np.ndarray) -> np.ndarray:
+    """Make a texture seamlessly periodic (for BORDER_WRAP) without mirror symmetry.
+
+    Four copies rolled by half a period are blended with weights that vanish
+    on each copy's own seams; the blend is re-normalised to keep the contrast.
+    """
+    h, w = img.shape
+    wy = np.sin(np.pi * np.arange(h) / h)[:, None] ** 2
+    wx = np.sin(np.pi * np.arange(w) / w)[None, :] ** 2
+    mean = img.mean()
+    dev = img - mean
+    acc = np.zeros_like(img, dtype=np.float64)
+    norm = np.zeros_like(acc)
+    for sy, ky in ((0, wy), (h // 2, 1 - wy)):
+        for sx, kx in ((0, wx), (w // 2, 1 - wx)):
+            k = ky * kx
+            acc += k * np.roll(dev, (sy, sx), axis=(0, 1))
+            norm += k * k
+    return (mean + acc / np.sqrt(norm)).astype(np.float32)
+
+
 def _smoothstep(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return x * x * (3 - 2 * x)
@@ -475,6 +496,9 @@ def _smoothstep(x: np.ndarray) -> np.ndarray:
 def _escape(T: int, size: tuple[int, int], rng: np.random.Generator):
     width, height = size
     bg = _background(("grass",), size, rng)
+    # a mown lawn seen from afar: softer and less contrasted than the close-up sample
+    bg = cv2.GaussianBlur(bg, (0, 0), 0.8)
+    bg = 0.5 * (bg - bg.mean()) + 0.85 * bg.mean() + 15
     src = _sample_image("camera")
     n = int(rng.integers(15, 26))
     sprites = [_walker_sprite(rng, src) for _ in range(n)]
@@ -581,7 +605,7 @@ def _uturn(T: int, size: tuple[int, int], rng: np.random.Generator):
     width, height = size
     cx = width / 2 + rng.uniform(-10, 10)
     cy = height / 2 + rng.uniform(-8, 8)
-    road_half, lane = 34.0, 16.0
+    road_half, lane = 40.0, 20.0
 
     # background: paved plaza (brick) with two asphalt roads (gravel) crossing
     plaza = _background(("brick",), size, rng)
@@ -603,7 +627,7 @@ def _uturn(T: int, size: tuple[int, int], rng: np.random.Generator):
     length, wid = int(rng.integers(26, 33)), int(rng.integers(13, 16))
     ut_sprite = _vehicle_sprite(rng, src, length, wid)
     r = lane
-    v_turn = rng.uniform(1.4, 1.8)
+    v_turn = rng.uniform(1.3, 1.7)
     omega = -v_turn / r  # counter-clockwise on screen (y down)
     turn_len = int(round(np.pi / abs(omega)))
     turn_start = int(round(0.45 * T + rng.integers(-5, 6)))
@@ -692,9 +716,8 @@ def _uturn(T: int, size: tuple[int, int], rng: np.random.Generator):
 def _camera_turn(T: int, size: tuple[int, int], rng: np.random.Generator):
     width, height = size
     # periodic texture: a sample mirrored into a seamless 2x2 tile
-    base = 0.65 * _sample_image("gravel") + 0.35 * _sample_image("brick")
-    base = (base - base.mean()) / base.std() * 34 + 118
-    tile = np.block([[base, base[:, ::-1]], [base[::-1], base[::-1, ::-1]]]).astype(np.float32)
+    tile = _periodic(_sample_image("gravel"))
+    tile = ((tile - tile.mean()) / tile.std() * 34 + 118).astype(np.float32)
     period_y, period_x = tile.shape
     mean = float(tile.mean())
 

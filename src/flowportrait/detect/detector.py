@@ -1,0 +1,352 @@
+"""The streaming detector: frames (or flows) in, one :class:`FrameResult` per frame out.
+
+Pipeline per frame (METHOD 1-7): dense flow -> mask -> dominant orientation
+field -> temporal average over ``average`` frames -> window fits (any
+registered method) and one whole-frame fit -> classification ->
+:class:`~flowportrait.detect.features.FrameFeatures` -> the preset's scorer
+(change criteria against the stream's own reference) -> score and decision.
+
+Memory is bounded: the detector keeps the previous frame, a ring buffer of
+``average`` reduced fields and the scorer's own bounded state.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..classify import classify
+from ..classify._types import STILL
+from ..errors import InputError
+from ..field import OrientationField, dominant_orientation, make_windows
+from ..fits import get_method as get_fit_method
+from .features import FrameFeatures
+
+__all__ = ["Detector", "FrameResult", "STAGES"]
+
+#: Stages timed by the detector (seconds summed over the run).
+STAGES = ("decode", "flow", "field", "fit", "score")
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """The detector's output for one input frame.
+
+    Attributes
+    ----------
+    frame : int
+        0-based input frame index; frame ``i`` is scored from the flow between
+        frames ``i - 1`` and ``i`` (frame 0 scores 0).
+    time_s : float
+        ``frame / fps`` (NaN when the frame rate is unknown).
+    score : float
+        Continuous anomaly score, higher = more anomalous.
+    anomaly : bool
+        The binary decision.
+    components : dict of str to float
+        The change criteria's components (CSV columns).
+    global_critical_point : (2,) float64
+        Critical point of the whole-frame fit (NaN when there is none).
+    global_type : str or None
+        Portrait type of the whole-frame fit.
+    features : FrameFeatures or None
+        Per-window detail (None for frame 0 and for held frames).
+    predicted : bool
+        True when the fits were recomputed at this frame (see
+        ``predict_every``); held frames repeat the last prediction.
+    """
+
+    frame: int
+    time_s: float
+    score: float
+    anomaly: bool
+    components: dict[str, float]
+    global_critical_point: np.ndarray
+    global_type: str | None
+    features: FrameFeatures | None
+    predicted: bool
+    window_changed: np.ndarray | None = None
+
+
+def _make_scorer(config):
+    from .criteria import make_scorer
+
+    return make_scorer(config)
+
+
+@dataclass
+class _Timer:
+    totals: dict[str, float] = field(default_factory=lambda: {s: 0.0 for s in STAGES})
+    counts: dict[str, int] = field(default_factory=lambda: {s: 0 for s in STAGES})
+
+    def add(self, stage: str, seconds: float) -> None:
+        self.totals[stage] += seconds
+        self.counts[stage] += 1
+
+
+class Detector:
+    """Streaming motion-anomaly detector.
+
+    Parameters
+    ----------
+    config : DetectorConfig or str, optional
+        A config or a preset name (``"default"``, ``"thesis"``); default
+        ``"default"``.
+    flow : str or FlowMethod, optional
+        Flow backend name (``farneback``, ``dis``, ``tvl1``) or a built
+        method; default ``config.flow``. Ignored by :meth:`update_flow`.
+    flow_params : dict, optional
+        Parameters of the flow backend.
+    masks : list of (x, y, w, h), optional
+        Rectangles (frame pixels) whose pixels contribute no flow.
+    fps : float, optional
+        Frame rate for ``time_s``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> det = Detector("default", fps=30)
+    >>> frames = [np.full((240, 320), 128, np.uint8)] * 3
+    >>> [round(r.score, 3) for r in map(det.update, frames)]
+    [0.0, 0.0, 0.0]
+    """
+
+    def __init__(self, config=None, *, flow=None, flow_params=None, masks=None, fps=None):
+        from .presets import DetectorConfig, get_preset
+
+        if config is None:
+            config = get_preset("default")
+        elif isinstance(config, str):
+            config = get_preset(config)
+        elif not isinstance(config, DetectorConfig):
+            raise TypeError(f"config must be a DetectorConfig or a preset name, got {type(config).__name__}")
+        self.config = config
+        self._fit = get_fit_method(config.method)
+        self._fit_options = {"rng": 0} if config.method in ("cmaes", "linear", "lm") else {}
+        self._flow_spec = flow if flow is not None else config.flow
+        self._flow_params = dict(flow_params or {})
+        self._flow = None
+        self.masks = [tuple(int(v) for v in m) for m in (masks or [])]
+        self.fps = float(fps) if fps else None
+        self.timer = _Timer()
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget the stream: the next frame is frame 0."""
+        self._prev = None
+        self._shape = None
+        self._mask = None
+        self._index = 0
+        self._buffer: deque = deque(maxlen=max(1, int(self.config.average)))
+        self._last: FrameResult | None = None
+        self._scorer = _make_scorer(self.config)
+
+    @property
+    def component_names(self) -> tuple[str, ...]:
+        """Names of the criteria components, in CSV column order."""
+        return tuple(self._scorer.component_names)
+
+    @property
+    def flow_method(self):
+        if self._flow is None:
+            from ..flow import FlowMethod, get_method
+
+            spec = self._flow_spec
+            self._flow = spec if isinstance(spec, FlowMethod) else get_method(spec, **self._flow_params)
+        return self._flow
+
+    def parameters(self) -> dict[str, Any]:
+        """Every parameter in use (enough to rerun exactly)."""
+        flow = None
+        try:
+            fm = self.flow_method
+            flow = {"name": fm.name, "params": fm.params}
+        except Exception:  # pragma: no cover - flow unavailable is reported when used
+            flow = {"name": str(self._flow_spec), "params": self._flow_params}
+        return {"detector": self.config.to_dict(), "flow": flow, "masks": [list(m) for m in self.masks], "fps": self.fps}
+
+    # ----------------------------------------------------------------- inputs
+    def _check_shape(self, shape: tuple[int, int], what: str) -> None:
+        if self._shape is None:
+            self._shape = shape
+            if self.masks:
+                from ..io.video import build_mask
+
+                self._mask = build_mask(shape, self.masks)
+            B = self.config.block
+            h, w = shape[0] // B, shape[1] // B
+            if h < 1 or w < 1:
+                raise InputError(
+                    f"frames of {shape[1]}x{shape[0]} px are smaller than one block of {B} px"
+                )
+        elif shape != self._shape:
+            raise InputError(
+                f"{what} {self._index} is {shape[1]}x{shape[0]} px but the stream started at "
+                f"{self._shape[1]}x{self._shape[0]} px; all frames must have one size"
+            )
+
+    def update(self, frame: np.ndarray) -> FrameResult:
+        """Feed the next uint8 grayscale frame ``(H, W)``; returns its result."""
+        frame = np.asarray(frame)
+        if frame.dtype != np.uint8 or frame.ndim != 2:
+            raise InputError(f"frames must be uint8 grayscale (H, W), got {frame.dtype} {frame.shape}")
+        self._check_shape(frame.shape, "frame")
+        if self._prev is None:
+            self._prev = frame
+            return self._emit_zero()
+        t0 = time.perf_counter()
+        flow = self.flow_method(self._prev, frame)
+        self.timer.add("flow", time.perf_counter() - t0)
+        self._prev = frame
+        return self._process(flow)
+
+    def update_flow(self, flow: np.ndarray) -> FrameResult:
+        """Feed a precomputed flow from the previous frame to the next one.
+
+        A flow stream starts with :meth:`zero_frame` (frame 0, no flow yet);
+        each flow then scores the next frame.
+        """
+        flow = np.asarray(flow)
+        if flow.ndim != 3 or flow.shape[-1] != 2 or not np.issubdtype(flow.dtype, np.floating):
+            raise InputError(f"flows must be float (H, W, 2), got {flow.dtype} {flow.shape}")
+        self._check_shape(flow.shape[:2], "flow")
+        if self._index == 0:
+            raise RuntimeError("call zero_frame() before the first update_flow()")
+        return self._process(flow)
+
+    def zero_frame(self) -> FrameResult:
+        """Emit frame 0 (no flow yet) of a flow stream."""
+        return self._emit_zero()
+
+    # --------------------------------------------------------------- analysis
+    def _emit_zero(self) -> FrameResult:
+        res = FrameResult(
+            frame=self._index,
+            time_s=self._time(self._index),
+            score=0.0,
+            anomaly=False,
+            components={k: 0.0 for k in self.component_names},
+            global_critical_point=np.full(2, np.nan),
+            global_type=None,
+            features=None,
+            predicted=False,
+        )
+        self._index += 1
+        return res
+
+    def _time(self, i: int) -> float:
+        return i / self.fps if self.fps else float("nan")
+
+    def _averaged_field(self, fld: OrientationField) -> OrientationField:
+        K = self.config.average
+        if K <= 1:
+            return fld
+        vec = np.where(fld.valid[..., None], fld.vectors, np.nan)
+        self._buffer.append(vec)
+        stack = np.stack(self._buffer)
+        with np.errstate(invalid="ignore"):
+            n = np.isfinite(stack[..., 0]).sum(0)
+            mean = np.nansum(stack, axis=0) / np.maximum(n, 1)[..., None]
+        mean[n == 0] = np.nan
+        return OrientationField.from_vectors(
+            mean, block=fld.block, input_shape=fld.input_shape, noise_threshold=self.config.noise_threshold,
+            valid=n > 0,
+        )
+
+    def _process(self, flow: np.ndarray) -> FrameResult:
+        cfg = self.config
+        i = self._index
+        t0 = time.perf_counter()
+        if self._mask is not None:
+            flow = np.array(flow, dtype=np.float32, copy=True)
+            flow[self._mask] = np.nan
+        fld = dominant_orientation(flow, block=cfg.block, noise_threshold=cfg.noise_threshold)
+        fld = self._averaged_field(fld)
+        t1 = time.perf_counter()
+        self.timer.add("field", t1 - t0)
+        predict = (i - 1) % max(1, cfg.predict_every) == 0 or self._last is None
+        if not predict:
+            last = self._last
+            res = FrameResult(
+                frame=i, time_s=self._time(i), score=last.score, anomaly=last.anomaly,
+                components=dict(last.components), global_critical_point=last.global_critical_point,
+                global_type=last.global_type, features=None, predicted=False,
+            )
+            self._index += 1
+            return res
+        feats = self._features(fld, i)
+        t2 = time.perf_counter()
+        self.timer.add("fit", t2 - t1)
+        fs = self._scorer.update(feats)
+        self.timer.add("score", time.perf_counter() - t2)
+        from ..classify import PORTRAIT_TYPES
+
+        res = FrameResult(
+            frame=i,
+            time_s=self._time(i),
+            score=float(fs.score),
+            anomaly=bool(fs.anomaly),
+            components={k: float(v) for k, v in fs.components.items()},
+            global_critical_point=feats.global_critical_point,
+            global_type=PORTRAIT_TYPES[feats.global_type],
+            features=feats,
+            predicted=True,
+            window_changed=getattr(fs, "window_changed", None),
+        )
+        self._last = res
+        self._index += 1
+        return res
+
+    def _features(self, fld: OrientationField, i: int) -> FrameFeatures:
+        cfg = self.config
+        data = make_windows(fld, cfg.window, cfg.stride)
+        res = self._fit(data, **self._fit_options)
+        pt = classify(res)
+        whole = make_windows(fld, None)
+        gres = self._fit(whole, **self._fit_options)
+        gpt = classify(gres)
+        mag = data.magnitude * (data.weights > 0)
+        A = res.A
+        H, W = fld.input_shape
+        return FrameFeatures(
+            frame=i,
+            type=pt.type,
+            critical_point=pt.critical_point,
+            fit=res.fit,
+            magnitude=mag.mean(1),
+            active=(data.weights > 0).mean(1),
+            status=res.status,
+            A=A,
+            b=res.b,
+            divergence=np.where(pt.type != STILL, A[:, 0, 0] + A[:, 1, 1], 0.0),
+            curl=np.where(pt.type != STILL, A[:, 1, 0] - A[:, 0, 1], 0.0),
+            window_rects=np.stack([data.x, data.y, data.width, data.height], -1),
+            global_type=int(gpt.type[0]),
+            global_critical_point=gpt.critical_point[0],
+            global_fit=float(gres.fit[0]),
+            global_magnitude=float((whole.magnitude * (whole.weights > 0)).mean()),
+            global_A=gres.A[0],
+            global_b=gres.b[0],
+            frame_size=(W, H),
+        )
+
+    # ---------------------------------------------------------------- streams
+    def run(self, source: Iterable[np.ndarray], *, from_flows: bool = False) -> Iterator[FrameResult]:
+        """Yield one result per frame of ``source`` (frames, or flows with ``from_flows``)."""
+        it = iter(source)
+        if from_flows:
+            yield self.zero_frame()
+        while True:
+            t0 = time.perf_counter()
+            try:
+                item = next(it)
+            except StopIteration:
+                return
+            self.timer.add("decode", time.perf_counter() - t0)
+            yield self.update_flow(item) if from_flows else self.update(item)

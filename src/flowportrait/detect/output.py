@@ -1,0 +1,141 @@
+"""Result files written while a detection runs: frames.csv, windows.jsonl, summary.json.
+
+Each file is valid at every moment: rows are flushed as they are written and
+``summary.json`` is replaced atomically, so an interrupted run keeps what it had.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..classify import PORTRAIT_TYPES
+from ..fits import STATUS_NAMES
+from .detector import FrameResult
+
+__all__ = ["ResultWriter", "anomaly_events", "write_json_atomic"]
+
+
+def _num(x) -> float | None:
+    x = float(x)
+    return round(x, 6) if np.isfinite(x) else None
+
+
+def write_json_atomic(path: Path, doc: dict[str, Any]) -> None:
+    """Write ``doc`` as JSON to ``path`` through a temporary file and a rename."""
+    path = Path(path)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w") as fh:
+        json.dump(doc, fh, indent=2, allow_nan=False, default=_default)
+        fh.write("\n")
+    os.replace(tmp, path)
+
+
+def _default(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON-serialisable: {type(o).__name__}")
+
+
+def anomaly_events(anomaly) -> list[dict[str, int]]:
+    """Contiguous runs of anomalous frames as ``{"start": i, "end": j}`` (inclusive)."""
+    a = np.asarray(anomaly, dtype=bool)
+    if a.size == 0:
+        return []
+    d = np.diff(np.concatenate([[0], a.astype(np.int8), [0]]))
+    starts = np.flatnonzero(d == 1)
+    ends = np.flatnonzero(d == -1) - 1
+    return [{"start": int(s), "end": int(e)} for s, e in zip(starts, ends)]
+
+
+class ResultWriter:
+    """Writes a run's result files as the frames come.
+
+    Parameters
+    ----------
+    out_dir : path
+        Created if needed.
+    component_names : sequence of str
+        The criteria components (CSV columns after ``anomaly``).
+    windows : bool
+        Write ``windows.jsonl`` (one JSON line per analysed frame).
+    """
+
+    def __init__(self, out_dir, component_names, *, windows: bool = True):
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.components = list(component_names)
+        self.columns = ["frame", "time_s", "score", "anomaly", *self.components,
+                        "cp_x", "cp_y", "global_type", "predicted"]
+        self._csv_fh = open(self.out / "frames.csv", "w", newline="", buffering=1)
+        self._csv = csv.writer(self._csv_fh)
+        self._csv.writerow(self.columns)
+        self._jsonl = open(self.out / "windows.jsonl", "w", buffering=1) if windows else None
+        self.anomaly: list[bool] = []
+        self.scores: list[float] = []
+
+    @property
+    def paths(self) -> dict[str, Path]:
+        p = {"frames": self.out / "frames.csv", "summary": self.out / "summary.json"}
+        if self._jsonl is not None:
+            p["windows"] = self.out / "windows.jsonl"
+        return p
+
+    def write(self, r: FrameResult) -> None:
+        cp = r.global_critical_point
+        row = [r.frame, "" if not np.isfinite(r.time_s) else f"{r.time_s:.4f}", f"{r.score:.6g}", int(r.anomaly)]
+        row += [f"{r.components.get(k, 0.0):.6g}" for k in self.components]
+        row += ["" if not np.isfinite(cp[0]) else f"{cp[0]:.3f}", "" if not np.isfinite(cp[1]) else f"{cp[1]:.3f}",
+                r.global_type or "", int(r.predicted)]
+        self._csv.writerow(row)
+        self.anomaly.append(bool(r.anomaly))
+        self.scores.append(float(r.score))
+        if self._jsonl is not None and r.features is not None:
+            self._jsonl.write(json.dumps(window_records(r), allow_nan=False) + "\n")
+
+    def close(self) -> None:
+        for fh in (self._csv_fh, self._jsonl):
+            if fh is not None and not fh.closed:
+                fh.flush()
+                fh.close()
+
+
+def window_records(r: FrameResult) -> dict[str, Any]:
+    """The ``windows.jsonl`` line of one analysed frame."""
+    f = r.features
+    changed = r.window_changed
+    wins = []
+    for k in range(f.n_windows):
+        x, y, w, h = (int(v) for v in f.window_rects[k])
+        cp = f.critical_point[k]
+        rec = {
+            "x": x, "y": y, "width": w, "height": h,
+            "type": PORTRAIT_TYPES[int(f.type[k])],
+            "critical_point": None if not np.isfinite(cp).all() else [_num(cp[0]), _num(cp[1])],
+            "fit": _num(f.fit[k]),
+            "magnitude": _num(f.magnitude[k]),
+            "status": STATUS_NAMES[int(f.status[k])],
+        }
+        if changed is not None:
+            rec["changed"] = bool(changed[k])
+        wins.append(rec)
+    gcp = f.global_critical_point
+    return {
+        "frame": r.frame,
+        "global": {
+            "type": PORTRAIT_TYPES[int(f.global_type)],
+            "critical_point": None if not np.isfinite(gcp).all() else [_num(gcp[0]), _num(gcp[1])],
+            "fit": _num(f.global_fit),
+            "magnitude": _num(f.global_magnitude),
+        },
+        "windows": wins,
+    }
