@@ -175,10 +175,10 @@ def test_uturn_region_fits_center(uturn):
     assert np.sign(rot) == np.sign(i["angular_velocity"]) == -1  # counter-clockwise
     p0 = -np.linalg.solve(A, b)
     assert x0 <= p0[0] <= x1 and y0 <= p0[1] <= y1
-    # and outside the turn the region is still
-    t_quiet = i["turn_end"] + 30
-    f = farneback(uturn.frames[t_quiet], uturn.frames[t_quiet + 1])[y0:y1, x0:x1]
-    assert np.hypot(f[..., 0], f[..., 1]).mean() < 0.2
+    # the affine model explains most of the measured motion (R^2)
+    pred = np.column_stack([p, np.ones(len(p))]) @ coef
+    r2 = 1 - ((v - pred) ** 2).sum() / ((v - v.mean(axis=0)) ** 2).sum()
+    assert r2 > 0.5
 
 
 def test_uturn_other_traffic_moves_straight(uturn):

@@ -6,5 +6,6 @@ import click
 
 from .main import cli, dump_json
 from ._fit import fit_command  # noqa: F401
+from ._detect import detect_command  # noqa: F401
 
 __all__ = ["cli", "dump_json"]

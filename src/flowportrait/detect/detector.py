@@ -59,6 +59,11 @@ class FrameResult:
     predicted : bool
         True when the fits were recomputed at this frame (see
         ``predict_every``); held frames repeat the last prediction.
+    window_changed : (n,) bool or None
+        Windows the criteria flagged as changed at this frame.
+    field : OrientationField or None
+        The (averaged) dominant orientation field this frame was analysed
+        from (None for frame 0).
     """
 
     frame: int
@@ -71,6 +76,7 @@ class FrameResult:
     features: FrameFeatures | None
     predicted: bool
     window_changed: np.ndarray | None = None
+    field: OrientationField | None = None
 
 
 def _make_scorer(config):
@@ -276,7 +282,8 @@ class Detector:
             res = FrameResult(
                 frame=i, time_s=self._time(i), score=last.score, anomaly=last.anomaly,
                 components=dict(last.components), global_critical_point=last.global_critical_point,
-                global_type=last.global_type, features=None, predicted=False,
+                global_type=last.global_type, features=last.features, predicted=False,
+                window_changed=last.window_changed, field=fld,
             )
             self._index += 1
             return res
@@ -298,6 +305,7 @@ class Detector:
             features=feats,
             predicted=True,
             window_changed=getattr(fs, "window_changed", None),
+            field=fld,
         )
         self._last = res
         self._index += 1

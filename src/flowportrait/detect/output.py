@@ -99,7 +99,7 @@ class ResultWriter:
         self._csv.writerow(row)
         self.anomaly.append(bool(r.anomaly))
         self.scores.append(float(r.score))
-        if self._jsonl is not None and r.features is not None:
+        if self._jsonl is not None and r.features is not None and r.predicted:
             self._jsonl.write(json.dumps(window_records(r), allow_nan=False) + "\n")
 
     def close(self) -> None:

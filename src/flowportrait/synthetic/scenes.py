@@ -283,7 +283,7 @@ def write_scene(
         "n_abnormal": int(np.count_nonzero(scene.labels)),
         "info": _jsonable(scene.info),
     }
-    meta.write_text(json.dumps(doc, indent=2) + "\n")
+    meta.write_text(_dump_json(doc))
     return {"video": video, "labels": labels, "json": meta}
 
 
@@ -311,12 +311,27 @@ def _check_size(size: Any) -> tuple[int, int]:
     return int(size[0]), int(size[1])
 
 
+def _dump_json(doc: dict) -> str:
+    """JSON with one line per key (two levels deep) and arrays kept on one line."""
+
+    def block(d: dict, pad: str) -> str:
+        items = []
+        for k, v in d.items():
+            body = block(v, pad + "  ") if isinstance(v, dict) and pad == "" else json.dumps(v)
+            items.append(f"{pad}  {json.dumps(k)}: {body}")
+        return "{\n" + ",\n".join(items) + "\n" + pad + "}"
+
+    return block(_jsonable(doc), "") + "\n"
+
+
 def _jsonable(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {str(k): _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
+        if np.issubdtype(obj.dtype, np.floating):
+            obj = np.round(obj.astype(np.float64), 3)
         return _jsonable(obj.tolist())
     if isinstance(obj, np.generic):
         return obj.item()

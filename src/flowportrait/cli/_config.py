@@ -1,0 +1,88 @@
+"""Config files and ``key=value`` overrides shared by the CLI commands.
+
+A config file is JSON (``.json``) or TOML (``.toml``) with any of::
+
+    preset = "default"            # or "thesis"
+    [detector]                    # DetectorConfig fields
+    predict_every = 1
+    [flow]
+    name = "dis"
+    params = { preset = "fast" }
+    masks = [[0, 0, 173, 33]]
+
+A run's own ``summary.json`` is also a config file: its ``parameters`` block
+reruns it exactly.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from ..errors import FlowPortraitError, InputError
+
+__all__ = ["load_config_file", "parse_assignments", "build_run_config"]
+
+
+def load_config_file(path) -> dict[str, Any]:
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"config file not found: {path}")
+    text = p.read_text()
+    try:
+        if p.suffix.lower() == ".toml":
+            import tomllib
+
+            doc = tomllib.loads(text)
+        else:
+            doc = json.loads(text)
+    except Exception as exc:  # noqa: BLE001 - any parse error is the user's file
+        raise InputError(f"cannot parse config file {path}: {exc}") from None
+    if not isinstance(doc, dict):
+        raise InputError(f"config file {path} must hold a table/object at the top level")
+    if "parameters" in doc and isinstance(doc["parameters"], dict):  # a summary.json
+        doc = doc["parameters"]
+    allowed = {"preset", "detector", "flow", "masks", "fps"}
+    unknown = sorted(set(doc) - allowed)
+    if unknown:
+        raise InputError(f"config file {path}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
+    return doc
+
+
+def _parse_value(text: str):
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def parse_assignments(items, what: str) -> dict[str, Any]:
+    """``["a=1", "b=fast"]`` -> ``{"a": 1, "b": "fast"}`` (values parsed as JSON when they can be)."""
+    out: dict[str, Any] = {}
+    for item in items or ():
+        if "=" not in item:
+            raise FlowPortraitError(f"{what} must look like name=value, got {item!r}")
+        k, v = item.split("=", 1)
+        out[k.strip().replace("-", "_")] = _parse_value(v.strip())
+    return out
+
+
+def build_run_config(*, preset=None, config_file=None, overrides=None, flow=None, flow_params=None,
+                     masks=None):
+    """Combine preset, config file and CLI options (CLI wins) into (DetectorConfig, flow, params, masks)."""
+    from ..detect.presets import DetectorConfig, get_preset
+
+    doc = load_config_file(config_file) if config_file else {}
+    base = preset or doc.get("preset") or "default"
+    cfg = get_preset(base)
+    d = cfg.to_dict()
+    d.update(doc.get("detector", {}) or {})
+    d.update(overrides or {})
+    cfg = DetectorConfig.from_dict(d)
+    fdoc = doc.get("flow", {}) or {}
+    flow_name = flow or fdoc.get("name") or cfg.flow
+    params = dict(fdoc.get("params", {}) or {}) if (flow is None or flow == fdoc.get("name")) else {}
+    params.update(flow_params or {})
+    all_masks = [tuple(m) for m in (doc.get("masks") or [])] + [tuple(m) for m in (masks or [])]
+    return cfg, flow_name, params, all_masks

@@ -1,0 +1,98 @@
+"""``flowportrait detect``: anomaly scores for a video, a frame folder, flows or a camera."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .main import cli
+
+
+@cli.command("detect")
+@click.argument("input", required=False)
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
+              help="Output folder [default: ./flowportrait-out/<input name>].")
+@click.option("--camera", type=int, default=None, help="Read from camera INDEX instead of INPUT.")
+@click.option("--preset", type=click.Choice(["default", "thesis"]), default=None,
+              help="Detector preset [default: default].")
+@click.option("--flow", "flow", default=None, help="Flow backend: farneback (default), dis, tvl1, file.")
+@click.option("--flow-param", "flow_params", multiple=True, metavar="NAME=VALUE",
+              help="Flow backend parameter, e.g. preset=ultrafast (repeatable).")
+@click.option("--method", default=None, help="Window fit method: lsq (default), irls, linear, lm, cmaes.")
+@click.option("--predict-every", type=int, default=None, help="Recompute the fits every K frames.")
+@click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
+              help="Any detector parameter (see summary.json), e.g. window=5 (repeatable).")
+@click.option("--mask", "masks", multiple=True, metavar="X,Y,W,H",
+              help="Rectangle (frame pixels) whose pixels contribute no flow (repeatable).")
+@click.option("--resize", default=None, metavar="WxH", help="Resize frames before the flow, e.g. 320x240.")
+@click.option("--fps", type=float, default=None, help="Frame rate when the input has none.")
+@click.option("--config", "config_file", type=click.Path(path_type=Path), default=None,
+              help="JSON/TOML config (a run's summary.json reruns it exactly).")
+@click.option("--overlay", is_flag=True, help="Also write overlay.mp4 (annotated video).")
+@click.option("--plots/--no-plots", default=True, show_default=True, help="Write timeline.png.")
+@click.option("--labels", "labels_file", type=click.Path(path_type=Path), default=None,
+              help="CSV of frame,label to shade labelled spans in the timeline.")
+@click.option("--max-frames", type=int, default=None, help="Stop after this many frames.")
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+def detect_command(input, out_dir, camera, preset, flow, flow_params, method, predict_every, sets, masks,
+                   resize, fps, config_file, overlay, plots, labels_file, max_frames, quiet):
+    """Score every frame of INPUT for motion anomalies.
+
+    INPUT is a video file, a folder of frames (png/jpg/tif/bmp, sorted by
+    name) or a folder of precomputed flows (.flo/.npy/KITTI png). Writes, as it
+    runs: OUT/frames.csv (one row per input frame), OUT/windows.jsonl (per
+    frame, per window) and OUT/summary.json (parameters, events, throughput).
+    Ctrl-C stops cleanly and leaves valid files.
+    """
+    from ..errors import FlowPortraitError
+    from ..io.video import parse_mask
+    from ._config import build_run_config, parse_assignments
+    from .report import finish_detect_outputs
+
+    if (input is None) == (camera is None):
+        raise FlowPortraitError("give either INPUT (a video, frame folder or flow folder) or --camera INDEX")
+    overrides = parse_assignments(sets, "--set")
+    if method is not None:
+        overrides["method"] = method
+    if predict_every is not None:
+        overrides["predict_every"] = predict_every
+    cfg, flow_name, fparams, all_masks = build_run_config(
+        preset=preset, config_file=config_file, overrides=overrides, flow=flow,
+        flow_params=parse_assignments(flow_params, "--flow-param"),
+        masks=[parse_mask(m) for m in masks],
+    )
+    if max_frames is not None and max_frames < 1:
+        raise FlowPortraitError(f"--max-frames must be >= 1, got {max_frames}")
+    if out_dir is None:
+        name = f"camera{camera}" if camera is not None else Path(input).stem or "input"
+        out_dir = Path("flowportrait-out") / name
+    labels = None
+    if labels_file is not None:
+        from .report import read_labels
+
+        labels = read_labels(labels_file)
+    from ..detect.run import run_detection
+
+    hooks = []
+    overlay_writer = None
+    if overlay:
+        from ..viz.overlay import OverlayWriter
+
+        overlay_writer = OverlayWriter(Path(out_dir) / "overlay.mp4", fps=fps)
+        hooks.append(overlay_writer)
+
+    def on_frame(res, frame):
+        for h in hooks:
+            h(res, frame)
+
+    try:
+        summary = run_detection(
+            camera if camera is not None else input, out_dir, config=cfg, flow=flow_name, flow_params=fparams,
+            masks=all_masks, resize=resize, camera=camera is not None, fps=fps, progress=not quiet,
+            on_frame=on_frame if hooks else None, max_frames=max_frames,
+        )
+    finally:
+        if overlay_writer is not None:
+            overlay_writer.close()
+    finish_detect_outputs(summary, plots=plots, labels=labels, overlay=overlay_writer)

@@ -1,0 +1,649 @@
+"""The linear phase-portrait algorithm of the thesis (4.3), after Shu & Jain.
+
+The isoclines of a linear field ``v = A p + b`` (the loci of one orientation) are
+straight lines through the critical point ``p0``. So, per window:
+
+1. cluster the cells by orientation with k-means on ``(cos 2theta, sin 2theta)``
+   (orientations near 0 and pi fall together), ``k`` by the elbow of the
+   distortion curve (:func:`kmeans_orientations`, :func:`elbow`);
+2. fit a total-least-squares line to each cluster's cell positions (or a
+   least-median-of-squares line) and reject the lines that are not line-like
+   (:func:`fit_lines`);
+3. take as ``p0`` the least-median-of-squares point closest to the kept lines
+   (eq. 4.15), refined by least squares on its inlier lines
+   (:func:`lines_point`);
+4. shift the origin to ``p0`` and solve ``A`` from the homogeneous orientation
+   condition ``n_perp . (A p') = 0`` by SVD (or, with vectors, by least squares
+   ``v ~ A p'``); ``b = -A p0``.
+
+Every step is batched over windows (arrays of shape ``(n, ...)``); only the
+optional least-median-of-squares line fit loops over clusters.
+"""
+
+from __future__ import annotations
+
+import time
+from numbers import Integral, Real
+
+import numpy as np
+
+from ..errors import FlowPortraitError
+from ._data import STATUS_OK, FitResult, WindowData
+from ._nonlinear import _rng
+from ._objective import orientation_result, prepare, to_pixels
+from .interface import register
+
+__all__ = ["fit_linear", "kmeans_orientations", "elbow", "fit_lines", "lines_point", "solve_A_homogeneous"]
+
+
+# --------------------------------------------------------------------------- k-means
+
+
+def _kmeans_fixed_k(X, w, k, gen, n_iter):
+    """Weighted batched k-means with k-means++ init; X (n, M, 2), w (n, M)."""
+    n, M, _ = X.shape
+    sw = w.sum(1)
+    safe = np.where(sw > 0, sw, 1.0)
+    cent = np.zeros((n, k, 2))
+    rows = np.arange(n)
+    # k-means++: first centre drawn with probability ~ w, then ~ w * D^2
+    prob = w / safe[:, None]
+    d2 = np.full((n, M), np.inf)
+    for j in range(k):
+        cdf = np.cumsum(prob, axis=1)
+        u = gen.random(n) * cdf[:, -1]
+        pick = np.minimum((cdf < u[:, None]).sum(1), M - 1)
+        cent[:, j] = X[rows, pick]
+        d2 = np.minimum(d2, ((X - cent[:, j, None, :]) ** 2).sum(-1))
+        prob = w * d2
+        tot = prob.sum(1)
+        # all remaining mass at distance 0: fall back to the weights
+        prob = np.where(tot[:, None] > 0, prob, w)
+    labels = np.zeros((n, M), dtype=np.int64)
+    X0, X1 = X[..., 0, None], X[..., 1, None]  # (n, M, 1)
+    wr, wx0, wx1 = w.ravel(), (w * X[..., 0]).ravel(), (w * X[..., 1]).ravel()
+    off = (k * rows)[:, None]
+    for _ in range(n_iter):
+        # |x - c|^2 = |x|^2 - 2 x.c + |c|^2 (|x|^2 is the same for every c)
+        c0, c1 = cent[:, None, :, 0], cent[:, None, :, 1]
+        d = (c0 * c0 + c1 * c1) - 2.0 * (X0 * c0 + X1 * c1)
+        new = d.argmin(-1)
+        flat = (new + off).ravel()
+        cnt = np.bincount(flat, wr, n * k).reshape(n, k)
+        s0 = np.bincount(flat, wx0, n * k).reshape(n, k)
+        s1 = np.bincount(flat, wx1, n * k).reshape(n, k)
+        safe = np.where(cnt > 0, cnt, 1.0)
+        cent = np.where((cnt > 0)[..., None], np.stack([s0 / safe, s1 / safe], -1), cent)
+        if np.array_equal(new, labels):
+            labels = new
+            break
+        labels = new
+    d = ((X - cent[rows[:, None], labels]) ** 2).sum(-1)
+    J = (w * d).sum(1)
+    return labels, cent, J
+
+
+def kmeans_orientations(theta, w, k_max=8, rng=None, n_iter=20, n_bins=64):
+    """Batched weighted k-means of orientations on the doubled-angle circle, k = 1..k_max.
+
+    Parameters
+    ----------
+    theta : (n, M) float
+        Orientations modulo pi.
+    w : (n, M) float
+        Weights (0 = ignored cell).
+    k_max : int
+        Largest ``k`` tried.
+    rng : None, int or numpy.random.Generator
+        Seed of the k-means++ initialisation.
+    n_iter : int
+        Lloyd iterations at most (stops earlier when no label changes).
+    n_bins : int or None
+        The cells of a window are first pooled into ``n_bins`` bins of the
+        doubled angle (``2 pi / n_bins`` wide, i.e. 2.8 degrees of orientation
+        for 64); each bin enters k-means as one point at the weighted mean of its
+        cells' unit vectors with their total weight, so a bin is assigned as a
+        whole. The centroid updates are then exact and the distortion ``J`` is
+        exact (the within-bin scatter ``w_b (1 - |mean_b|^2)`` is added); the only
+        approximation is that cells of one bin share a cluster. ``None``: plain
+        k-means on the cells.
+
+    Returns
+    -------
+    labels : (k_max, n, M) int
+        Cluster of each cell for each ``k`` (``labels[k-1]``).
+    distortion : (n, k_max) float
+        Weighted sum of squared distances of the cells to their centroids, ``J(k)``.
+
+    Notes
+    -----
+    Points ``x = (cos 2theta, sin 2theta)``; one Lloyd loop per ``k`` runs on all
+    windows at once (``(n, points, k)`` distance arrays).
+    """
+    gen = _rng(rng)
+    th = np.asarray(theta, dtype=np.float64)
+    w = np.asarray(w, dtype=np.float64)
+    n, M = th.shape
+    X = np.stack([np.cos(2 * th), np.sin(2 * th)], -1)
+    if n_bins is not None and n_bins < M:
+        bins = np.minimum((np.mod(2 * th, 2 * np.pi) / (2 * np.pi) * n_bins).astype(np.int64), n_bins - 1)
+        flat = (bins + n_bins * np.arange(n)[:, None]).ravel()
+        size = n * n_bins
+        wb = np.bincount(flat, w.ravel(), size).reshape(n, n_bins)
+        sx = np.bincount(flat, (w * X[..., 0]).ravel(), size).reshape(n, n_bins)
+        sy = np.bincount(flat, (w * X[..., 1]).ravel(), size).reshape(n, n_bins)
+        safe = np.where(wb > 0, wb, 1.0)
+        Xb = np.stack([sx / safe, sy / safe], -1)
+        within = (wb - (sx * sx + sy * sy) / safe).sum(1)
+    else:
+        bins = None
+        Xb, wb, within = X, w, 0.0
+    labels = np.zeros((k_max, n, M), dtype=np.int64)
+    J = np.zeros((n, k_max))
+    for k in range(1, k_max + 1):
+        lab, _, Jk = _kmeans_fixed_k(Xb, wb, k, gen, n_iter)
+        labels[k - 1] = lab if bins is None else np.take_along_axis(lab, bins, 1)
+        J[:, k - 1] = Jk + within
+    # k-means is a local method: J(k) can exceed J(k-1); the curve is made monotone
+    J = np.minimum.accumulate(np.maximum(J, 0.0), axis=1)
+    return labels, J
+
+
+def elbow(J, sw, rtol=1e-9):
+    """The elbow ``k`` of distortion curves (the "kneedle" rule).
+
+    Parameters
+    ----------
+    J : (n, k_max) float
+        Distortion for ``k = 1..k_max`` (non-increasing).
+    sw : (n,) float
+        Total weight of each window (scale of ``J``).
+
+    Returns
+    -------
+    k : (n,) int
+        ``1`` where ``J(1) <= rtol * sw`` (one orientation: a uniform field);
+        else the ``k`` whose normalised point ``(x_k, y_k)``, ``x = (k-1)/(k_max-1)``,
+        ``y = (J_k - J_kmax) / (J_1 - J_kmax)``, lies farthest below the chord from
+        ``(0, 1)`` to ``(1, 0)``, i.e. maximises ``1 - x_k - y_k`` (Fig. 3.12).
+    """
+    J = np.asarray(J, dtype=np.float64)
+    n, kmax = J.shape
+    if kmax == 1:
+        return np.ones(n, dtype=np.int64)
+    x = np.arange(kmax) / (kmax - 1)
+    span = J[:, :1] - J[:, -1:]
+    y = np.divide(J - J[:, -1:], span, out=np.zeros_like(J), where=span > 0)
+    k = (1.0 - x[None] - y).argmax(1) + 1
+    k = np.where(span[:, 0] > 0, k, kmax)
+    return np.where(J[:, 0] <= rtol * np.maximum(sw, 1e-300), 1, k).astype(np.int64)
+
+
+# --------------------------------------------------------------------------- lines
+
+
+def _tls(pn, wk):
+    """Weighted TLS lines of point sets: pn (n, M, 2), wk (n, K, M) -> normal, d, spread, length, count."""
+    cnt = wk.sum(-1)
+    safe = np.where(cnt > 0, cnt, 1.0)
+    cen = np.matmul(wk, pn) / safe[..., None]  # (n, K, 2)
+    x = pn[:, None, :, 0] - cen[..., 0:1]
+    y = pn[:, None, :, 1] - cen[..., 1:2]
+    sxx = (wk * x * x).sum(-1) / safe
+    syy = (wk * y * y).sum(-1) / safe
+    sxy = (wk * x * y).sum(-1) / safe
+    # closed-form eigen-decomposition of [[sxx, sxy], [sxy, syy]]
+    half_tr = (sxx + syy) / 2
+    rad = np.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
+    lmax, lmin = half_tr + rad, np.maximum(half_tr - rad, 0.0)
+    # direction of the major axis: angle phi with tan 2phi = 2 sxy / (sxx - syy)
+    phi = 0.5 * np.arctan2(2 * sxy, sxx - syy)
+    normal = np.stack([-np.sin(phi), np.cos(phi)], -1)
+    d = (normal * cen).sum(-1)
+    return normal, d, np.sqrt(lmin), np.sqrt(lmax), cen
+
+
+def _lms_line(pts, gen, n_pairs=60):
+    """Least-median-of-squares line of a small point set, refined by TLS on its inliers."""
+    m = pts.shape[0]
+    if m < 3:
+        return None
+    if m * (m - 1) // 2 <= n_pairs:
+        i, j = np.triu_indices(m, 1)
+    else:
+        i = gen.integers(0, m, n_pairs)
+        j = (i + 1 + gen.integers(0, m - 1, n_pairs)) % m
+    dirs = pts[j] - pts[i]
+    ln = np.hypot(dirs[:, 0], dirs[:, 1])
+    ok = ln > 0
+    if not ok.any():
+        return None
+    nrm = np.stack([-dirs[ok, 1], dirs[ok, 0]], -1) / ln[ok, None]
+    dd = (nrm * pts[i[ok]]).sum(-1)
+    r2 = (pts @ nrm.T - dd) ** 2  # (m, pairs)
+    med = np.median(r2, axis=0)
+    best = med.argmin()
+    scale = 1.4826 * (1 + 5.0 / max(m - 2, 1)) * np.sqrt(med[best])
+    inl = r2[:, best] <= (2.5 * scale) ** 2 + 1e-18
+    q = pts[inl]
+    c = q.mean(0)
+    u, s, vt = np.linalg.svd(q - c, full_matrices=False)
+    normal = vt[-1]
+    spread = s[-1] / np.sqrt(q.shape[0]) if s.size > 1 else 0.0
+    length = s[0] / np.sqrt(q.shape[0])
+    return normal, float(normal @ c), float(spread), float(length), c
+
+
+def fit_lines(pn, w, labels, k, *, max_spread=0.35, min_cells=3, lms=False, rng=None):
+    """One line per orientation cluster, with rejection of the lines that are not line-like.
+
+    Parameters
+    ----------
+    pn : (n, M, 2) float
+        Cell positions (normalised).
+    w : (n, M) float
+        Weights.
+    labels : (n, M) int
+        Cluster of each cell (``0..k-1``).
+    k : (n,) int
+        Clusters per window; ``K = max(k)`` line slots are returned.
+    max_spread : float
+        A line is rejected when its residual spread (RMS orthogonal distance of
+        its cells) exceeds ``max_spread`` times its length (RMS extent along the
+        line): the cluster is a blob, not a line.
+    min_cells : int
+        Clusters with fewer weighted cells give no line.
+    lms : bool
+        Fit each line by least median of squares (pairs of cells as candidate
+        lines, the one with the smallest median squared residual, then TLS on
+        its inliers) instead of TLS on all cells.
+
+    Returns
+    -------
+    normal : (n, K, 2), d : (n, K)
+        Lines ``normal . p = d``, ``|normal| = 1``.
+    spread, length : (n, K)
+    keep : (n, K) bool
+        Lines that passed the rejection rule.
+    """
+    n, M = w.shape
+    K = int(max(1, np.max(k)))
+    wk = (labels[:, None, :] == np.arange(K)[None, :, None]) * w[:, None, :]
+    ncell = (wk > 0).sum(-1)
+    normal, d, spread, length, _ = _tls(pn, wk)
+    if lms:
+        gen = _rng(rng)
+        for i in range(n):
+            for j in range(int(k[i])):
+                sel = wk[i, j] > 0
+                out = _lms_line(pn[i, sel], gen)
+                if out is not None:
+                    normal[i, j], d[i, j], spread[i, j], length[i, j], _ = out
+    keep = (ncell >= min_cells) & (np.arange(K)[None] < k[:, None]) & (spread <= max_spread * length)
+    return normal, d, spread, length, keep
+
+
+def _masked_median(x, mask):
+    """Median along the last axis of the entries where ``mask``; NaN where none."""
+    big = np.where(mask, x, np.inf)
+    s = np.sort(big, -1)
+    c = mask.sum(-1)
+    lo = np.clip((c - 1) // 2, 0, None)
+    hi = np.clip(c // 2, 0, None)
+    a = np.take_along_axis(s, lo[..., None], -1)[..., 0]
+    b = np.take_along_axis(s, np.minimum(hi, s.shape[-1] - 1)[..., None], -1)[..., 0]
+    return np.where(c > 0, (a + b) / 2, np.nan)
+
+
+def _ls_point(normal, d, wl):
+    """Weighted least-squares point of lines; returns point (n, 2) and ok (n,)."""
+    G = np.einsum("nk,nki,nkj->nij", wl, normal, normal)
+    r = np.einsum("nk,nki,nk->ni", wl, normal, d)
+    det = G[:, 0, 0] * G[:, 1, 1] - G[:, 0, 1] ** 2
+    tr = G[:, 0, 0] + G[:, 1, 1]
+    ok = det > 1e-10 * np.maximum(tr * tr, 1e-300)
+    sd = np.where(ok, det, 1.0)
+    x = (G[:, 1, 1] * r[:, 0] - G[:, 0, 1] * r[:, 1]) / sd
+    y = (G[:, 0, 0] * r[:, 1] - G[:, 0, 1] * r[:, 0]) / sd
+    return np.stack([x, y], -1), ok
+
+
+def lines_point(normal, d, keep, weight=None, *, inlier_factor=2.5):
+    """The least-median-of-squares point closest to a set of lines (eq. 4.15).
+
+    Parameters
+    ----------
+    normal : (n, K, 2), d : (n, K)
+        Lines ``normal . p = d`` (unit normals).
+    keep : (n, K) bool
+        Lines that take part.
+    weight : (n, K) float, optional
+        Weights of the least-squares refinement (default 1).
+    inlier_factor : float
+        Inlier lines are those with ``dist^2 <= (inlier_factor * 1.4826)^2 *
+        median dist^2`` from the LMS point (and all lines when that median is 0).
+
+    Returns
+    -------
+    point : (n, 2) float
+        NaN where fewer than two non-parallel lines are kept.
+    median_d2 : (n,) float
+        Median squared distance of the kept lines to the LMS candidate.
+    inliers : (n, K) bool
+
+    Notes
+    -----
+    Candidates: every pairwise intersection of kept lines plus their
+    least-squares point; the LMS point is the candidate with the smallest
+    median of ``(normal . p - d)^2`` (eq. 4.15) over the kept lines; it is then
+    refined by weighted least squares on its inlier lines.
+    """
+    n, K, _ = normal.shape
+    wl = np.ones((n, K)) if weight is None else np.asarray(weight, dtype=np.float64)
+    wl = np.where(keep, wl, 0.0)
+    i, j = np.triu_indices(K, 1)
+    a1, a2 = normal[:, i], normal[:, j]
+    det = a1[..., 0] * a2[..., 1] - a1[..., 1] * a2[..., 0]  # sin of the angle between
+    pair_ok = keep[:, i] & keep[:, j] & (np.abs(det) > 1e-6)
+    sd = np.where(pair_ok, det, 1.0)
+    px = (d[:, i] * a2[..., 1] - d[:, j] * a1[..., 1]) / sd
+    py = (a1[..., 0] * d[:, j] - a2[..., 0] * d[:, i]) / sd
+    cand = np.stack([px, py], -1)  # (n, P, 2)
+    ls, ls_ok = _ls_point(normal, d, wl)
+    cand = np.concatenate([cand, ls[:, None]], 1)
+    cand_ok = np.concatenate([pair_ok, ls_ok[:, None]], 1)
+    cand = np.where(cand_ok[..., None], cand, 0.0)
+    r2 = (np.einsum("npi,nki->npk", cand, normal) - d[:, None, :]) ** 2  # (n, P+1, K)
+    med = _masked_median(r2, np.broadcast_to(keep[:, None, :], r2.shape))
+    med = np.where(cand_ok, med, np.inf)
+    best = med.argmin(1)
+    rows = np.arange(n)
+    pbest = cand[rows, best]
+    mbest = med[rows, best]
+    r2b = r2[rows, best]
+    thr = (inlier_factor * 1.4826) ** 2 * mbest
+    inl = keep & ((r2b <= thr[:, None]) | (mbest[:, None] <= 1e-24))
+    ref, ref_ok = _ls_point(normal, d, np.where(inl, wl, 0.0))
+    found = cand_ok.any(1)
+    point = np.where((ref_ok & found)[:, None], ref, pbest)
+    point[~found] = np.nan
+    return point, np.where(found, mbest, np.nan), inl
+
+
+# --------------------------------------------------------------------------- A
+
+
+def _smallest_eigvec(M):
+    ev, V = np.linalg.eigh(M)
+    return V[..., 0], ev
+
+
+def solve_A_homogeneous(pn, theta, w, p0):
+    """``A`` from ``n_perp . (A (p - p0)) = 0`` by SVD (unit Frobenius norm, sign arbitrary).
+
+    Parameters
+    ----------
+    pn : (n, M, 2), theta : (n, M), w : (n, M)
+    p0 : (n, 2)
+
+    Returns
+    -------
+    A : (n, 2, 2)
+        The right singular vector of the smallest singular value of the
+        weighted rows ``[-s x', -s y', c x', c y']`` (``c, s = cos, sin theta``),
+        computed as the smallest eigenvector of their 4x4 normal matrix.
+    """
+    q = pn - p0[:, None, :]
+    c, s = np.cos(theta), np.sin(theta)
+    R = np.stack([-s * q[..., 0], -s * q[..., 1], c * q[..., 0], c * q[..., 1]], -1)
+    Mn = np.einsum("nm,nmi,nmj->nij", w, R, R)
+    vec, _ = _smallest_eigvec(Mn)
+    return vec.reshape(-1, 2, 2)
+
+
+def _refine_p0(pn, theta, w, A, p0):
+    """``b`` minimising ``sum w (n_perp . (A p + b))^2`` for fixed ``A``; returns ``-A^-1 b``."""
+    c, s = np.cos(theta), np.sin(theta)
+    nx, ny = -s, c
+    Ap = np.einsum("nij,nmj->nmi", A, pn)
+    g = nx * Ap[..., 0] + ny * Ap[..., 1]
+    G00, G01, G11 = (w * nx * nx).sum(1), (w * nx * ny).sum(1), (w * ny * ny).sum(1)
+    r0, r1 = -(w * nx * g).sum(1), -(w * ny * g).sum(1)
+    det = G00 * G11 - G01 * G01
+    okG = det > 1e-12 * np.maximum((G00 + G11) ** 2, 1e-300)
+    sd = np.where(okG, det, 1.0)
+    b = np.stack([(G11 * r0 - G01 * r1) / sd, (G00 * r1 - G01 * r0) / sd], -1)
+    detA = A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0]
+    okA = np.abs(detA) > 1e-9 * np.einsum("nij,nij->n", A, A)
+    sa = np.where(okA, detA, 1.0)
+    p = -np.stack([A[:, 1, 1] * b[:, 0] - A[:, 0, 1] * b[:, 1], -A[:, 1, 0] * b[:, 0] + A[:, 0, 0] * b[:, 1]], -1) / sa[:, None]
+    moved = okG & okA & np.isfinite(p).all(1)
+    return np.where(moved[:, None], p, p0), moved
+
+
+def _joint_homogeneous(pn, theta, w):
+    """``(A, b)`` from ``n_perp . (A p + b) = 0`` jointly (6 unknowns), unit norm."""
+    c, s = np.cos(theta), np.sin(theta)
+    x, y = pn[..., 0], pn[..., 1]
+    R = np.stack([-s * x, -s * y, c * x, c * y, -s, c], -1)
+    Mn = np.einsum("nm,nmi,nmj->nij", w, R, R)
+    vec, _ = _smallest_eigvec(Mn)
+    return vec
+
+
+def _check_int(name, value, lo):
+    if isinstance(value, bool) or not isinstance(value, Integral) or value < lo:
+        raise FlowPortraitError(f"`{name}` must be an int >= {lo}, got {value!r}")
+    return int(value)
+
+
+def _check_pos(name, value):
+    if isinstance(value, bool) or not isinstance(value, Real) or not np.isfinite(value) or value <= 0:
+        raise FlowPortraitError(f"`{name}` must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+@register("linear")
+def fit_linear(
+    data: WindowData,
+    *,
+    rng=None,
+    k="elbow",
+    k_max: int = 6,
+    max_spread: float = 0.35,
+    lms_lines: bool = False,
+    refine: int = 10,
+    n_bins: int | None = 36,
+    use_vectors: bool = False,
+    alpha: float = 0.01,
+) -> FitResult:
+    """The thesis's linear algorithm (4.3, after Shu & Jain): isoclines -> critical point -> ``A``.
+
+    Parameters
+    ----------
+    data : WindowData
+        ``n`` windows. Orientations, positions and weights; with
+        ``use_vectors=True`` also the restored vectors.
+    rng : None, int or numpy.random.Generator
+        Seed of the k-means++ initialisation (and of the LMS line fit).
+    k : "elbow" or int
+        Number of orientation clusters: the elbow of the distortion curve over
+        ``k = 1..k_max`` (default), or a fixed number.
+    k_max : int
+        Largest ``k`` tried by the elbow rule (default 6).
+    max_spread : float
+        Line rejection: a cluster's line is dropped when the RMS orthogonal
+        distance of its cells exceeds ``max_spread`` times their RMS extent
+        along the line (see :func:`fit_lines`).
+    lms_lines : bool
+        Least-median-of-squares line fits instead of total least squares.
+    refine : int
+        **(beyond the thesis)** Alternating refinements of the critical point
+        after step 4: ``b`` by least squares from the orientation condition
+        ``n_perp . (A p + b) = 0`` with ``A`` fixed, ``p0 = -A^-1 b``, then ``A``
+        again in the new shifted coordinates. Each step lowers the algebraic
+        orientation residual; it removes the bias of the isocline lines (a
+        cluster of a finite orientation range is a wedge, not a line). 0 gives
+        the thesis's algorithm as it is. Default 10.
+    n_bins : int or None
+        Doubled-angle bins pooled before k-means (see
+        :func:`kmeans_orientations`); None clusters the cells themselves.
+    use_vectors : bool
+        Solve ``A`` by ordinary least squares ``v ~ A (p - p0)`` on the
+        restored vectors (then ``signed=True``) instead of the orientation-only
+        homogeneous condition (default, as in the thesis; ``signed=False``).
+    alpha : float
+        Significance level of the uniform-vs-affine model selection.
+
+    Returns
+    -------
+    FitResult
+        ``extras``: ``k`` (n,), ``labels`` (n, M), ``distortion`` (n, k_max),
+        ``lines`` (n, K, 3) as ``(nx, ny, d)`` with ``nx x + ny y = d`` in input
+        pixels, ``lines_kept`` (n, K), ``line_inliers`` (n, K),
+        ``critical_point_lines`` (n, 2) px (NaN where the lines fix none),
+        ``fallback`` (n,) bool.
+
+    Notes
+    -----
+    Steps 1-4 of the module docstring, in each window's normalised coordinates.
+    ``uniform`` is True when the elbow finds a single orientation (``k = 1``,
+    all isoclines parallel) or by the orientation model selection
+    (:func:`flowportrait.fits._objective.uniform_test`). When the kept lines do
+    not fix a point (fewer than two non-parallel lines), ``A`` and ``b`` come
+    from the same homogeneous condition solved for ``(A, b)`` jointly
+    (``extras["fallback"]``). Orientation-only results are scaled to
+    ``||(A_n, b_n)|| = 1`` in normalised coordinates and signed to agree with
+    the data's restored directions; ``signed`` stays False.
+
+    References
+    ----------
+    C.-F. Shu and R. C. Jain, "Vector field analysis for oriented patterns",
+    IEEE PAMI 16(9), 1994.
+    """
+    if isinstance(k, str):
+        if k != "elbow":
+            raise FlowPortraitError(f"`k` must be 'elbow' or a positive int, got {k!r}")
+        k_fixed = None
+    else:
+        k_fixed = _check_int("k", k, 1)
+    k_max = _check_int("k_max", k_max, 1)
+    refine = _check_int("refine", refine, 0)
+    if n_bins is not None:
+        n_bins = _check_int("n_bins", n_bins, 2)
+    max_spread = _check_pos("max_spread", max_spread)
+    t0 = time.perf_counter()
+    gen = _rng(rng)
+    prep = prepare(data)
+    n, M = prep.w.shape
+    good = prep.good
+    w = np.where(good[:, None], prep.w, 0.0)
+    pn, th = prep.pn, prep.theta
+    sw = w.sum(1)
+    if k_fixed is None:
+        labels_all, J = kmeans_orientations(th, w, k_max, gen, n_bins=n_bins)
+        kk = elbow(J, sw)
+        labels = labels_all[kk - 1, np.arange(n)]
+    else:
+        labels_all, J = kmeans_orientations(th, w, k_fixed, gen, n_bins=n_bins)
+        kk = np.full(n, k_fixed, dtype=np.int64)
+        J1 = J[:, 0]
+        kk[J1 <= 1e-9 * np.maximum(sw, 1e-300)] = 1
+        labels = labels_all[kk - 1, np.arange(n)]
+    normal, d, spread, length, keep = fit_lines(pn, w, labels, kk, max_spread=max_spread, lms=lms_lines, rng=gen)
+    # cluster weight as the weight of a line in the least-squares refinement
+    K = normal.shape[1]
+    wline = ((labels[:, None, :] == np.arange(K)[None, :, None]) * w[:, None, :]).sum(-1)
+    p0n, _, inl = lines_point(normal, d, keep, wline)
+    single = kk == 1
+    fallback = good & ~single & ~np.isfinite(p0n).all(1)
+    params = np.zeros((n, 6))
+    have = good & ~single & ~fallback
+    if have.any():
+        p0s = np.where(have[:, None], p0n, 0.0)
+        An = solve_A_homogeneous(pn, th, w, p0s)
+        for _ in range(refine):
+            p0s, moved = _refine_p0(pn, th, np.where(have[:, None], w, 0.0), An, p0s)
+            An = np.where(moved[:, None, None], solve_A_homogeneous(pn, th, w, p0s), An)
+        if use_vectors:
+            An = _ols_A(prep, p0s)
+        bn = -np.einsum("nij,nj->ni", An, p0s)
+        params[have] = np.concatenate([An.reshape(n, 4), bn], 1)[have]
+    if fallback.any():
+        params[fallback] = _joint_homogeneous(pn[fallback], th[fallback], w[fallback])
+    if single.any():
+        C2 = (w * np.cos(2 * th)).sum(1)
+        S2 = (w * np.sin(2 * th)).sum(1)
+        thc = 0.5 * np.arctan2(S2, C2)
+        params[single, 4] = np.cos(thc[single])
+        params[single, 5] = np.sin(thc[single])
+    # lines and critical point in input pixels: n . (p - c)/s = d  ->  n . p = s d + n . c
+    s_, c_ = prep.s, prep.c
+    d_px = s_[:, None] * d + np.einsum("nki,ni->nk", normal, c_)
+    p0_px = p0n * s_[:, None] + c_
+    extras = dict(
+        k=kk,
+        labels=np.where(w > 0, labels, -1),
+        distortion=J,
+        lines=np.concatenate([normal, d_px[..., None]], -1),
+        lines_kept=keep,
+        line_inliers=inl,
+        critical_point_lines=p0_px,
+        fallback=fallback,
+    )
+    if use_vectors:
+        res = _signed_result(prep, params, have, single, fallback, alpha, extras)
+    else:
+        res = orientation_result("linear", prep, params, uniform=single & good, alpha=alpha, extras=extras)
+    res.extras["time_s"] = time.perf_counter() - t0
+    return res
+
+
+def _ols_A(prep, p0n):
+    """Least squares ``v ~ A_n (p_n - p0_n)`` on the restored vectors (normalised coords)."""
+    v = np.where(np.isfinite(prep.data.vectors), prep.data.vectors, 0.0)
+    w = prep.w
+    q = prep.pn - p0n[:, None, :]
+    G = np.einsum("nm,nmi,nmj->nij", w, q, q)
+    R = np.einsum("nm,nmi,nmj->nij", w, v, q)
+    det = G[:, 0, 0] * G[:, 1, 1] - G[:, 0, 1] ** 2
+    sd = np.where(np.abs(det) > 0, det, 1.0)
+    Ginv = np.stack([np.stack([G[:, 1, 1], -G[:, 0, 1]], -1), np.stack([-G[:, 1, 0], G[:, 0, 0]], -1)], 1) / sd[:, None, None]
+    return R @ Ginv
+
+
+def _signed_result(prep, params, have, single, fallback, alpha, extras):
+    """FitResult of the vector variant: A, b keep their scale and sign (px/frame)."""
+    from dataclasses import replace
+
+    n = params.shape[0]
+    good = prep.good
+    v = np.where(np.isfinite(prep.data.vectors), prep.data.vectors, 0.0)
+    w = prep.w
+    sw = w.sum(1)
+    safe = np.where(sw > 0, sw, 1.0)
+    vbar = np.einsum("nm,nmk->nk", w, v) / safe[:, None]
+    An = params[:, :4].reshape(n, 2, 2).copy()
+    bn = params[:, 4:].copy()
+    # single orientation: a pure translation with the mean vector
+    An[single] = 0.0
+    bn[single] = vbar[single]
+    # fallback: the orientation-only system rescaled to the vectors by least squares
+    if fallback.any():
+        pred = np.einsum("nij,nmj->nmi", An, prep.pn) + bn[:, None, :]
+        num = (w * (pred * v).sum(-1)).sum(1)
+        den = (w * (pred * pred).sum(-1)).sum(1)
+        scale = np.divide(num, den, out=np.zeros_like(num), where=den > 0)
+        An[fallback] *= scale[fallback, None, None]
+        bn[fallback] *= scale[fallback, None]
+    base = orientation_result("linear", prep, params, uniform=single & good, alpha=alpha, extras=extras)
+    A, b = to_pixels(An, bn, prep.c, prep.s)
+    pred = np.einsum("nij,nmj->nmi", A, prep.p) + b[:, None, :]
+    rms = np.sqrt(np.divide((w * ((v - pred) ** 2).sum(-1)).sum(1), safe))
+    ok = base.status == STATUS_OK
+    A[~ok] = np.nan
+    b[~ok] = np.nan
+    from ._objective import fit_quality
+
+    fit = np.where(ok, fit_quality(prep.data, A, b), np.nan)
+    return replace(base, A=A, b=b, fit=fit, signed=True, residual=np.where(ok, rms, np.nan))

@@ -1,0 +1,19 @@
+"""Pictures of what flowportrait sees: flow colour coding and matplotlib plots.
+
+Plot functions take ``ax=None`` and return the axes; they draw on Agg-backed
+figures and never call ``plt.show``. Save with :func:`save_figure`.
+"""
+
+from .colorwheel import COLORWHEEL, color_wheel_image, flow_to_color, make_colorwheel
+from .plots import new_axes, plot_flow_color, plot_timeline, save_figure
+
+__all__ = [
+    "COLORWHEEL",
+    "color_wheel_image",
+    "flow_to_color",
+    "make_colorwheel",
+    "new_axes",
+    "plot_flow_color",
+    "plot_timeline",
+    "save_figure",
+]
