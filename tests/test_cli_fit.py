@@ -166,6 +166,21 @@ def test_still_window_is_valid_json(tmp_path):
     assert uni["type"] == "uniform"
 
 
+def test_kitti_invalid_cells_are_masked(tmp_path):
+    flow = _affine(SADDLE, [1.0, -2.0], 8, 16)
+    img = np.zeros((8, 16, 3), np.uint16)
+    img[..., 2] = np.round(flow[..., 0] * 64 + 2**15)
+    img[..., 1] = np.round(flow[..., 1] * 64 + 2**15)
+    img[:, 8:, 0] = 1  # only the right half is valid
+    img[:, :8, 1:] = 0  # the invalid half holds u = v = -512 px, which must not be used
+    cv2.imwrite(str(tmp_path / "k.png"), img)
+    doc = _json(_run("fit", tmp_path / "k.png", "--window", 8, "--json"))
+    left, right = doc["windows"]
+    assert left["type"] == "still" and left["cells"] == 0
+    assert right["type"] == "saddle"
+    np.testing.assert_allclose(right["A"], SADDLE, atol=1e-9)
+
+
 def test_irls_method(files):
     doc = _json(_run("fit", files["npy"], "--method", "irls", "--json"))
     assert doc["method"] == "irls"
@@ -198,6 +213,10 @@ def _malformed(d: Path):
     cases["wrong dtype"] = d / "int.npy"
     np.save(d / "nan.npy", np.full((6, 5, 2), np.nan, np.float32))
     cases["all-NaN field"] = d / "nan.npy"
+    _write_flo(d / "unknown.flo", np.full((6, 5, 2), 1e10, np.float32))
+    cases["all-unknown flo"] = d / "unknown.flo"
+    cv2.imwrite(str(d / "invalid.png"), np.full((6, 5, 3), 2**15, np.uint16) * np.array([0, 1, 1], np.uint16))
+    cases["all-invalid kitti"] = d / "invalid.png"
     (d / "empty.npy").write_bytes(b"")
     cases["empty npy"] = d / "empty.npy"
     (d / "junk.npy").write_bytes(b"\x93NUMPY garbage")
@@ -224,7 +243,7 @@ def malformed(tmp_path_factory):
 
 
 CASES = ["wrong magic", "truncated flo", "header-only flo", "absurd header", "wrong shape", "2d array",
-         "wrong dtype", "all-NaN field", "empty npy", "corrupt npy", "missing", "unknown extension",
+         "wrong dtype", "all-NaN field", "all-unknown flo", "all-invalid kitti", "empty npy", "corrupt npy", "missing", "unknown extension",
          "no extension", "8-bit png", "garbage png", "directory"]
 
 
@@ -280,7 +299,8 @@ def test_non_numeric_option_is_a_usage_error(files):
 
 
 def _subprocess(*args):
-    env = dict(os.environ, PYTHONWARNINGS="default")
+    # the user's environment: default warning filters
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONWARNINGS"}
     return subprocess.run([sys.executable, "-m", "flowportrait", *map(str, args)], capture_output=True, text=True,
                           env=env, timeout=120)
 
@@ -293,6 +313,16 @@ def test_subprocess_json(files):
     w = doc["windows"][0]
     assert w["type"] == "saddle"
     np.testing.assert_allclose(w["critical_point"], files["p0"], atol=1e-8)
+    assert r.stderr == ""
+
+
+def test_subprocess_still_window_prints_nothing_on_stderr(tmp_path):
+    flow = np.ones((10, 20, 2), np.float32)
+    flow[:, :10] = 0.0  # a window without motion
+    np.save(tmp_path / "half.npy", flow)
+    r = _subprocess("fit", tmp_path / "half.npy", "--window", 10, "--json")
+    assert r.returncode == 0
+    assert [w["type"] for w in json.loads(r.stdout)["windows"]] == ["still", "uniform"]
     assert r.stderr == ""
 
 

@@ -265,14 +265,37 @@ class Detector:
             valid=n > 0,
         )
 
-    def _process(self, flow: np.ndarray) -> FrameResult:
-        cfg = self.config
-        i = self._index
-        t0 = time.perf_counter()
+    def reduce(self, flow: np.ndarray) -> OrientationField:
+        """Mask a dense flow and reduce it to the dominant orientation field (no averaging)."""
         if self._mask is not None:
             flow = np.array(flow, dtype=np.float32, copy=True)
             flow[self._mask] = np.nan
-        fld = dominant_orientation(flow, block=cfg.block, noise_threshold=cfg.noise_threshold)
+        return dominant_orientation(flow, block=self.config.block, noise_threshold=self.config.noise_threshold)
+
+    def update_field(self, field: OrientationField) -> FrameResult:
+        """Feed the next frame's precomputed (masked) orientation field, e.g. from a cache.
+
+        The field must come from :meth:`reduce` (same block size and masks);
+        its weights are recomputed with this detector's noise threshold. As
+        with :meth:`update_flow`, a stream starts with :meth:`zero_frame`.
+        """
+        if field.block != self.config.block:
+            raise InputError(f"the field has block {field.block} but the detector uses block {self.config.block}")
+        if self._index == 0:
+            raise RuntimeError("call zero_frame() before the first update_field()")
+        self._check_shape(tuple(field.input_shape), "field")
+        return self._process_field(field.with_threshold(self.config.noise_threshold))
+
+    def _process(self, flow: np.ndarray) -> FrameResult:
+        t0 = time.perf_counter()
+        fld = self.reduce(flow)
+        self.timer.add("field", time.perf_counter() - t0)
+        return self._process_field(fld)
+
+    def _process_field(self, fld: OrientationField) -> FrameResult:
+        cfg = self.config
+        i = self._index
+        t0 = time.perf_counter()
         fld = self._averaged_field(fld)
         t1 = time.perf_counter()
         self.timer.add("field", t1 - t0)

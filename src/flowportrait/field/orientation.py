@@ -63,6 +63,14 @@ class OrientationField:
             [self.magnitude * np.cos(self.direction), self.magnitude * np.sin(self.direction)], axis=-1
         )
 
+    def with_threshold(self, noise_threshold: float) -> "OrientationField":
+        """The same field with weights recomputed for another noise threshold."""
+        from dataclasses import replace
+
+        t = check_nonneg_float("noise_threshold", noise_threshold)
+        w = (self.valid & (self.magnitude > t)).astype(np.float64)
+        return replace(self, weights=w, noise_threshold=t)
+
     @classmethod
     def from_vectors(cls, vectors, *, block: int, input_shape, noise_threshold: float = 0.0,
                      valid=None, coherence=None) -> "OrientationField":

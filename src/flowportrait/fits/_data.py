@@ -163,10 +163,10 @@ class WindowData:
         else:
             w = np.where(finite, np.asarray(weights, dtype=np.float64), 0.0)
         theta = np.mod(np.arctan2(v[..., 1], v[..., 0]), np.pi)
-        lo = np.nanmin(np.where(finite[..., None], p, np.nan), axis=1)
-        hi = np.nanmax(np.where(finite[..., None], p, np.nan), axis=1)
-        lo = np.nan_to_num(lo)
-        hi = np.nan_to_num(hi)
+        pf = np.where(finite[..., None], p, np.nan)
+        anyf = finite.any(1)[:, None]
+        lo = np.where(anyf, np.nanmin(np.where(anyf[..., None], pf, 0.0), axis=1), 0.0)
+        hi = np.where(anyf, np.nanmax(np.where(anyf[..., None], pf, 0.0), axis=1), 0.0)
         half = cell_size / 2.0
         x0 = np.floor(lo[:, 0] - half + 0.5).astype(np.int64)
         y0 = np.floor(lo[:, 1] - half + 0.5).astype(np.int64)

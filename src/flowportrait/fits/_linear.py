@@ -373,9 +373,31 @@ def lines_point(normal, d, keep, weight=None, *, inlier_factor=2.5):
 # --------------------------------------------------------------------------- A
 
 
-def _smallest_eigvec(M):
-    ev, V = np.linalg.eigh(M)
-    return V[..., 0], ev
+def _normal6(pn, theta, w):
+    """(n, 6, 6) normal matrix of the orientation condition ``n_perp . (A p + b) = 0``.
+
+    Rows ``r = (nx x, nx y, ny x, ny y, nx, ny)`` with ``n_perp = (nx, ny) =
+    (-sin theta, cos theta)``, so that ``r . (a, b, c, d, e, f) = n_perp . (A p + b)``;
+    returns ``sum_i w_i r_i r_i^T``. Every later step (``A`` for a given ``p0``,
+    ``b`` for a given ``A``, the joint solution) is a small function of it.
+    """
+    nx, ny = -np.sin(theta), np.cos(theta)
+    x, y = pn[..., 0], pn[..., 1]
+    R = np.stack([nx * x, nx * y, ny * x, ny * y, nx, ny], 1)  # (n, 6, M)
+    return np.matmul(R * w[:, None, :], np.swapaxes(R, 1, 2))
+
+
+def _A_given_p0(M6, p0):
+    """Unit ``A`` minimising ``sum w (n_perp . A (p - p0))^2`` from the 6x6 normal matrix."""
+    n = M6.shape[0]
+    # (a, b) = T vec(A) with b = -A p0:  T = [I4; -(I2 kron p0^T)]
+    T = np.zeros((n, 6, 4))
+    T[:, :4, :4] = np.eye(4)
+    T[:, 4, 0], T[:, 4, 1] = -p0[:, 0], -p0[:, 1]
+    T[:, 5, 2], T[:, 5, 3] = -p0[:, 0], -p0[:, 1]
+    Mn = np.matmul(np.swapaxes(T, 1, 2), np.matmul(M6, T))
+    _, V = np.linalg.eigh(Mn)
+    return V[..., 0].reshape(n, 2, 2)
 
 
 def solve_A_homogeneous(pn, theta, w, p0):
@@ -390,45 +412,30 @@ def solve_A_homogeneous(pn, theta, w, p0):
     -------
     A : (n, 2, 2)
         The right singular vector of the smallest singular value of the
-        weighted rows ``[-s x', -s y', c x', c y']`` (``c, s = cos, sin theta``),
-        computed as the smallest eigenvector of their 4x4 normal matrix.
+        weighted rows ``[-s x', -s y', c x', c y']`` (``c, s = cos, sin theta``,
+        ``p' = p - p0``), computed as the smallest eigenvector of their 4x4
+        normal matrix.
     """
-    q = pn - p0[:, None, :]
-    c, s = np.cos(theta), np.sin(theta)
-    R = np.stack([-s * q[..., 0], -s * q[..., 1], c * q[..., 0], c * q[..., 1]], -1)
-    Mn = np.einsum("nm,nmi,nmj->nij", w, R, R)
-    vec, _ = _smallest_eigvec(Mn)
-    return vec.reshape(-1, 2, 2)
+    return _A_given_p0(_normal6(pn, theta, w), np.asarray(p0, dtype=np.float64))
 
 
-def _refine_p0(pn, theta, w, A, p0):
+def _refine_p0(M6, A, p0):
     """``b`` minimising ``sum w (n_perp . (A p + b))^2`` for fixed ``A``; returns ``-A^-1 b``."""
-    c, s = np.cos(theta), np.sin(theta)
-    nx, ny = -s, c
-    Ap = np.einsum("nij,nmj->nmi", A, pn)
-    g = nx * Ap[..., 0] + ny * Ap[..., 1]
-    G00, G01, G11 = (w * nx * nx).sum(1), (w * nx * ny).sum(1), (w * ny * ny).sum(1)
-    r0, r1 = -(w * nx * g).sum(1), -(w * ny * g).sum(1)
+    n = A.shape[0]
+    a = A.reshape(n, 4)
+    G = M6[:, 4:, 4:]
+    r = -np.einsum("nij,nj->ni", M6[:, 4:, :4], a)
+    G00, G01, G11 = G[:, 0, 0], G[:, 0, 1], G[:, 1, 1]
     det = G00 * G11 - G01 * G01
     okG = det > 1e-12 * np.maximum((G00 + G11) ** 2, 1e-300)
     sd = np.where(okG, det, 1.0)
-    b = np.stack([(G11 * r0 - G01 * r1) / sd, (G00 * r1 - G01 * r0) / sd], -1)
+    b = np.stack([(G11 * r[:, 0] - G01 * r[:, 1]) / sd, (G00 * r[:, 1] - G01 * r[:, 0]) / sd], -1)
     detA = A[:, 0, 0] * A[:, 1, 1] - A[:, 0, 1] * A[:, 1, 0]
     okA = np.abs(detA) > 1e-9 * np.einsum("nij,nij->n", A, A)
     sa = np.where(okA, detA, 1.0)
     p = -np.stack([A[:, 1, 1] * b[:, 0] - A[:, 0, 1] * b[:, 1], -A[:, 1, 0] * b[:, 0] + A[:, 0, 0] * b[:, 1]], -1) / sa[:, None]
     moved = okG & okA & np.isfinite(p).all(1)
     return np.where(moved[:, None], p, p0), moved
-
-
-def _joint_homogeneous(pn, theta, w):
-    """``(A, b)`` from ``n_perp . (A p + b) = 0`` jointly (6 unknowns), unit norm."""
-    c, s = np.cos(theta), np.sin(theta)
-    x, y = pn[..., 0], pn[..., 1]
-    R = np.stack([-s * x, -s * y, c * x, c * y, -s, c], -1)
-    Mn = np.einsum("nm,nmi,nmj->nij", w, R, R)
-    vec, _ = _smallest_eigvec(Mn)
-    return vec
 
 
 def _check_int(name, value, lo):
@@ -558,19 +565,20 @@ def fit_linear(
     single = kk == 1
     fallback = good & ~single & ~np.isfinite(p0n).all(1)
     params = np.zeros((n, 6))
+    M6 = _normal6(pn, th, w)
     have = good & ~single & ~fallback
     if have.any():
         p0s = np.where(have[:, None], p0n, 0.0)
-        An = solve_A_homogeneous(pn, th, w, p0s)
+        An = _A_given_p0(M6, p0s)
         for _ in range(refine):
-            p0s, moved = _refine_p0(pn, th, np.where(have[:, None], w, 0.0), An, p0s)
-            An = np.where(moved[:, None, None], solve_A_homogeneous(pn, th, w, p0s), An)
+            p0s, moved = _refine_p0(M6, An, p0s)
+            An = np.where(moved[:, None, None], _A_given_p0(M6, p0s), An)
         if use_vectors:
             An = _ols_A(prep, p0s)
         bn = -np.einsum("nij,nj->ni", An, p0s)
         params[have] = np.concatenate([An.reshape(n, 4), bn], 1)[have]
     if fallback.any():
-        params[fallback] = _joint_homogeneous(pn[fallback], th[fallback], w[fallback])
+        params[fallback] = np.linalg.eigh(M6[fallback])[1][..., 0]
     if single.any():
         C2 = (w * np.cos(2 * th)).sum(1)
         S2 = (w * np.sin(2 * th)).sum(1)

@@ -100,6 +100,7 @@ def _finish(name, data, w, A, b, Sinv, s, sw, status, m, alpha, extras):
     df2 = 2 * m - 6
     floor = (NOISE_FLOOR**2) * ms_v * np.maximum(m, 1)
     denom = np.maximum(rss_a_c, floor) / np.maximum(df2, 1)
+    denom = np.where(denom > 0, denom, np.finfo(float).tiny)  # windows without motion
     F = np.maximum(rss_t_c - rss_a_c, 0.0) / 4.0 / denom
     fcrit = stats.f.isf(alpha, 4, np.maximum(df2, 1))
     uniform = good & (F < fcrit)
@@ -212,8 +213,8 @@ def fit_irls(data: WindowData, *, rng=None, alpha: float = 1e-3, iterations: int
             med = np.nanmedian(np.where((w0 > 0).any(1)[:, None], r_masked, 0.0), axis=1)
         rms = np.sqrt((w0 * (v**2).sum(-1)).sum(1) / np.maximum(w0.sum(1), 1e-300))
         sigma = np.maximum(1.4826 * med, NOISE_FLOOR * rms + 1e-300)
-        u = r / (c * sigma[:, None])
-        w_new = w0 * np.where(u < 1.0, (1.0 - u**2) ** 2, 0.0)
+        u = np.minimum(r / (c * sigma[:, None]), 1.0)
+        w_new = w0 * (1.0 - u**2) ** 2
         # Keep the plain fit where reweighting would leave too few cells.
         keep = (w_new > 0).sum(1) >= MIN_CELLS
         w = np.where(keep[:, None], w_new, w0)

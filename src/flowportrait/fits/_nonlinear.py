@@ -283,9 +283,10 @@ def fit_cmaes(
     restarts: int = 2,
     sigma0: float = 0.3,
     maxiter: int = 1500,
-    tolfun: float = 1e-11,
-    tolx: float = 1e-11,
+    tolfun: float = 1e-9,
+    tolx: float = 1e-9,
     popsize: int | None = None,
+    x0: str = "algebraic",
     alpha: float = 0.01,
 ) -> FitResult:
     """Rao-Jain orientation fit by a batched CMA-ES over all windows at once.
@@ -304,6 +305,12 @@ def fit_cmaes(
         Initial step size in the normalised parameter space (``||p|| = 1``).
     maxiter, tolfun, tolx, popsize
         Stopping rules and population size of :func:`cmaes_batch`.
+    x0 : "algebraic" or "random"
+        Initial mean of the first run: the algebraic solution of the
+        orientation condition ``n_perp . (A p + b) = 0`` (the smallest
+        eigenvector of its 6x6 normal matrix, closed form, as in ``linear``'s
+        fallback), or a random unit vector. The other runs always start at
+        random unit vectors from ``rng``.
     alpha : float
         Significance level of the uniform-vs-affine model selection
         (:func:`flowportrait.fits._objective.uniform_test`).
@@ -324,8 +331,9 @@ def fit_cmaes(
     (eq. 4.5-4.6 with unit vectors) in normalised window coordinates
     ``p_n = (p - c) / s`` (``c`` the window centre, ``s`` half its extent),
     plus ``0.5 sum(w) (||p|| - 1)^2`` which fixes the scale without changing
-    the minimum of ``S``. Initial mean: a random unit vector in ``R^6`` drawn
-    from ``rng`` per window and run; ``sigma0 = 0.3``. Strategy parameters are
+    the minimum of ``S``. Initial mean: the algebraic solution (``x0``) for the
+    first run, random unit vectors in ``R^6`` from ``rng`` for the others;
+    ``sigma0 = 0.3``. Strategy parameters are
     Hansen's defaults (``lambda = 9``, ``mu = 4``). A window stops when its best
     objective is below ``tolfun * sum(w)`` (an exact fit), when its objective
     values stall (range over the last ``10 + 30 n / lambda`` generations below
@@ -345,6 +353,8 @@ def fit_cmaes(
     tolx = _check_pos("tolx", tolx)
     if popsize is not None:
         popsize = _check_int("popsize", popsize, 4)
+    if x0 not in ("algebraic", "random"):
+        raise FlowPortraitError(f"`x0` must be 'algebraic' or 'random', got {x0!r}")
     gen = _rng(rng)
     prep = prepare(data)
     n = data.n_windows
@@ -357,9 +367,14 @@ def fit_cmaes(
     t0 = time.perf_counter()
     if good.size:
         rep = np.tile(good, restarts)
-        x0 = _random_unit(gen, (rep.size, N_PARAMS))
+        start = _random_unit(gen, (rep.size, N_PARAMS))
+        if x0 == "algebraic":
+            from ._linear import _normal6
+
+            M6 = _normal6(prep.pn[good], prep.theta[good], prep.w[good])
+            start[: good.size] = np.linalg.eigh(M6)[1][..., 0]
         out = cmaes_batch(
-            prep.pn[rep], prep.theta[rep], prep.w[rep], x0, gen,
+            prep.pn[rep], prep.theta[rep], prep.w[rep], start, gen,
             sigma0=sigma0, maxiter=maxiter, tolfun=tolfun, tolx=tolx, popsize=popsize,
         )
         f = out["fcma"].reshape(restarts, good.size)
