@@ -137,13 +137,15 @@ def main() -> int:
     flow = thesis_field(rng)
     t_or = best_time(lambda: dominant_orientation(flow, block=8, noise_threshold=0.05), args.repeat)
 
-    print("lsq fits (us per window; loop = np.linalg.lstsq per window on a subset)")
+    print("lsq fits (us per window; 'windows (cut)' = make_windows; loop = np.linalg.lstsq per window on a subset;")
+    print("          max|dA| = largest difference between lsq and the loop)")
     head = (f"  {'case':<28} {'windows':>7} {'cells':>5} {'lsq':>8} {'lsq+cls':>8} {'windows':>8} "
             f"{'loop':>8} {'ratio':>7} {'max|dA|':>9}")
     print(head)
+    print(f"  {'':<28} {'':>7} {'':>5} {'':>8} {'':>8} {'(cut)':>8}")
     for name, nw, m, us_fit, us_fc, us_loop, ratio, err, us_win in rows:
         print(f"  {name:<28} {nw:>7d} {m:>5d} {us_fit:>8.2f} {us_fc:>8.2f} {us_win:>8.2f} "
-              f"{us_loop:>8.1f} {ratio:>6.0f}x {err:>9.1e}")
+              f"{us_loop:>8.1f} {ratio:>6.1f}x {err:>9.1e}")
     print(f"\n  dominant orientation field 240x320 -> 40x30 (B = 8): {1e3 * t_or:.2f} ms")
 
     print("\ntargets")
@@ -151,7 +153,7 @@ def main() -> int:
     for name, nw, m, us_fit, us_fc, us_loop, ratio, err, us_win in rows:
         ok_ratio = ratio >= LSQ_TARGET_RATIO
         met_all &= ok_ratio
-        line = f"  {name:<28} ratio {ratio:6.0f}x >= {LSQ_TARGET_RATIO:.0f}x: {'MET' if ok_ratio else 'NOT MET'}"
+        line = f"  {name:<28} ratio {ratio:6.1f}x >= {LSQ_TARGET_RATIO:.0f}x: {'MET' if ok_ratio else 'NOT MET'}"
         if m == 100:
             ok_us = us_fit <= LSQ_TARGET_US_10x10
             met_all &= ok_us

@@ -370,3 +370,19 @@ def test_result_fields_and_shapes():
     assert r.fit.shape == (n,) and r.uniform.shape == (n,) and r.cov.shape == (n, 4, 4)
     assert r.signed is True
     assert ((r.fit >= 0) & (r.fit <= 1)).all()
+
+
+def test_three_moving_cells_of_a_translation_are_not_a_portrait():
+    # With exactly 3 moving cells the affine fit (6 unknowns, 6 equations) has no
+    # residual to judge the model by: a slightly noisy translation must not come out
+    # as a saddle / node / spiral with a critical point (expected: uniform or still).
+    rng = np.random.default_rng(1)
+    bad = []
+    for _ in range(50):
+        flow = np.zeros((10, 10, 2))
+        idx = rng.choice(100, 3, replace=False)
+        flow.reshape(-1, 2)[idx] = np.array([1.0, 0.5]) + 0.05 * rng.normal(size=(3, 2))
+        name = fit_field(flow).portraits.names[0]
+        if name not in ("uniform", "still"):
+            bad.append(name)
+    assert bad == [], f"{len(bad)}/50 noisy 3-cell translations classified as {sorted(set(bad))}"

@@ -7,5 +7,9 @@ import click
 from .main import cli, dump_json
 from ._fit import fit_command  # noqa: F401
 from ._detect import detect_command  # noqa: F401
+from ._synth import synth_command  # noqa: F401
+from ._plotfit import plot_fit_command  # noqa: F401
+from ._demo import demo_command  # noqa: F401
+from ._evaluate import evaluate_command  # noqa: F401
 
 __all__ = ["cli", "dump_json"]

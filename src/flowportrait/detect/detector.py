@@ -79,10 +79,10 @@ class FrameResult:
     field: OrientationField | None = None
 
 
-def _make_scorer(config):
+def _make_scorer(config, fps):
     from .criteria import make_scorer
 
-    return make_scorer(config)
+    return make_scorer(config, fps)
 
 
 @dataclass
@@ -151,7 +151,12 @@ class Detector:
         self._index = 0
         self._buffer: deque = deque(maxlen=max(1, int(self.config.average)))
         self._last: FrameResult | None = None
-        self._scorer = _make_scorer(self.config)
+        self._scorer = _make_scorer(self.config, self.fps)
+
+    @property
+    def last_frame(self) -> np.ndarray | None:
+        """The last input frame fed to :meth:`update` (None before the first)."""
+        return self._prev
 
     @property
     def component_names(self) -> tuple[str, ...]:

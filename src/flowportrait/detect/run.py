@@ -137,20 +137,10 @@ def run_detection(
     error: str | None = None
     t_start = time.perf_counter()
     try:
-        it = iter(src)
-        if from_flows:
-            _emit(det.zero_frame(), None, writer, scores, anomaly, bar, on_frame)
-        n = len(scores)
-        while max_frames is None or n < max_frames:
-            t0 = time.perf_counter()
-            try:
-                item = next(it)
-            except StopIteration:
+        for res in det.run(src, from_flows=from_flows):
+            _emit(res, None if from_flows else det.last_frame, writer, scores, anomaly, bar, on_frame)
+            if max_frames is not None and len(scores) >= max_frames:
                 break
-            det.timer.add("decode", time.perf_counter() - t0)
-            res = det.update_flow(item) if from_flows else det.update(item)
-            _emit(res, None if from_flows else item, writer, scores, anomaly, bar, on_frame)
-            n += 1
     except KeyboardInterrupt:
         status = "interrupted"
     except Exception as exc:

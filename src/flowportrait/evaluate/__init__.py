@@ -3,10 +3,11 @@
 ``metrics`` holds the ROC-based scores (micro/macro AUC, EER, partial AUC) and the
 thesis's block confusion matrices; ``datasets`` turns dataset folders (UMN, UCSD,
 a generic CSV) into :class:`Sequence` records without decoding any video.
+``runner`` is the engine behind ``flowportrait evaluate`` (detect on every
+sequence, metrics.json, plots) and ``cache`` its on-disk cache of masked
+orientation fields. They import the detector lazily, so loading the dataset
+and metrics modules stays cheap.
 """
-
-# A ``runner`` module (the engine behind ``flowportrait evaluate``: detect on every
-# sequence, flow cache, metrics.json, plots) will be added here later.
 
 from .datasets import (
     DATASETS,
@@ -18,6 +19,7 @@ from .datasets import (
     load_ucsd,
     load_umn,
 )
+from .cache import FieldCache, cache_key, default_cache_dir
 from .metrics import (
     BLOCK_RULES,
     MacroAUC,
@@ -30,8 +32,17 @@ from .metrics import (
     partial_auc,
     roc_curve,
 )
+from .runner import EvaluationResult, SequenceResult, compute_metrics, evaluate, format_table
 
 __all__ = [
+    "evaluate",
+    "EvaluationResult",
+    "SequenceResult",
+    "compute_metrics",
+    "format_table",
+    "FieldCache",
+    "cache_key",
+    "default_cache_dir",
     "roc_curve",
     "auc",
     "eer",

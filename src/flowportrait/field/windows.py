@@ -94,11 +94,15 @@ def make_windows(field: OrientationField, size=None, stride=None) -> WindowData:
     dr, dc = np.meshgrid(np.arange(nr), np.arange(nc), indexing="ij")
     ri = rows[:, None] + dr.ravel()[None, :]
     ci = cols[:, None] + dc.ravel()[None, :]
-    pos = field.positions()[ri, ci]
+    allpos = field.positions()
+    pos = allpos[ri, ci]
     vec = field.vectors[ri, ci]
     theta = field.theta[ri, ci]
     wts = field.weights[ri, ci]
+    unit = np.stack([np.cos(field.theta), np.sin(field.theta)], axis=-1)[ri, ci]
     B = field.block
+    offsets = allpos[rows, cols]
+    layout = np.stack([dc.ravel() * float(B), dr.ravel() * float(B)], axis=-1)
     return WindowData(
         positions=pos,
         vectors=vec,
@@ -110,4 +114,7 @@ def make_windows(field: OrientationField, size=None, stride=None) -> WindowData:
         height=np.full(rows.shape, nr * B, dtype=np.int64),
         cell_size=float(B),
         grid_shape=grid,
+        offsets=offsets,
+        layout=layout,
+        unit_vectors=unit,
     )

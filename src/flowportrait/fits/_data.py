@@ -26,8 +26,10 @@ __all__ = [
     "MIN_CELLS",
 ]
 
-#: Fewest cells with motion for which an affine system (6 unknowns) is fitted.
-MIN_CELLS = 3
+#: Fewest cells with motion for which an affine system is fitted: 6 unknowns
+#: from 2 equations a cell, plus at least one residual degree of freedom per
+#: component so that the uniform-vs-affine model selection is defined.
+MIN_CELLS = 4
 
 STATUS_OK = 0
 STATUS_TOO_FEW_CELLS = 1
@@ -72,6 +74,14 @@ class WindowData:
         Side of one cell in input pixels (the block size ``B``).
     grid_shape : tuple of int or None
         ``(rows, cols)`` of the window grid when the windows tile a field.
+    offsets : (n, 2) float64 or None
+        Optional shared-layout description: when every window has the same
+        cell layout, ``positions = offsets[:, None, :] + layout[None]``. Fits
+        use it to replace per-cell work with small matrix products.
+    layout : (M, 2) float64 or None
+        The shared cell layout (see ``offsets``).
+    unit_vectors : (n, M, 2) float64 or None
+        Precomputed ``(cos theta, sin theta)``; computed on demand otherwise.
     """
 
     positions: np.ndarray
@@ -84,6 +94,9 @@ class WindowData:
     height: np.ndarray
     cell_size: float = 1.0
     grid_shape: tuple[int, int] | None = None
+    offsets: np.ndarray | None = None
+    layout: np.ndarray | None = None
+    unit_vectors: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n, m = self.weights.shape
@@ -107,6 +120,8 @@ class WindowData:
     @property
     def unit(self) -> np.ndarray:
         """(n, M, 2) unit orientation vectors ``(cos theta, sin theta)``."""
+        if self.unit_vectors is not None:
+            return self.unit_vectors
         return np.stack([np.cos(self.orientation), np.sin(self.orientation)], axis=-1)
 
     @property
@@ -130,6 +145,9 @@ class WindowData:
             height=self.height[index],
             cell_size=self.cell_size,
             grid_shape=None,
+            offsets=None if self.offsets is None else self.offsets[index],
+            layout=self.layout,
+            unit_vectors=None if self.unit_vectors is None else self.unit_vectors[index],
         )
 
     @classmethod
@@ -139,14 +157,21 @@ class WindowData:
         Parameters
         ----------
         positions : (n, M, 2) or (M, 2) array_like
-            Point coordinates ``(x, y)``.
-        vectors : same shape as ``positions``
+            Point coordinates ``(x, y)``; an (M, 2) array with (n, M, 2)
+            vectors is one layout shared by all windows (fits use it).
+        vectors : (n, M, 2) or (M, 2) array_like
             Vectors ``(dx, dy)`` at those points.
         weights : (n, M) or (M,) array_like, optional
             Defaults to 1 where the vector is non-zero and finite.
         """
         p = np.asarray(positions, dtype=np.float64)
         v = np.asarray(vectors, dtype=np.float64)
+        layout = None
+        if p.ndim == 2 and v.ndim == 3:  # one layout shared by every window
+            layout = p
+            p = np.broadcast_to(p, v.shape)
+        elif p.ndim == 3 and p.shape[0] > 1 and p.strides[0] == 0:  # a broadcast layout
+            layout = p[0]
         if p.ndim == 2:
             p, v = p[None], v[None]
             if weights is not None:
@@ -172,7 +197,12 @@ class WindowData:
         y0 = np.floor(lo[:, 1] - half + 0.5).astype(np.int64)
         width = np.ceil(hi[:, 0] - lo[:, 0] + cell_size).astype(np.int64)
         height = np.ceil(hi[:, 1] - lo[:, 1] + cell_size).astype(np.int64)
-        return cls(p, v, theta, w, x0, y0, width, height, float(cell_size), None)
+        offsets = None
+        if layout is not None:
+            layout = np.ascontiguousarray(layout)
+            offsets = np.zeros((p.shape[0], 2))
+        return cls(p, v, theta, w, x0, y0, width, height, float(cell_size), None,
+                   offsets=offsets, layout=layout)
 
 
 @dataclass(frozen=True)

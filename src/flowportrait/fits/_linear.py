@@ -321,7 +321,7 @@ def lines_point(normal, d, keep, weight=None, *, inlier_factor=2.5):
         Weights of the least-squares refinement (default 1).
     inlier_factor : float
         Inlier lines are those with ``dist^2 <= (inlier_factor * 1.4826)^2 *
-        median dist^2`` from the LMS point (and all lines when that median is 0).
+        median dist^2 + 1e-12`` from the LMS point.
 
     Returns
     -------
@@ -361,8 +361,8 @@ def lines_point(normal, d, keep, weight=None, *, inlier_factor=2.5):
     pbest = cand[rows, best]
     mbest = med[rows, best]
     r2b = r2[rows, best]
-    thr = (inlier_factor * 1.4826) ** 2 * mbest
-    inl = keep & ((r2b <= thr[:, None]) | (mbest[:, None] <= 1e-24))
+    thr = (inlier_factor * 1.4826) ** 2 * mbest + 1e-12
+    inl = keep & (r2b <= thr[:, None])
     ref, ref_ok = _ls_point(normal, d, np.where(inl, wl, 0.0))
     found = cand_ok.any(1)
     point = np.where((ref_ok & found)[:, None], ref, pbest)
@@ -491,7 +491,11 @@ def fit_linear(
         again in the new shifted coordinates. Each step lowers the algebraic
         orientation residual; it removes the bias of the isocline lines (a
         cluster of a finite orientation range is a wedge, not a line). 0 gives
-        the thesis's algorithm as it is. Default 10.
+        the thesis's algorithm as it is. Default 10. With ``refine > 0`` the
+        limit of this alternation, the joint solution of the orientation
+        condition for ``(A, b)`` (smallest eigenvector of its 6x6 normal
+        matrix), replaces the result where its mean ``|sin|`` residual is
+        lower (``extras["joint"]``).
     n_bins : int or None
         Doubled-angle bins pooled before k-means (see
         :func:`kmeans_orientations`); None clusters the cells themselves.
@@ -509,7 +513,7 @@ def fit_linear(
         ``lines`` (n, K, 3) as ``(nx, ny, d)`` with ``nx x + ny y = d`` in input
         pixels, ``lines_kept`` (n, K), ``line_inliers`` (n, K),
         ``critical_point_lines`` (n, 2) px (NaN where the lines fix none),
-        ``fallback`` (n,) bool.
+        ``fallback`` (n,) bool, ``joint`` (n,) bool.
 
     Notes
     -----
@@ -566,6 +570,7 @@ def fit_linear(
     fallback = good & ~single & ~np.isfinite(p0n).all(1)
     params = np.zeros((n, 6))
     M6 = _normal6(pn, th, w)
+    joint_used = np.zeros(n, dtype=bool)
     have = good & ~single & ~fallback
     if have.any():
         p0s = np.where(have[:, None], p0n, 0.0)
@@ -577,6 +582,15 @@ def fit_linear(
             An = _ols_A(prep, p0s)
         bn = -np.einsum("nij,nj->ni", An, p0s)
         params[have] = np.concatenate([An.reshape(n, 4), bn], 1)[have]
+        if refine and not use_vectors:
+            # the limit of the alternation: the joint solution of the orientation
+            # condition, kept where its orientation residual is lower
+            joint = np.linalg.eigh(M6)[1][..., 0]
+            r_pipe = _mean_abs_sin(params, pn, th, w)
+            r_joint = _mean_abs_sin(joint, pn, th, w)
+            take = have & (r_joint < r_pipe)
+            params[take] = joint[take]
+            joint_used = take
     if fallback.any():
         params[fallback] = np.linalg.eigh(M6[fallback])[1][..., 0]
     if single.any():
@@ -598,6 +612,7 @@ def fit_linear(
         line_inliers=inl,
         critical_point_lines=p0_px,
         fallback=fallback,
+        joint=joint_used,
     )
     if use_vectors:
         res = _signed_result(prep, params, have, single, fallback, alpha, extras)
@@ -605,6 +620,13 @@ def fit_linear(
         res = orientation_result("linear", prep, params, uniform=single & good, alpha=alpha, extras=extras)
     res.extras["time_s"] = time.perf_counter() - t0
     return res
+
+
+def _mean_abs_sin(params, pn, th, w):
+    from ._objective import area_sum
+
+    sw = w.sum(1)
+    return 2 * area_sum(params[:, None, :], pn, th, w)[:, 0] / np.where(sw > 0, sw, 1.0)
 
 
 def _ols_A(prep, p0n):

@@ -25,42 +25,115 @@ NOISE_FLOOR = 1e-6
 COLLINEAR_RTOL = 1e-8
 
 
-def _solve_weighted(p, v, w):
-    """Weighted LSQ of ``v ~ A p + b`` for stacks; returns A, b, Minv, scale, status, sums."""
-    n = p.shape[0]
-    sw = w.sum(1)
+def _layout(data: WindowData):
+    """Offsets (n, 2) and shared layout (M, 2) of the windows, or (offsets, None) if they differ."""
+    if data.layout is not None and data.offsets is not None:
+        return np.asarray(data.offsets, float), np.asarray(data.layout, float)
+    p = data.positions
+    o = p[:, 0, :]
+    rel = p - o[:, None, :]
+    if rel.shape[0] and np.array_equal(rel, np.broadcast_to(rel[:1], rel.shape)):
+        return o, rel[0]
+    return o, None
+
+
+class _Moments:
+    """Weighted first and second moments of every window, in window-local coordinates.
+
+    ``q = p - o`` with ``o`` each window's first cell. With a shared cell
+    layout every moment is one matrix product with the layout's monomials;
+    otherwise they are per-cell sums.
+    """
+
+    def __init__(self, data: WindowData, w: np.ndarray):
+        self.o, self.L = _layout(data)
+        vec = data.vectors
+        u = self.u = np.ascontiguousarray(vec[..., 0])
+        v = self.v = np.ascontiguousarray(vec[..., 1])
+        uu = u * u
+        uu += v * v
+        self.v2 = uu  # |v|^2 per cell
+        wu, wv = w * u, w * v
+        if self.L is not None:
+            Lx, Ly = self.L[:, 0], self.L[:, 1]
+            Q = np.stack([np.ones_like(Lx), Lx, Ly, Lx * Lx, Lx * Ly, Ly * Ly], axis=1)
+            self.Mw = w @ Q
+            self.Mu = wu @ Q[:, :3]
+            self.Mv = wv @ Q[:, :3]
+            self.q = None
+        else:
+            q = data.positions - self.o[:, None, :]
+            qx, qy = q[..., 0], q[..., 1]
+            wx, wy = w * qx, w * qy
+            self.Mw = np.stack([w.sum(1), wx.sum(1), wy.sum(1), (wx * qx).sum(1), (wx * qy).sum(1), (wy * qy).sum(1)], 1)
+            self.Mu = np.stack([wu.sum(1), (wu * qx).sum(1), (wu * qy).sum(1)], 1)
+            self.Mv = np.stack([wv.sum(1), (wv * qx).sum(1), (wv * qy).sum(1)], 1)
+            self.q = q
+        self.vv = np.einsum("nm,nm->n", w, uu)
+
+    def predict(self, G: np.ndarray, e: np.ndarray):
+        """``G q + e`` at every cell: two (n, M) arrays."""
+        if self.L is not None:
+            X = np.stack([self.L[:, 0], self.L[:, 1], np.ones(len(self.L))])  # (3, M)
+            px = np.column_stack([G[:, 0, 0], G[:, 0, 1], e[:, 0]]) @ X
+            py = np.column_stack([G[:, 1, 0], G[:, 1, 1], e[:, 1]]) @ X
+            return px, py
+        qx, qy = self.q[..., 0], self.q[..., 1]
+        px = G[:, 0, 0, None] * qx + G[:, 0, 1, None] * qy + e[:, 0, None]
+        py = G[:, 1, 0, None] * qx + G[:, 1, 1, None] * qy + e[:, 1, None]
+        return px, py
+
+
+def _solve(data: WindowData, w: np.ndarray):
+    """Closed-form weighted LSQ of ``v ~ A p + b`` for every window."""
+    M = _Moments(data, w)
     m = (w > 0).sum(1)
-    safe_sw = np.where(sw > 0, sw, 1.0)
-    c = np.einsum("nm,nmk->nk", w, p) / safe_sw[:, None]
-    q = p - c[:, None, :]
-    # Position spread (weighted covariance) and its scale for conditioning.
-    S = np.einsum("nm,nmi,nmj->nij", w, q, q) / safe_sw[:, None, None]
-    tr = S[:, 0, 0] + S[:, 1, 1]
-    s = np.sqrt(np.where(tr > 0, tr / 2.0, 1.0))
-    qn = q / s[:, None, None]
-    Sn = S / (s * s)[:, None, None]
-    det_n = Sn[:, 0, 0] * Sn[:, 1, 1] - Sn[:, 0, 1] * Sn[:, 1, 0]
-    status = np.full(n, STATUS_OK, dtype=np.int8)
+    sw = M.Mw[:, 0]
+    safe = np.where(sw > 0, sw, 1.0)
+    c = M.Mw[:, 1:3] / safe[:, None]
+    vbar = np.stack([M.Mu[:, 0], M.Mv[:, 0]], 1) / safe[:, None]
+    Sxx = M.Mw[:, 3] / safe - c[:, 0] ** 2
+    Sxy = M.Mw[:, 4] / safe - c[:, 0] * c[:, 1]
+    Syy = M.Mw[:, 5] / safe - c[:, 1] ** 2
+    tr = Sxx + Syy
+    s2 = np.where(tr > 0, tr / 2.0, 1.0)
+    det_n = (Sxx * Syy - Sxy * Sxy) / (s2 * s2)
+    status = np.full(len(sw), STATUS_OK, dtype=np.int8)
     status[m < MIN_CELLS] = STATUS_TOO_FEW_CELLS
-    # det of the normalised covariance = product of its eigenvalues, whose sum is 2.
-    status[(status == STATUS_OK) & (det_n <= COLLINEAR_RTOL)] = STATUS_SINGULAR
+    # det of the normalised spread = product of its eigenvalues, whose sum is 2.
+    status[(status == STATUS_OK) & ~(det_n > COLLINEAR_RTOL)] = STATUS_SINGULAR
     good = status == STATUS_OK
-    # With centred positions the slope and the mean decouple:
-    #   G = (sum w v q^T) (sum w q q^T)^-1,   h = weighted mean of v.
-    Cvq = np.einsum("nm,nmi,nmj->nij", w, v, qn) / safe_sw[:, None, None]
-    Sn_safe = np.where(good[:, None, None], Sn, np.eye(2)[None])
-    det_safe = np.where(good, det_n, 1.0)
-    Sinv = np.stack(
-        [np.stack([Sn_safe[:, 1, 1], -Sn_safe[:, 0, 1]], -1), np.stack([-Sn_safe[:, 1, 0], Sn_safe[:, 0, 0]], -1)],
-        axis=1,
-    ) / det_safe[:, None, None]
+    dsafe = np.where(good, det_n * s2 * s2, 1.0)
+    # Sqq^-1 in pixel units and the cross moments Cvq = E[v q^T] - vbar c^T.
+    Sinv = np.empty((len(sw), 2, 2))
+    Sinv[:, 0, 0], Sinv[:, 0, 1], Sinv[:, 1, 0], Sinv[:, 1, 1] = Syy / dsafe, -Sxy / dsafe, -Sxy / dsafe, Sxx / dsafe
+    Cvq = np.empty((len(sw), 2, 2))
+    Cvq[:, 0, 0] = M.Mu[:, 1] / safe - vbar[:, 0] * c[:, 0]
+    Cvq[:, 0, 1] = M.Mu[:, 2] / safe - vbar[:, 0] * c[:, 1]
+    Cvq[:, 1, 0] = M.Mv[:, 1] / safe - vbar[:, 1] * c[:, 0]
+    Cvq[:, 1, 1] = M.Mv[:, 2] / safe - vbar[:, 1] * c[:, 1]
     G = Cvq @ Sinv
-    vbar = np.einsum("nm,nmk->nk", w, v) / safe_sw[:, None]
-    A = G / s[:, None, None]
-    b = vbar - np.einsum("nij,nj->ni", A, c)
-    A[~good] = 0.0
+    G[~good] = 0.0
+    # Local model v = G (q - c) + vbar = G q + e; in pixels p = o + q.
+    e = vbar - np.einsum("nij,nj->ni", G, c)
+    A = G
+    b = e - np.einsum("nij,nj->ni", G, M.o)
     b[~good] = np.where(sw[~good, None] > 0, vbar[~good], 0.0)
-    return A, b, Sinv, s, sw, status, m
+    # Residual sums without per-cell predictions: RSS_t = sum w |v - vbar|^2,
+    # RSS_a = RSS_t - sw tr(G S G^T).
+    rss_t = np.maximum(M.vv - sw * (vbar**2).sum(1), 0.0)
+    S = np.stack([np.stack([Sxx, Sxy], -1), np.stack([Sxy, Syy], -1)], 1)
+    explained = sw * np.einsum("nij,njk,nik->n", G, S, G)
+    rss_a = np.maximum(rss_t - explained, 0.0)
+    return _Solution(M, A, b, G, e, Sinv, sw, m, status, rss_a, rss_t)
+
+
+class _Solution:
+    __slots__ = ("M", "A", "b", "G", "e", "Sinv", "sw", "m", "status", "rss_a", "rss_t")
+
+    def __init__(self, M, A, b, G, e, Sinv, sw, m, status, rss_a, rss_t):
+        self.M, self.A, self.b, self.G, self.e, self.Sinv = M, A, b, G, e, Sinv
+        self.sw, self.m, self.status, self.rss_a, self.rss_t = sw, m, status, rss_a, rss_t
 
 
 def affine_lsq(p, v, w):
@@ -77,22 +150,39 @@ def affine_lsq(p, v, w):
     -------
     A : (n, 2, 2), b : (n, 2), status : (n,) int8
     """
-    A, b, _, _, _, status, _ = _solve_weighted(np.asarray(p, float), np.asarray(v, float), np.asarray(w, float))
-    return A, b, status
+    data = WindowData.from_points(p, v, weights=w)
+    sol = _solve(data, data.weights)
+    return sol.A, sol.b, sol.status
 
 
-def _finish(name, data, w, A, b, Sinv, s, sw, status, m, alpha, extras):
-    from ._objective import fit_quality
+def _fit_quality(data: WindowData, sol: "_Solution", w: np.ndarray) -> np.ndarray:
+    """Eq. 4.27 ``C = 1 - sum w |sin(theta_obs - theta_pred)| / sum w``, from the local model.
 
-    p, v = data.positions, data.vectors
+    The observed orientation is that of the cell's vector (the data the fit
+    used), so ``|sin| = |v x pred| / (|v| |pred|)`` needs no trigonometry.
+    """
+    px, py = sol.M.predict(sol.G, sol.e)
+    u, v = sol.M.u, sol.M.v
+    cross = u * py
+    cross -= v * px
+    cross *= cross
+    n2 = px * px
+    n2 += py * py
+    n2 *= sol.M.v2
+    sin = np.zeros_like(cross)
+    np.divide(cross, n2, out=sin, where=n2 > 0)
+    np.sqrt(sin, out=sin)
+    sw = w.sum(1)
+    return 1.0 - np.einsum("nm,nm->n", w, sin) / np.where(sw > 0, sw, 1.0)
+
+
+def _finish(name, data, w, sol, alpha, extras):
+    # ``w``: the weights the solution used; C is measured with the data's own weights.
+    status, m, sw = sol.status, sol.m, sol.sw
     good = status == STATUS_OK
-    pred = np.einsum("nij,nmj->nmi", A, p) + b[:, None, :]
-    r2 = ((v - pred) ** 2).sum(-1)
-    rss_a = (w * r2).sum(1)
     safe_sw = np.where(sw > 0, sw, 1.0)
-    vbar = np.einsum("nm,nmk->nk", w, v) / safe_sw[:, None]
-    rss_t = (w * ((v - vbar[:, None, :]) ** 2).sum(-1)).sum(1)
-    ms_v = (w * (v**2).sum(-1)).sum(1) / safe_sw
+    rss_a, rss_t = sol.rss_a, sol.rss_t
+    ms_v = sol.M.vv / safe_sw
     # Weights are normalised to the number of cells so that they act as
     # counts in the F-test (binary weights: exactly the cell counts).
     scale_w = m / safe_sw
@@ -105,19 +195,18 @@ def _finish(name, data, w, A, b, Sinv, s, sw, status, m, alpha, extras):
     fcrit = stats.f.isf(alpha, 4, np.maximum(df2, 1))
     uniform = good & (F < fcrit)
     sigma2 = denom  # RSS over 2m scalar observations / (2m - 6): per-component variance
-    cov = np.zeros((A.shape[0], 4, 4))
-    blk = (sigma2 / np.maximum(m, 1))[:, None, None] * Sinv / (s * s)[:, None, None]
+    cov = np.zeros((len(status), 4, 4))
+    blk = (sigma2 / np.maximum(m, 1))[:, None, None] * sol.Sinv
     cov[:, 0:2, 0:2] = blk
     cov[:, 2:4, 2:4] = blk
     cov[~good] = np.nan
-    fit = fit_quality(data, A, b)
-    fit = np.where(good, fit, np.nan)
+    fit = np.where(good, _fit_quality(data, sol, data.weights), np.nan)
     residual = np.where(good, np.sqrt(rss_a / safe_sw), np.nan)
     extras = dict(extras, F=F, rss_affine=rss_a, rss_translation=rss_t)
     return FitResult(
         method=name,
-        A=A,
-        b=b,
+        A=sol.A,
+        b=sol.b,
         fit=fit,
         status=status,
         signed=True,
@@ -179,8 +268,7 @@ def fit_lsq(data: WindowData, *, rng=None, alpha: float = 1e-3) -> FitResult:
     """
     alpha = check_float_range("alpha", alpha, 0.0, 1.0, lo_open=True, hi_open=True)
     w = data.weights
-    A, b, Sinv, s, sw, status, m = _solve_weighted(data.positions, data.vectors, w)
-    return _finish("lsq", data, w, A, b, Sinv, s, sw, status, m, alpha, {})
+    return _finish("lsq", data, w, _solve(data, w), alpha, {})
 
 
 @register("irls")
@@ -203,21 +291,23 @@ def fit_irls(data: WindowData, *, rng=None, alpha: float = 1e-3, iterations: int
     alpha = check_float_range("alpha", alpha, 0.0, 1.0, lo_open=True, hi_open=True)
     iterations = check_positive_int("iterations", iterations, maximum=100)
     c = check_float_range("c", c, 0.0, np.inf, lo_open=True, hi_open=True)
-    p, v, w0 = data.positions, data.vectors, data.weights
+    v, w0 = data.vectors, data.weights
     w = w0.copy()
+    has = (w0 > 0).any(1)
+    rms = np.sqrt((w0 * (v**2).sum(-1)).sum(1) / np.where(has, w0.sum(1), 1.0))
     for _ in range(iterations):
-        A, b, Sinv, s, sw, status, m = _solve_weighted(p, v, w)
-        r = np.sqrt((((v - (np.einsum("nij,nmj->nmi", A, p) + b[:, None, :])) ** 2).sum(-1)))
-        r_masked = np.where(w0 > 0, r, np.nan)
-        with np.errstate(all="ignore"):
-            med = np.nanmedian(np.where((w0 > 0).any(1)[:, None], r_masked, 0.0), axis=1)
-        rms = np.sqrt((w0 * (v**2).sum(-1)).sum(1) / np.maximum(w0.sum(1), 1e-300))
+        sol = _solve(data, w)
+        px, py = sol.M.predict(sol.G, sol.e)
+        r = np.hypot(v[..., 0] - px, v[..., 1] - py)
+        med = np.zeros(len(has))
+        if has.any():
+            med[has] = np.nanmedian(np.where(w0[has] > 0, r[has], np.nan), axis=1)
         sigma = np.maximum(1.4826 * med, NOISE_FLOOR * rms + 1e-300)
         u = np.minimum(r / (c * sigma[:, None]), 1.0)
         w_new = w0 * (1.0 - u**2) ** 2
         # Keep the plain fit where reweighting would leave too few cells.
         keep = (w_new > 0).sum(1) >= MIN_CELLS
         w = np.where(keep[:, None], w_new, w0)
-    A, b, Sinv, s, sw, status, m = _solve_weighted(p, v, w)
-    status = np.where((data.weights > 0).sum(1) < MIN_CELLS, STATUS_TOO_FEW_CELLS, status).astype(np.int8)
-    return _finish("irls", data, w, A, b, Sinv, s, sw, status, m, alpha, {"iterations": iterations})
+    sol = _solve(data, w)
+    sol.status = np.where((w0 > 0).sum(1) < MIN_CELLS, STATUS_TOO_FEW_CELLS, sol.status).astype(np.int8)
+    return _finish("irls", data, w, sol, alpha, {"iterations": iterations})

@@ -441,6 +441,7 @@ def fit_lm(
     max_nfev: int = 2000,
     xtol: float = 1e-12,
     ftol: float = 1e-12,
+    x0: str = "algebraic",
     alpha: float = 0.01,
 ) -> FitResult:
     """Rao-Jain orientation fit by Levenberg-Marquardt, one scipy run per window and start.
@@ -452,8 +453,13 @@ def fit_lm(
     rng : None, int or numpy.random.Generator
         Seed of the random starts.
     starts : int
-        Random starts per window (unit vectors in ``R^6`` from ``rng``); the
-        run with the smallest area sum is kept. Default 3.
+        Starts per window; the run with the smallest area sum is kept.
+        Default 3.
+    x0 : "algebraic" or "random"
+        First start: the algebraic solution of the orientation condition
+        (as in ``cmaes``), or a random unit vector; the other starts are
+        random unit vectors in ``R^6`` from ``rng``. ``x0="random"`` is the
+        plain baseline whose start sensitivity the thesis reports.
     max_nfev, xtol, ftol : passed to :func:`scipy.optimize.least_squares`.
     alpha : float
         Significance level of the uniform-vs-affine model selection.
@@ -479,6 +485,8 @@ def fit_lm(
     max_nfev = _check_int("max_nfev", max_nfev, 1)
     xtol = _check_pos("xtol", xtol)
     ftol = _check_pos("ftol", ftol)
+    if x0 not in ("algebraic", "random"):
+        raise FlowPortraitError(f"`x0` must be 'algebraic' or 'random', got {x0!r}")
     gen = _rng(rng)
     prep = prepare(data)
     n = data.n_windows
@@ -486,6 +494,11 @@ def fit_lm(
     obj = np.full(n, np.nan)
     nfev = np.zeros(n, dtype=np.int64)
     x0s = _random_unit(gen, (n, starts, N_PARAMS))
+    if x0 == "algebraic" and prep.good.any():
+        from ._linear import _normal6
+
+        g = prep.good
+        x0s[g, 0] = np.linalg.eigh(_normal6(prep.pn[g], prep.theta[g], prep.w[g]))[1][..., 0]
     status = prep.status.copy()
     for i in np.flatnonzero(prep.good):
         used = prep.w[i] > 0

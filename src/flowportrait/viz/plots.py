@@ -20,7 +20,7 @@ Sections
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from numbers import Real
 from pathlib import Path
 from typing import Any
@@ -94,7 +94,17 @@ def _per_frame(x: Any, n: int, name: str, dtype=float) -> np.ndarray:
 
 
 def _event_span(ev: Any) -> tuple[float, float]:
-    """(start, stop) frames of an event: a pair, or an object with start/end attributes."""
+    """(start, stop) frames of an event: a pair, or an object with start/end attributes.
+
+    A mapping ``{"start": i, "end": j}`` is an event as the detector reports it
+    (``summary.json``, :func:`flowportrait.detect.output.anomaly_events`), whose
+    ``end`` is the *last* anomalous frame (inclusive): it spans ``[i, j + 1)``.
+    """
+    if isinstance(ev, Mapping) and "start" in ev and "end" in ev:
+        try:
+            return float(ev["start"]), float(ev["end"]) + 1.0
+        except (TypeError, ValueError):
+            raise FlowPortraitError(f"event start/end must be frame numbers, got {ev!r}") from None
     for a, b in (("start", "end"), ("start_frame", "end_frame"), ("start", "stop")):
         if hasattr(ev, a) and hasattr(ev, b):
             return float(getattr(ev, a)), float(getattr(ev, b))
@@ -185,8 +195,10 @@ def plot_timeline(
         When given, the x axis is time in seconds (``frame / fps``); otherwise
         frame index.
     events : iterable, optional
-        Detected events as ``(start, end)`` frame pairs (end exclusive) or
-        objects with ``start``/``end`` attributes, drawn as orange spans with a
+        Detected events as ``(start, end)`` frame pairs (end exclusive),
+        objects with ``start``/``end`` attributes (end exclusive), or the
+        detector's ``{"start": i, "end": j}`` dicts (``j`` the last anomalous
+        frame, as in ``summary.json``), drawn as orange spans with a
         line at each start (gid ``"event-span"``, ``"event-start"``).
     ax : matplotlib Axes, optional
         Axes to draw into; a new figure is made when omitted.

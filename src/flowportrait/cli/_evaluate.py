@@ -1,0 +1,80 @@
+"""``flowportrait evaluate``: run the detector over a labelled dataset and score it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from .main import cli
+
+
+@cli.command("evaluate")
+@click.argument("dataset", metavar="DATASET")
+@click.argument("root", metavar="ROOT")
+@click.option("--preset", type=click.Choice(["default", "thesis"]), default=None,
+              help="Detector preset [default: default].")
+@click.option("--flow", "flow", default=None, help="Flow backend: farneback (default), dis, tvl1.")
+@click.option("--flow-param", "flow_params", multiple=True, metavar="NAME=VALUE",
+              help="Flow backend parameter, e.g. preset=fast (repeatable).")
+@click.option("--method", default=None, help="Window fit method: lsq (default), irls, linear, lm, cmaes.")
+@click.option("--labels", default=None,
+              help="Label convention: umn: onset (default), burned, thirdparty; ucsd: gt; csv: csv.")
+@click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
+              help="Output folder [default: ./flowportrait-eval/DATASET].")
+@click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
+              help="Any detector parameter, e.g. window=5 (repeatable).")
+@click.option("--mask", "masks", multiple=True, metavar="X,Y,W,H",
+              help="Extra rectangle masked in every sequence (repeatable); UMN's caption is masked anyway.")
+@click.option("--resize", default=None, metavar="WxH", help="Resize frames before the flow.")
+@click.option("--sequence", "only", multiple=True, metavar="NAME",
+              help="Evaluate only this sequence (repeatable), e.g. umn01.")
+@click.option("--config", "config_file", type=click.Path(path_type=Path), default=None,
+              help="JSON/TOML config; a metrics.json or summary.json reruns its parameters.")
+@click.option("--cache", "cache_dir", type=click.Path(path_type=Path), default=None,
+              help="Flow-field cache folder [default: $FLOWPORTRAIT_CACHE or ~/.cache/flowportrait].")
+@click.option("--no-cache", is_flag=True, help="Neither read nor write the flow-field cache.")
+@click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures.")
+@click.option("--quiet", is_flag=True, help="No progress bars and no per-sequence lines.")
+def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, out_dir, sets, masks, resize,
+                     only, config_file, cache_dir, no_cache, plots, quiet):
+    """Evaluate the detector on DATASET (umn, ucsd or csv) found at ROOT.
+
+    Runs the detector over every sequence (UMN: the normal file then the onset
+    file as one stream), prints a per-sequence and overall table and writes
+    OUT/metrics.json (micro/macro AUC, EER, partial AUC, per-sequence AUCs, the
+    thesis's confusion matrices for K = 10, 20, 30, the mean-magnitude
+    baseline, every parameter), OUT/scores/<seq>.csv, OUT/roc.png,
+    OUT/timelines/<seq>.png and OUT/confusion_K*.png.
+
+    The masked orientation field of every frame is cached, so rerunning with
+    other detector settings (same flow, block size and masks) computes no flow.
+    """
+    from ..errors import FlowPortraitError
+    from ..evaluate.datasets import DATASETS
+    from ..evaluate.runner import evaluate, format_table
+    from ..io.video import parse_mask
+    from ._config import build_run_config, parse_assignments
+
+    if dataset not in DATASETS:
+        raise FlowPortraitError(f"unknown dataset {dataset!r}; choose one of: {', '.join(sorted(DATASETS))}")
+    if no_cache and cache_dir is not None:
+        raise FlowPortraitError("give either --cache DIR or --no-cache, not both")
+    overrides = parse_assignments(sets, "--set")
+    if method is not None:
+        overrides["method"] = method
+    cfg, flow_name, fparams, all_masks = build_run_config(
+        preset=preset, config_file=config_file, overrides=overrides, flow=flow,
+        flow_params=parse_assignments(flow_params, "--flow-param"),
+        masks=[parse_mask(m) for m in masks],
+    )
+    if out_dir is None:
+        out_dir = Path("flowportrait-eval") / dataset
+    res = evaluate(
+        dataset, root, config=cfg, flow=flow_name, flow_params=fparams, labels=labels, masks=all_masks,
+        resize=resize, sequences=list(only) or None, out_dir=out_dir, cache_dir=cache_dir,
+        use_cache=not no_cache, plots=plots, progress=not quiet,
+        echo=None if quiet else (lambda line: click.echo(line, err=True)),
+    )
+    click.echo(format_table(res))
+    click.echo(f"results in {out_dir} (metrics.json, scores/, roc.png, timelines/, confusion_K*.png)")

@@ -1,0 +1,236 @@
+"""Detector configuration and the two presets, ``default`` and ``thesis``.
+
+One frozen :class:`DetectorConfig` holds every parameter of the streaming
+detector (field, windows, fits, change criteria, decision). It round-trips
+through JSON (:meth:`DetectorConfig.to_dict` / :meth:`DetectorConfig.from_dict`);
+unknown keys and out-of-range values raise :class:`~flowportrait.errors.FlowPortraitError`.
+
+Durations of the reference-based scorer are in seconds and converted with the
+stream's frame rate (30 fps when unknown), so that one parameter set serves
+videos of any frame rate.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, fields
+from typing import Any
+
+from .._validate import check_choice, check_float_range, check_positive_int
+from ..errors import FlowPortraitError
+
+__all__ = ["DetectorConfig", "PRESETS", "get_preset", "SCORERS"]
+
+#: Scorer kinds: ``reference`` (the default design) and ``thesis`` (Table 5.1).
+SCORERS = ("reference", "thesis")
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Every parameter of the streaming detector.
+
+    Attributes
+    ----------
+    name : str
+        Preset name this config came from (informative).
+    scorer : {"reference", "thesis"}
+        Change-criteria scorer (see :mod:`flowportrait.detect.criteria`).
+    flow : str
+        Flow backend name.
+    method : str
+        Phase-portrait fit method (registry name).
+    block : int
+        Block size ``B`` of the dominant orientation field (8: 320x240 -> 40x30).
+    noise_threshold : float
+        Blocks whose magnitude is below this (px / frame) carry no motion.
+    window, stride : int
+        Window size and stride in field cells (10, 10: 4 x 3 windows on 40x30).
+    average : int
+        Fields are averaged over this many frames before fitting (thesis K).
+    predict_every : int
+        A prediction every this many frames (thesis K); the decision is held in between.
+    smooth_s : float
+        Reference scorer: causal mean of the window magnitudes and of the
+        whole-frame divergence over this many seconds (suppresses 1-frame flow glitches).
+    reference_s : float
+        Length of the reference of normal motion (ring buffer), seconds.
+        Leaving the anomalous state needs this much normal-looking motion too.
+    warmup_s : float
+        Normal frames the reference must hold before anything is scored, seconds.
+    relearn_s : float
+        After this long in one anomalous state the reference is thrown away and
+        relearnt (a permanent change of scene becomes the new normal), seconds; 0 = never.
+    magnitude_ratio : float
+        Magnitude change criterion: a window changed when its magnitude is this
+        factor above its normal level (the magnitude criterion is 1 at this ratio).
+    top_fraction : float
+        The magnitude criterion is the mean over this fraction of the windows
+        that changed most.
+    scene_quantile : float
+        The normal level of a window is never taken below this quantile of all
+        windows' normal levels (people entering a usually empty window at a
+        normal speed are not a change).
+    divergence_z : float
+        Divergence criterion: the whole-frame fit's divergence ``tr A`` this many
+        robust standard deviations above its normal level counts 1 (an escape
+        is a source). 0 disables it.
+    activity_band : float
+        Normal-motion evidence is 1 when the frame's motion is at least its
+        normal level and falls to 0 at ``1 / activity_band`` of it (an emptied
+        scene is no evidence that normal activity resumed).
+    min_changed_windows : int
+        Thesis scorer: anomalous when at least this many windows changed portrait type ...
+    thesis_magnitude_ratio : float
+        ... and the mean magnitude changed by at least this factor (either way)
+        since the previous prediction.
+    cp_shift : float
+        Critical-point shift criterion (both scorers): the whole-frame critical
+        point moving by this fraction of the frame diagonal counts 1 (METHOD 7).
+    fit_change : float
+        Fit-change criterion: a window's fit ``C`` changing by this much counts 1.
+    use_cp_shift : bool
+        Whether the critical-point shift criterion enters the score (a moving
+        camera); it is always reported.
+    """
+
+    name: str = "default"
+    scorer: str = "reference"
+    flow: str = "farneback"
+    method: str = "lsq"
+    block: int = 8
+    noise_threshold: float = 0.05
+    window: int = 10
+    stride: int = 10
+    average: int = 1
+    predict_every: int = 1
+    smooth_s: float = 1 / 3
+    reference_s: float = 10.0
+    warmup_s: float = 2.0
+    relearn_s: float = 60.0
+    magnitude_ratio: float = 2.0
+    top_fraction: float = 0.25
+    scene_quantile: float = 0.9
+    divergence_z: float = 10.0
+    activity_band: float = 2.0
+    min_changed_windows: int = 7
+    thesis_magnitude_ratio: float = 1.5
+    cp_shift: float = 0.25
+    fit_change: float = 0.2
+    use_cp_shift: bool = False
+
+    def __post_init__(self) -> None:
+        check_choice("scorer", self.scorer, SCORERS)
+        if not isinstance(self.name, str) or not isinstance(self.flow, str) or not isinstance(self.method, str):
+            raise FlowPortraitError(
+                f"`name`, `flow` and `method` must be strings, got {self.name!r}, {self.flow!r}, {self.method!r}"
+            )
+        check_positive_int("block", self.block)
+        check_float_range("noise_threshold", self.noise_threshold, 0.0, float("inf"))
+        check_positive_int("window", self.window)
+        check_positive_int("stride", self.stride)
+        check_positive_int("average", self.average)
+        check_positive_int("predict_every", self.predict_every)
+        check_float_range("smooth_s", self.smooth_s, 0.0, 60.0)
+        check_float_range("reference_s", self.reference_s, 0.0, 3600.0, lo_open=True)
+        check_float_range("warmup_s", self.warmup_s, 0.0, 3600.0)
+        check_float_range("relearn_s", self.relearn_s, 0.0, float("inf"))
+        check_float_range("magnitude_ratio", self.magnitude_ratio, 1.0, float("inf"), lo_open=True, hi_open=True)
+        check_float_range("top_fraction", self.top_fraction, 0.0, 1.0, lo_open=True)
+        check_float_range("scene_quantile", self.scene_quantile, 0.0, 1.0)
+        check_float_range("divergence_z", self.divergence_z, 0.0, float("inf"), hi_open=True)
+        check_float_range("activity_band", self.activity_band, 1.0, float("inf"), lo_open=True, hi_open=True)
+        check_positive_int("min_changed_windows", self.min_changed_windows)
+        check_float_range(
+            "thesis_magnitude_ratio", self.thesis_magnitude_ratio, 1.0, float("inf"), lo_open=True, hi_open=True
+        )
+        check_float_range("cp_shift", self.cp_shift, 0.0, float("inf"), lo_open=True, hi_open=True)
+        check_float_range("fit_change", self.fit_change, 0.0, 1.0, lo_open=True)
+        if not isinstance(self.use_cp_shift, bool):
+            raise FlowPortraitError(f"`use_cp_shift` must be true or false, got {self.use_cp_shift!r}")
+        if self.warmup_s > self.reference_s:
+            raise FlowPortraitError(
+                f"`warmup_s` ({self.warmup_s:g}) must not exceed `reference_s` ({self.reference_s:g})"
+            )
+
+    # ----------------------------------------------------------- conversion
+    def frames(self, seconds: float, fps: float | None) -> int:
+        """``seconds`` as a whole number of frames (at least 1) at ``fps`` (30 when None)."""
+        fps = float(fps) if fps else 30.0
+        return max(1, int(round(seconds * fps)))
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable dict of every parameter."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "DetectorConfig":
+        """Build a config from a dict; keys missing take the class defaults.
+
+        Raises
+        ------
+        FlowPortraitError
+            On an unknown key (the message lists the valid ones) or a value out of range.
+        """
+        if not isinstance(data, dict):
+            raise FlowPortraitError(f"a detector config must be a mapping, got {type(data).__name__}")
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(data) - set(names))
+        if unknown:
+            raise FlowPortraitError(
+                f"unknown detector parameter(s) {', '.join(map(repr, unknown))}; valid: {', '.join(names)}"
+            )
+        kw = {}
+        for f in fields(cls):
+            if f.name not in data:
+                continue
+            v = data[f.name]
+            if f.type in ("int",) and isinstance(v, float) and v.is_integer():
+                v = int(v)
+            kw[f.name] = v
+        return cls(**kw)
+
+    def replace(self, **changes) -> "DetectorConfig":
+        """A copy with ``changes`` applied (validated; unknown names raise)."""
+        d = self.to_dict()
+        d.update(changes)
+        return DetectorConfig.from_dict(d)
+
+
+#: The built-in presets.
+PRESETS: dict[str, DetectorConfig] = {
+    # The reference-based design: magnitude change against the stream's own normal motion, an anomalous
+    # state held until as much normal-looking motion as the reference holds has been seen again.
+    "default": DetectorConfig(name="default"),
+    # Table 5.1 of the thesis, faithfully: 320x240 -> 40x30 (B = 8), 10x10 windows, noise
+    # threshold 0.05, fields averaged over K = 30 frames with one prediction per K frames,
+    # anomalous when >= 7 windows changed portrait and the magnitude changed.
+    "thesis": DetectorConfig(
+        name="thesis",
+        scorer="thesis",
+        block=8,
+        noise_threshold=0.05,
+        window=10,
+        stride=10,
+        average=30,
+        predict_every=30,
+        min_changed_windows=7,
+        thesis_magnitude_ratio=1.5,
+    ),
+}
+
+
+def get_preset(name: str, **overrides) -> DetectorConfig:
+    """Return the preset ``name`` (``"default"`` or ``"thesis"``), optionally with overrides.
+
+    Examples
+    --------
+    >>> get_preset("thesis").average
+    30
+    >>> get_preset("thesis", average=10, predict_every=10).predict_every
+    10
+    """
+    try:
+        cfg = PRESETS[name]
+    except (KeyError, TypeError):
+        raise FlowPortraitError(f"unknown preset {name!r}; choose one of: {', '.join(PRESETS)}") from None
+    return cfg.replace(**overrides) if overrides else cfg

@@ -1,0 +1,780 @@
+"""The engine behind ``flowportrait evaluate``: detect on every sequence of a dataset, score it.
+
+For every :class:`~flowportrait.evaluate.datasets.Sequence` one
+:class:`~flowportrait.detect.detector.Detector` runs over its sources read
+back to back as one continuous stream (UMN: the normal file, then the onset
+file; frame 0 of the stream scores 0, the first frame of the second file is
+scored from the flow across the cut), with the sequence's masks plus any
+extra ones. Per-frame scores and decisions are compared with the labels:
+
+- frame-level micro AUC (all frames pooled), macro AUC (mean of per-sequence
+  AUCs), EER and partial AUC for FPR <= 0.1 (:mod:`.metrics`);
+- the thesis's confusion matrices (Fig. 5.3) for one prediction every
+  ``K`` in {10, 20, 30} frames. **Block rule**: each sequence is cut into
+  consecutive blocks ``[0, K), [K, 2K), ...`` (the last, shorter block is
+  kept; no block spans two sequences); a block is *labelled* abnormal when
+  strictly more than half of its frames are, and *predicted* abnormal when
+  the detector's binary ``anomaly`` decision is on for strictly more than
+  half of its frames. A detector that decides once every ``K`` frames
+  (``predict_every = K``) holds its decision over the block, so the rule
+  returns that decision. Matrices are normalised per true class (rows:
+  true normal, abnormal; columns: predicted normal, abnormal);
+- the plain baseline: the mean flow magnitude over the unmasked pixels of
+  each frame, scored the same way.
+
+The flow is computed once per sequence and its masked dominant orientation
+field is cached (:mod:`.cache`); a rerun with other detector settings (window,
+thresholds, scoring, fit method) feeds the cached fields to
+:meth:`Detector.update_field` and computes no flow. Both paths feed the
+detector the same float16-rounded fields, so scores do not depend on whether
+the cache was warm.
+
+Outputs (with ``out_dir``): ``metrics.json``, ``scores/<sequence>.csv``
+(``frame,score,anomaly,label,baseline``), ``roc.png``,
+``timelines/<sequence>.png``, ``confusion_K10.png`` etc.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+import sys
+import time
+from collections.abc import Callable, Sequence as Seq
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .. import __version__
+from ..errors import FlowPortraitError, InputError
+from .cache import FieldCache, FieldRecorder, cache_key
+from .datasets import Sequence, get_dataset, LABEL_CONVENTIONS
+from .metrics import auc, block_predictions, confusion_matrix, eer, macro_auc, micro_auc, partial_auc
+
+__all__ = [
+    "evaluate",
+    "EvaluationResult",
+    "SequenceResult",
+    "compute_metrics",
+    "format_table",
+    "CONFUSION_EVERY",
+    "PARTIAL_AUC_MAX_FPR",
+]
+
+#: Block lengths K of the thesis's confusion matrices (Fig. 5.3).
+CONFUSION_EVERY = (10, 20, 30)
+#: FPR limit of the reported partial AUC.
+PARTIAL_AUC_MAX_FPR = 0.1
+#: Name of the plain baseline score.
+BASELINE_NAME = "mean flow magnitude"
+
+
+# --------------------------------------------------------------------------- results
+@dataclass(frozen=True, eq=False)
+class SequenceResult:
+    """One sequence's per-frame output and its own scores.
+
+    Attributes
+    ----------
+    name : str
+    scene : str or None
+    labels : (n,) int8
+        Ground truth per frame.
+    scores : (n,) float64
+        The detector's score per frame (frame 0 scores 0).
+    anomaly : (n,) bool
+        The detector's binary decision per frame.
+    baseline : (n,) float64
+        Mean flow magnitude over the unmasked pixels (px/frame; 0 at frame 0).
+    segments : tuple of int
+        Frames per source.
+    masks : tuple of (x, y, w, h)
+        Every rectangle masked (the dataset's and the extra ones).
+    flow_source : {"computed", "cache"}
+    flow_frames : int
+        Frames whose flow was computed in this run (0 when read from the cache).
+    seconds : float
+        Wall time of this sequence.
+    stages : dict of str to float
+        Seconds per stage (decode, flow, field, fit, score, cache).
+    """
+
+    name: str
+    scene: str | None
+    labels: np.ndarray
+    scores: np.ndarray
+    anomaly: np.ndarray
+    baseline: np.ndarray
+    segments: tuple[int, ...]
+    masks: tuple[tuple[int, int, int, int], ...]
+    flow_source: str
+    flow_frames: int
+    seconds: float
+    stages: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.labels.shape[0])
+
+    @property
+    def n_positives(self) -> int:
+        return int(self.labels.sum())
+
+    @property
+    def auc(self) -> float:
+        """The sequence's AUC (NaN when it holds a single class)."""
+        return _auc_or_nan(self.labels, self.scores)
+
+    @property
+    def baseline_auc(self) -> float:
+        return _auc_or_nan(self.labels, self.baseline)
+
+
+@dataclass(frozen=True, eq=False)
+class EvaluationResult:
+    """What :func:`evaluate` measured.
+
+    Attributes
+    ----------
+    dataset : str
+    root : str
+    labels : str
+        The label convention.
+    sequences : tuple of SequenceResult
+    metrics : dict
+        The computed figures (:func:`compute_metrics`): ``micro_auc``,
+        ``macro_auc``, ``eer``, ``partial_auc``, ``per_sequence``,
+        ``confusion``, ``baseline``, ``frames``, ``positives``, ``alarm_rate``.
+    parameters : dict
+        The detector, flow and mask parameters (a config file for ``--config``).
+    timings : dict
+    out_dir : Path or None
+    paths : dict of str to Path
+        Files written.
+    """
+
+    dataset: str
+    root: str
+    labels: str
+    sequences: tuple[SequenceResult, ...]
+    metrics: dict[str, Any]
+    parameters: dict[str, Any]
+    timings: dict[str, Any]
+    out_dir: Path | None = None
+    paths: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def micro_auc(self) -> float | None:
+        return self.metrics["micro_auc"]
+
+    @property
+    def macro_auc(self) -> float | None:
+        return self.metrics["macro_auc"]
+
+    @property
+    def eer(self) -> float | None:
+        return self.metrics["eer"]
+
+    @property
+    def partial_auc(self) -> float | None:
+        return self.metrics["partial_auc"]
+
+    @property
+    def confusion(self) -> dict[str, Any]:
+        return self.metrics["confusion"]
+
+    def relabel(self, sequences: Seq[Sequence], labels: str) -> "EvaluationResult":
+        """The same scores judged against other labels (e.g. UMN ``burned``).
+
+        ``sequences`` must hold the same sequence names with the same frame
+        counts (as the dataset loaded with another convention); nothing is rerun.
+        """
+        by_name = {s.name: s for s in sequences}
+        seqs = []
+        for r in self.sequences:
+            s = by_name.get(r.name)
+            if s is None or s.n_frames != r.n_frames:
+                raise FlowPortraitError(
+                    f"relabel: sequence {r.name!r} ({r.n_frames} frames) is not in the new labels "
+                    "with the same frame count"
+                )
+            seqs.append(replace(r, labels=np.asarray(s.labels, np.int8)))
+        return replace(self, labels=labels, sequences=tuple(seqs), metrics=compute_metrics(seqs),
+                       out_dir=None, paths={})
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``metrics.json`` document."""
+        m = self.metrics
+        doc = {
+            "flowportrait": __version__,
+            "dataset": self.dataset,
+            "root": self.root,
+            "labels": self.labels,
+            "micro_auc": m["micro_auc"],
+            "macro_auc": m["macro_auc"],
+            "eer": m["eer"],
+            "partial_auc": m["partial_auc"],
+            "partial_auc_max_fpr": PARTIAL_AUC_MAX_FPR,
+            "frames": m["frames"],
+            "positives": m["positives"],
+            "alarm_rate": m["alarm_rate"],
+            "per_sequence": m["per_sequence"],
+            "confusion": m["confusion"],
+            "confusion_rule": m["confusion_rule"],
+            "baseline": m["baseline"],
+            "parameters": self.parameters,
+            "dataset_masks": {r.name: [list(mk) for mk in r.masks] for r in self.sequences},
+            "timings": self.timings,
+        }
+        return _finite(doc)
+
+
+def _auc_or_nan(labels, scores) -> float:
+    y = np.asarray(labels)
+    npos = int(y.sum())
+    if npos == 0 or npos == y.size:
+        return float("nan")
+    return float(auc(y, scores))
+
+
+def _finite(x):
+    """NaN/inf -> None (JSON null), numpy scalars -> Python, recursively."""
+    if isinstance(x, dict):
+        return {k: _finite(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _finite(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _try(fn, *args, **kwargs):
+    try:
+        return float(fn(*args, **kwargs))
+    except FlowPortraitError:  # a single class: the figure is undefined
+        return None
+
+
+# --------------------------------------------------------------------------- metrics
+def compute_metrics(
+    sequences: Seq[SequenceResult],
+    *,
+    every: Seq[int] = CONFUSION_EVERY,
+    max_fpr: float = PARTIAL_AUC_MAX_FPR,
+) -> dict[str, Any]:
+    """All figures of an evaluation from its per-sequence results.
+
+    Parameters
+    ----------
+    sequences : sequence of SequenceResult
+    every : sequence of int
+        Block lengths of the confusion matrices.
+    max_fpr : float
+        FPR limit of the partial AUC.
+
+    Returns
+    -------
+    dict
+        ``micro_auc``, ``macro_auc``, ``eer``, ``partial_auc`` (raw partial
+        area / ``max_fpr``, i.e. mean TPR over FPR in [0, max_fpr]; None when
+        the pooled frames hold one class), ``per_sequence`` (name -> auc,
+        frames, positives, alarms, baseline_auc), ``confusion`` (``"K"`` ->
+        {matrix, counts, blocks}), ``baseline`` (micro/macro AUC of the mean
+        flow magnitude), ``frames``, ``positives``, ``alarm_rate`` (share of
+        normal frames the detector flagged).
+    """
+    names = [r.name for r in sequences]
+    labs = {r.name: r.labels for r in sequences}
+    scs = {r.name: r.scores for r in sequences}
+    base = {r.name: r.baseline for r in sequences}
+    y = np.concatenate([r.labels for r in sequences])
+    s = np.concatenate([r.scores for r in sequences])
+    a = np.concatenate([r.anomaly for r in sequences]).astype(np.int8)
+    mac = None
+    try:
+        mac = macro_auc(labs, scs).value
+    except FlowPortraitError:
+        pass
+    bmac = None
+    try:
+        bmac = macro_auc(labs, base).value
+    except FlowPortraitError:
+        pass
+    per = {}
+    for r in sequences:
+        per[r.name] = {
+            "auc": r.auc,
+            "frames": r.n_frames,
+            "positives": r.n_positives,
+            "alarms": int(r.anomaly.sum()),
+            "baseline_auc": r.baseline_auc,
+            "scene": r.scene,
+            "flow_source": r.flow_source,
+            "seconds": round(r.seconds, 3),
+        }
+    confusion = {}
+    for k in every:
+        yb, pb = [], []
+        for r in sequences:
+            lb, pr = block_predictions(r.labels, r.anomaly.astype(np.int8), every=int(k))
+            yb.append(lb)
+            pb.append(pr)
+        yb = np.concatenate(yb)
+        pb = np.concatenate(pb)
+        confusion[str(int(k))] = {
+            "matrix": confusion_matrix(yb, pb, normalize="true").tolist(),
+            "counts": confusion_matrix(yb, pb, normalize=None).tolist(),
+            "blocks": int(yb.size),
+        }
+    normal = y == 0
+    return {
+        "micro_auc": _try(micro_auc, labs, scs),
+        "macro_auc": mac,
+        "eer": _try(eer, y, s),
+        "partial_auc": _try(partial_auc, y, s, max_fpr),
+        "frames": int(y.size),
+        "positives": int(y.sum()),
+        "alarm_rate": float(a[normal].mean()) if normal.any() else None,
+        "detection_rate": float(a[~normal].mean()) if (~normal).any() else None,
+        "per_sequence": per,
+        "confusion": confusion,
+        "confusion_rule": (
+            "blocks of K consecutive frames per sequence from its frame 0 (last partial block kept); "
+            "block label = majority of frame labels (tie = normal); block prediction = majority of the "
+            "detector's per-frame anomaly decisions; rows = true normal/abnormal, columns = predicted "
+            "normal/abnormal, normalised per row"
+        ),
+        "baseline": {
+            "name": BASELINE_NAME,
+            "micro_auc": _try(micro_auc, labs, base),
+            "macro_auc": bmac,
+        },
+        "sequences": names,
+    }
+
+
+# --------------------------------------------------------------------------- running
+def _resolve_config(config, method, overrides):
+    from ..detect.presets import DetectorConfig, get_preset
+
+    if config is None or isinstance(config, str):
+        config = get_preset(config or "default")
+    if not isinstance(config, DetectorConfig):
+        raise FlowPortraitError(
+            f"`config` must be a DetectorConfig or a preset name, got {type(config).__name__}"
+        )
+    extra = dict(overrides or {})
+    if method is not None:
+        extra["method"] = method
+    if extra:
+        d = config.to_dict()
+        unknown = sorted(set(extra) - set(d))
+        if unknown:
+            raise FlowPortraitError(
+                f"unknown detector parameter(s) {', '.join(unknown)}; valid: {', '.join(sorted(d))}"
+            )
+        d.update(extra)
+        config = DetectorConfig.from_dict(d)
+    return config
+
+
+def _safe_name(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("._") or "seq"
+
+
+class _Progress:
+    def __init__(self, enabled: bool, total: int, desc: str):
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="frame", file=sys.stderr, dynamic_ncols=True,
+                            desc=desc, mininterval=0.5, leave=False)
+
+    def update(self, n: int = 1) -> None:
+        if self.bar is not None:
+            self.bar.update(n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize, cache, progress):
+    from ..detect.detector import Detector
+    from ..flow import get_method
+    from ..io.video import open_source
+
+    masks = tuple(tuple(int(v) for v in m) for m in (*seq.masks, *extra_masks))
+    t_start = time.perf_counter()
+    fm = get_method(flow, **flow_params)  # a fresh backend per sequence (DIS keeps state)
+    key, identity = cache_key(seq.sources, flow=fm.name, flow_params=fm.params, block=cfg.block,
+                              masks=masks, resize=resize)
+    stages = {"decode": 0.0, "flow": 0.0, "cache": 0.0}
+    n = seq.n_frames
+    scores = np.zeros(n, np.float64)
+    anomaly = np.zeros(n, bool)
+
+    cached = None
+    if cache is not None:
+        t0 = time.perf_counter()
+        cached = cache.load(seq.name, key)
+        stages["cache"] += time.perf_counter() - t0
+        if cached is not None and (cached.segments != seq.segments or cached.block != cfg.block):
+            cached = None
+    if cached is not None:
+        fps = cached.fps
+    else:
+        with open_source(seq.sources[0], resize=resize, kind="frames") as probe:
+            fps = probe.fps
+    det = Detector(cfg, flow=fm, masks=list(masks), fps=fps)
+    bar = _Progress(progress, n, seq.name)
+
+    def record(res, i):
+        scores[i] = res.score
+        anomaly[i] = res.anomaly
+        bar.update()
+
+    try:
+        if cached is not None:
+            record(det.zero_frame(), 0)
+            for i in range(1, n):
+                record(det.update_field(cached.field(i)), i)
+            baseline = cached.flow_mean.astype(np.float64)
+            flow_source, flow_frames = "cache", 0
+        else:
+            fields, flow_frames = _compute_stream(seq, det, fm, masks, resize, stages, record, fps)
+            baseline = fields.flow_mean.astype(np.float64)
+            flow_source = "computed"
+            if cache is not None:
+                t0 = time.perf_counter()
+                cache.save(seq.name, key, fields, identity)
+                stages["cache"] += time.perf_counter() - t0
+    finally:
+        bar.close()
+    for s in ("field", "fit", "score"):
+        stages[s] = det.timer.totals.get(s, 0.0)
+    return SequenceResult(
+        name=seq.name,
+        scene=seq.scene,
+        labels=np.asarray(seq.labels, np.int8),
+        scores=scores,
+        anomaly=anomaly,
+        baseline=baseline,
+        segments=seq.segments,
+        masks=masks,
+        flow_source=flow_source,
+        flow_frames=flow_frames,
+        seconds=time.perf_counter() - t_start,
+        stages={k: round(v, 4) for k, v in stages.items()},
+    ), det
+
+
+def _compute_stream(seq, det, fm, masks, resize, stages, record, fps):
+    """Decode the sources back to back, compute flow, reduce, record and score each frame."""
+    from ..io.video import build_mask, open_source
+
+    prev = None
+    mask = None
+    shape = None
+    recorder = None
+    i = 0
+    flow_frames = 0
+    for si, path in enumerate(seq.sources):
+        src = open_source(path, resize=resize, kind="frames")
+        try:
+            if shape is not None and (src.size[1], src.size[0]) != shape:
+                raise InputError(
+                    f"sequence {seq.name!r}: {str(path)!r} has frames of {src.size[0]}x{src.size[1]} px "
+                    f"but the stream started at {shape[1]}x{shape[0]} px; all its sources must have one size"
+                )
+            n_read = 0
+            it = iter(src)
+            while True:
+                t0 = time.perf_counter()
+                try:
+                    frame = next(it)
+                except StopIteration:
+                    break
+                stages["decode"] += time.perf_counter() - t0
+                n_read += 1
+                if i >= seq.n_frames:
+                    break  # reported below as a frame-count mismatch
+                if prev is None:
+                    shape = frame.shape
+                    if masks:
+                        mask = build_mask(shape, masks)
+                    recorder = FieldRecorder(det.config.block, shape)
+                    record(det.zero_frame(), i)
+                else:
+                    if frame.shape != shape:
+                        raise InputError(
+                            f"sequence {seq.name!r}: frame {n_read - 1} of {str(path)!r} is "
+                            f"{frame.shape[1]}x{frame.shape[0]} px but the stream started at "
+                            f"{shape[1]}x{shape[0]} px; all frames must have one size"
+                        )
+                    t0 = time.perf_counter()
+                    flow = fm(prev, frame)
+                    stages["flow"] += time.perf_counter() - t0
+                    flow_frames += 1
+                    t0 = time.perf_counter()
+                    if mask is not None:
+                        flow = np.array(flow, dtype=np.float32, copy=True)
+                        flow[mask] = np.nan
+                    mag = np.hypot(flow[..., 0], flow[..., 1])
+                    ok = np.isfinite(mag)
+                    mean = float(mag[ok].mean()) if ok.any() else 0.0
+                    fld = recorder.add(det.reduce(flow), mean)
+                    det.timer.add("field", time.perf_counter() - t0)
+                    record(det.update_field(fld), i)
+                prev = frame
+                i += 1
+        finally:
+            src.close()
+        if n_read != seq.segments[si]:
+            raise InputError(
+                f"sequence {seq.name!r}: {str(path)!r} decoded {n_read} frames but the dataset "
+                f"lists {seq.segments[si]}; the labels would not line up"
+            )
+    return recorder.finish(seq.segments, fps), flow_frames
+
+
+def evaluate(
+    dataset: str,
+    root,
+    *,
+    config=None,
+    flow: str | None = None,
+    flow_params: dict | None = None,
+    method: str | None = None,
+    overrides: dict | None = None,
+    labels: str | None = None,
+    masks=(),
+    resize=None,
+    sequences: Seq[str] | None = None,
+    out_dir=None,
+    cache_dir=None,
+    use_cache: bool = True,
+    plots: bool = True,
+    progress: bool = False,
+    echo: Callable[[str], None] | None = None,
+) -> EvaluationResult:
+    """Run the detector on every sequence of a labelled dataset and score it.
+
+    Parameters
+    ----------
+    dataset : {"umn", "ucsd", "csv"}
+        The loader (:func:`~flowportrait.evaluate.datasets.get_dataset`).
+    root : path-like
+        The dataset folder (or, for ``csv``, the table).
+    config : DetectorConfig or {"default", "thesis"}, optional
+        Detector settings; default the ``default`` preset.
+    flow : str, optional
+        Flow backend (``farneback``, ``dis``, ``tvl1``); default ``config.flow``.
+    flow_params : dict, optional
+        Flow backend parameters.
+    method : str, optional
+        Window fit method, overriding ``config.method``.
+    overrides : dict, optional
+        Other detector fields to override (``{"window": 5}``).
+    labels : str, optional
+        Label convention (:data:`LABEL_CONVENTIONS`; default the dataset's first).
+    masks : sequence of (x, y, w, h), optional
+        Rectangles masked in every sequence, besides the dataset's own (UMN's caption).
+    resize : "WxH" or (W, H), optional
+        Resize frames before the flow; masks are in the resized frame's pixels.
+    sequences : sequence of str, optional
+        Evaluate only these sequence names (default all).
+    out_dir : path-like, optional
+        Where to write ``metrics.json``, ``scores/``, plots; None writes nothing.
+    cache_dir : path-like, optional
+        The field cache folder (default :func:`~flowportrait.evaluate.cache.default_cache_dir`).
+    use_cache : bool
+        False neither reads nor writes the cache.
+    plots : bool
+        Write the PNG figures (with ``out_dir``).
+    progress : bool
+        A progress bar per sequence on stderr.
+    echo : callable(str), optional
+        Called with one line per finished sequence.
+
+    Returns
+    -------
+    EvaluationResult
+
+    Raises
+    ------
+    FlowPortraitError
+        Unknown dataset, label convention, sequence name or detector parameter.
+    InputError
+        A missing or unreadable dataset, a source whose frame count or size does
+        not match the dataset's table.
+    """
+    from ..io.video import parse_mask, parse_resize
+
+    loader = get_dataset(dataset)
+    if flow == "file":
+        raise FlowPortraitError("`flow` 'file' (precomputed flows) cannot be used with a dataset; "
+                                f"choose a flow backend such as farneback or dis")
+    seqs = loader(root, labels=labels)
+    convention = labels or LABEL_CONVENTIONS[dataset][0]
+    if sequences is not None:
+        wanted = list(sequences)
+        by_name = {s.name: s for s in seqs}
+        unknown = [w for w in wanted if w not in by_name]
+        if unknown:
+            raise FlowPortraitError(
+                f"unknown sequence(s) {', '.join(map(repr, unknown))} in dataset {dataset!r}; "
+                f"it has: {', '.join(by_name)}"
+            )
+        if not wanted:
+            raise FlowPortraitError("`sequences` must name at least one sequence")
+        seqs = [by_name[w] for w in wanted]
+    cfg = _resolve_config(config, method, overrides)
+    flow_name = flow or cfg.flow
+    fparams = dict(flow_params or {})
+    extra_masks = tuple(parse_mask(m) for m in (masks or ()))
+    size = parse_resize(resize)
+    cache = FieldCache(cache_dir) if use_cache else None
+    out = Path(out_dir) if out_dir is not None else None
+    paths: dict[str, Any] = {}
+    if out is not None:
+        (out / "scores").mkdir(parents=True, exist_ok=True)
+
+    t_start = time.perf_counter()
+    results: list[SequenceResult] = []
+    det = None
+    for seq in seqs:
+        r, det = _run_sequence(seq, cfg, flow=flow_name, flow_params=fparams, extra_masks=extra_masks,
+                               resize=size, cache=cache, progress=progress)
+        results.append(r)
+        if out is not None:
+            p = out / "scores" / f"{_safe_name(r.name)}.csv"
+            write_scores_csv(p, r)
+            paths.setdefault("scores", {})[r.name] = p
+        if echo is not None:
+            echo(_sequence_line(r))
+    elapsed = time.perf_counter() - t_start
+
+    params = det.parameters()
+    parameters = {
+        "detector": params["detector"],
+        "flow": params["flow"],
+        "masks": [list(m) for m in extra_masks],
+    }
+    stage_tot = {k: round(sum(r.stages.get(k, 0.0) for r in results), 4)
+                 for k in ("decode", "flow", "field", "fit", "score", "cache")}
+    n_frames = sum(r.n_frames for r in results)
+    timings = {
+        "total_s": round(elapsed, 3),
+        "fps": round(n_frames / elapsed, 2) if elapsed > 0 else None,
+        "flow_frames": int(sum(r.flow_frames for r in results)),
+        "cached_sequences": int(sum(r.flow_source == "cache" for r in results)),
+        "stages_s": stage_tot,
+        "analysis_ms_per_frame": round(
+            1e3 * (stage_tot["field"] + stage_tot["fit"] + stage_tot["score"]) / max(n_frames, 1), 4),
+        "cache_dir": str(cache.root) if cache is not None else None,
+    }
+    res = EvaluationResult(
+        dataset=dataset,
+        root=str(Path(root).expanduser().resolve()),
+        labels=convention,
+        sequences=tuple(results),
+        metrics=compute_metrics(results),
+        parameters=parameters,
+        timings=timings,
+        out_dir=out,
+        paths=paths,
+    )
+    if out is not None:
+        from ..detect.output import write_json_atomic
+
+        if plots:
+            from .plots import write_evaluation_plots
+
+            paths.update(write_evaluation_plots(res, out))
+        doc = res.to_json()
+        doc["resize"] = list(size) if size is not None else None
+        doc["sequences_selected"] = list(sequences) if sequences is not None else None
+        doc["rerun"] = _rerun_command(res, size, sequences, out)
+        paths["metrics"] = out / "metrics.json"
+        write_json_atomic(paths["metrics"], doc)
+    return res
+
+
+def _rerun_command(res: EvaluationResult, size, sequences, out: Path) -> str:
+    parts = ["flowportrait", "evaluate", res.dataset, _q(res.root), "--labels", res.labels,
+             "--config", _q(str(out / "metrics.json"))]
+    if size is not None:
+        parts += ["--resize", f"{size[0]}x{size[1]}"]
+    for s in sequences or ():
+        parts += ["--sequence", _q(s)]
+    return " ".join(parts)
+
+
+def _q(s: str) -> str:
+    import shlex
+
+    return shlex.quote(str(s))
+
+
+def write_scores_csv(path, r: SequenceResult) -> Path:
+    """``frame,score,anomaly,label,baseline``, one row per frame (scores exact, ``repr``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["frame", "score", "anomaly", "label", "baseline"])
+        for i in range(r.n_frames):
+            w.writerow([i, repr(float(r.scores[i])), int(r.anomaly[i]), int(r.labels[i]),
+                        repr(float(r.baseline[i]))])
+    tmp.replace(path)
+    return path
+
+
+# --------------------------------------------------------------------------- table
+def _f(x, nd=3) -> str:
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}f}"
+
+
+def _sequence_line(r: SequenceResult) -> str:
+    return (f"{r.name}: {r.n_frames} frames, {r.n_positives} abnormal, AUC {_f(r.auc)}, "
+            f"{int(r.anomaly.sum())} alarms, flow {r.flow_source}, {r.seconds:.1f} s")
+
+
+def format_table(res: EvaluationResult) -> str:
+    """A per-sequence and overall plain-text table of an evaluation."""
+    m = res.metrics
+    rows = [("sequence", "scene", "frames", "abnormal", "AUC", "baseline", "alarms", "flow", "s")]
+    for r in res.sequences:
+        rows.append((r.name, r.scene or "", str(r.n_frames), str(r.n_positives), _f(r.auc),
+                     _f(r.baseline_auc), str(int(r.anomaly.sum())), r.flow_source, f"{r.seconds:.1f}"))
+    widths = [max(len(row[k]) for row in rows) for k in range(len(rows[0]))]
+    lines = ["  ".join(c.ljust(w) if k < 2 or k == 7 else c.rjust(w) for k, (c, w) in enumerate(zip(row, widths)))
+             for row in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    b = m["baseline"]
+    lines += [
+        "",
+        f"{res.dataset} ({res.labels} labels): {m['frames']} frames, {m['positives']} abnormal",
+        f"  micro AUC {_f(m['micro_auc'])}   macro AUC {_f(m['macro_auc'])}   EER {_f(m['eer'])}   "
+        f"partial AUC (FPR<={PARTIAL_AUC_MAX_FPR:g}) {_f(m['partial_auc'])}",
+        f"  baseline ({b['name']}): micro AUC {_f(b['micro_auc'])}   macro AUC {_f(b['macro_auc'])}",
+        f"  alarms on {_f(100 * m['alarm_rate'] if m['alarm_rate'] is not None else None, 1)} % of normal frames, "
+        f"{_f(100 * m['detection_rate'] if m['detection_rate'] is not None else None, 1)} % of abnormal frames",
+    ]
+    for k, c in m["confusion"].items():
+        (tn, fp), (fn, tp) = c["matrix"]
+        lines.append(f"  K={k:>2}: TNR {_f(tn, 2)}  FPR {_f(fp, 2)}  FNR {_f(fn, 2)}  TPR {_f(tp, 2)}  "
+                     f"({c['blocks']} blocks)")
+    t = res.timings
+    lines.append(f"  {t['total_s']:.1f} s, {t['fps']} frames/s, flow computed for {t['flow_frames']} frames")
+    return "\n".join(lines)
