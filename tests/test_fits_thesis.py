@@ -195,8 +195,7 @@ def test_contract_every_method(method):
     assert r1.status[3] == STATUS_SINGULAR
     assert r1.n_cells.tolist() == [36, 36, 2, 5]
     assert ((r1.fit[:2] >= 0) & (r1.fit[:2] <= 1)).all()
-    if method in ("lsq",) + THESIS_METHODS:  # robust variants may weight C by their final weights
-        assert np.allclose(r1.fit[:2], fit_quality(d, r1.A, r1.b)[:2])
+    assert np.allclose(r1.fit[:2], fit_quality(d, r1.A, r1.b)[:2])
     assert not r1.uniform[2:].any()
     # deterministic for a seed
     assert np.array_equal(r1.A, r2.A, equal_nan=True) and np.array_equal(r1.b, r2.b, equal_nan=True)

@@ -20,6 +20,22 @@ from .field import OrientationField, dominant_orientation, make_windows  # noqa:
 from .fits import FitResult, WindowData, get_method, methods  # noqa: E402
 from .pipeline import FieldFit, fit_field  # noqa: E402
 
+
+_LAZY = {"Detector": "detect", "run_detection": "detect", "get_preset": "detect", "DetectorConfig": "detect"}
+_SUBPACKAGES = ("io", "flow", "detect", "evaluate", "viz", "synthetic", "cli")
+
+
+def __getattr__(name):
+    # The detector pulls in OpenCV and the flow backends: import on first use.
+    import importlib
+
+    if name in _SUBPACKAGES:
+        return importlib.import_module(f"{__name__}.{name}")
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    raise AttributeError(f"module 'flowportrait' has no attribute {name!r}")
+
+
 __all__ = [
     "__version__",
     "FlowPortraitError", "InputError", "MissingOptionalDependency",
@@ -27,4 +43,5 @@ __all__ = [
     "WindowData", "FitResult", "get_method", "methods",
     "Portraits", "Tolerances", "classify", "classify_matrices",
     "FieldFit", "fit_field",
+    "Detector", "run_detection", "get_preset", "DetectorConfig",
 ]

@@ -1,4 +1,8 @@
-"""Synthetic ground truth for tests and benchmarks: analytic linear fields."""
+"""Synthetic ground truth for tests, benchmarks and the demo.
+
+``fields``: analytic linear fields of every portrait type; ``scenes``: short
+labelled videos over real texture (escape, U-turn, turning camera).
+"""
 
 from .fields import (
     PORTRAIT_KINDS,
@@ -9,8 +13,10 @@ from .fields import (
     random_portrait_field,
     random_system,
 )
+from .scenes import SCENES, Scene, make_scene, write_scene
 
 __all__ = [
+    "SCENES", "Scene", "make_scene", "write_scene",
     "PORTRAIT_KINDS",
     "ROTATIONS",
     "STABILITIES",

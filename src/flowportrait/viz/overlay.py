@@ -289,7 +289,13 @@ def _draw_legend(img: np.ndarray, scale: int) -> None:
     if h + 4 > H or w + 4 > W:
         return
     roi = img[H - h - 2 : H - 2, W - w - 2 : W - 2]
-    cv2.addWeighted(leg, 0.75, roi, 0.25, 0, dst=roi)
+    cv2.addWeighted(leg, 0.8, roi, 0.2, 0, dst=roi)
+    # the swatches in their exact colours
+    row = int(7 * scale) + 2
+    sw = row - 4
+    for k in range(len(PORTRAIT_TYPES)):
+        y = 4 + k * row
+        cv2.rectangle(roi, (6, y + 1), (6 + sw, y + sw), _TYPE_BGR[k], -1)
 
 
 def render_overlay(
