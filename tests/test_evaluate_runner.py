@@ -243,15 +243,20 @@ def test_rerun_with_other_settings_reads_the_cache(csv_run, csv_dataset, tmp_pat
         assert (f.stat().st_mtime_ns, f.read_bytes()) == before[f]
 
 
-def test_block_change_misses_the_cache(csv_dataset, tmp_path):
+def test_block_change_misses_the_cache_unless_cached_beside(csv_dataset, tmp_path):
     cache = tmp_path / "c"
-    r1 = evaluate("csv", csv_dataset, sequences=["horizontal"], cache_dir=cache, flow="dis",
-                  overrides={"block": 8})
-    r2 = evaluate("csv", csv_dataset, sequences=["horizontal"], cache_dir=cache, flow="dis",
-                  overrides={"block": 10, "window": 5, "stride": 5})
+    kw = dict(sequences=["horizontal"], cache_dir=cache, flow="dis")
+    b10 = {"block": 10, "window": 5, "stride": 5}
+    r1 = evaluate("csv", csv_dataset, overrides={"block": 8}, cache_blocks=(10,), **kw)
     assert r1.timings["flow_frames"] == N_SLOW + N_FAST - 1
-    assert r2.timings["flow_frames"] == N_SLOW + N_FAST - 1
-    assert len(list(cache.glob("*.npz"))) == 2
+    assert len(list(cache.glob("*.npz"))) == 2  # block 8 and, from the same flow, block 10
+    r2 = evaluate("csv", csv_dataset, overrides=b10, **kw)
+    assert r2.timings["flow_frames"] == 0
+    fresh = evaluate("csv", csv_dataset, overrides=b10, sequences=["horizontal"], flow="dis", use_cache=False)
+    np.testing.assert_array_equal(r2.sequences[0].scores, fresh.sequences[0].scores)
+    r3 = evaluate("csv", csv_dataset, overrides={"block": 16, "window": 3, "stride": 3}, **kw)
+    assert r3.timings["flow_frames"] == N_SLOW + N_FAST - 1
+    assert len(list(cache.glob("*.npz"))) == 3
 
 
 def test_no_cache_writes_nothing(csv_dataset, tmp_path, monkeypatch):
@@ -352,6 +357,10 @@ def test_frame_count_mismatch_is_refused(csv_dataset, tmp_path):
     n = N_SLOW + N_FAST + 5
     (d / "t.csv").write_text("video,frame,label\n" + "".join(f"v.avi,{i},{int(i > 50)}\n" for i in range(n)))
     with pytest.raises(InputError, match=f"decoded {N_SLOW + N_FAST} frames but the dataset lists {n}"):
+        evaluate("csv", d, flow="dis", use_cache=False)
+    n = N_SLOW + N_FAST - 10
+    (d / "t.csv").write_text("video,frame,label\n" + "".join(f"v.avi,{i},{int(i > 50)}\n" for i in range(n)))
+    with pytest.raises(InputError, match=f"more frames than the {n} the dataset lists"):
         evaluate("csv", d, flow="dis", use_cache=False)
 
 

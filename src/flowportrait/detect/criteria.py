@@ -30,7 +30,9 @@ Rules of the reference scorer (all per frame, causal; see Notes of
    part, divided by ``divergence_z``.
 4. Critical-point shift (METHOD 7): distance of the whole-frame critical point
    from its reference median in frame diagonals, divided by ``cp_shift``;
-   in the score only with ``use_cp_shift``.
+   in the score when the reference's median whole-frame fit ``C`` is at
+   least ``cp_min_fit`` (the whole frame is one portrait, as for a moving
+   camera), or always with ``use_cp_shift``.
 5. Evidence ``E`` = max of the criteria in the score; ``E > 1`` enters the
    anomalous state. Inside it the score is at least 1 and decays only with
    accumulated *normal-motion evidence* (every criterion below 1/2 and the
@@ -214,6 +216,7 @@ class ReferenceScorer:
         self._fit = RingBuffer(self._R, (n,))
         self._div = RingBuffer(self._R)
         self._cp = RingBuffer(self._R, (2,))
+        self._gfit = RingBuffer(self._R)
         self._act = RingBuffer(self._R)
         self._type_counts = np.zeros((n, _N_TYPES))
         self._hist = RingBuffer(self._smooth, (n,))
@@ -228,7 +231,7 @@ class ReferenceScorer:
         self._n = None
 
     def _clear_reference(self) -> None:
-        for rb in (self._mag, self._typ, self._fit, self._div, self._cp, self._act):
+        for rb in (self._mag, self._typ, self._fit, self._div, self._cp, self._gfit, self._act):
             rb.clear()
         self._type_counts[:] = 0.0
 
@@ -255,7 +258,7 @@ class ReferenceScorer:
         g = float(x.mean())
 
         if len(self._mag) < max(1, self._warmup):
-            self._push(x, typ, fit, dv, cp, g)
+            self._push(x, typ, fit, dv, cp, g, features.global_fit)
             comps = {k: 0.0 for k in self.component_names}
             comps["normal_evidence"] = 1.0
             return FrameScore(0.0, 0, comps, np.zeros(n, bool))
@@ -291,7 +294,9 @@ class ReferenceScorer:
             df = np.abs(fit - fref)
         fit_change = float(np.nanmean(df)) / cfg.fit_change if np.isfinite(df).any() else 0.0
 
-        E = max(e_mag, e_div, e_cp if cfg.use_cp_shift else 0.0)
+        gf = self._gfit.values()
+        one_portrait = bool(np.isfinite(gf).any() and float(_nanmedian(gf)) >= cfg.cp_min_fit)
+        E = max(e_mag, e_div, e_cp if (cfg.use_cp_shift or one_portrait) else 0.0)
 
         # -- normal-motion evidence: everything quiet and motion at its normal level
         ne = 0.0
@@ -325,7 +330,7 @@ class ReferenceScorer:
                 self._time_in = 0
                 anomaly = 1
         if not self._state and anomaly == 0 and E <= 1.0:
-            self._push(x, typ, fit, dv, cp, g)
+            self._push(x, typ, fit, dv, cp, g, features.global_fit)
 
         comps = {
             "magnitude": e_mag,
@@ -338,7 +343,7 @@ class ReferenceScorer:
         }
         return FrameScore(float(score), int(anomaly), comps, changed)
 
-    def _push(self, x, typ, fit, dv, cp, g) -> None:
+    def _push(self, x, typ, fit, dv, cp, g, gfit) -> None:
         self._mag.push(x)
         old = self._typ.push(typ)
         idx = np.arange(self._n)
@@ -348,6 +353,7 @@ class ReferenceScorer:
         self._fit.push(fit)
         self._div.push(dv)
         self._cp.push(cp)
+        self._gfit.push(float(gfit) if np.isfinite(gfit) else np.nan)
         self._act.push(g)
 
 

@@ -89,8 +89,15 @@ class DetectorConfig:
     fit_change : float
         Fit-change criterion: a window's fit ``C`` changing by this much counts 1.
     use_cp_shift : bool
-        Whether the critical-point shift criterion enters the score (a moving
-        camera); it is always reported.
+        Force the critical-point shift criterion into the score; it is always
+        reported, and enters the score on its own where ``cp_min_fit`` says the
+        whole frame is one portrait.
+    cp_min_fit : float
+        The critical-point shift enters the score when the whole-frame fit
+        explains the normal motion: the reference's median whole-frame fit
+        ``C`` is at least this (a forward-moving camera's focus of expansion,
+        C ~ 0.95; a static camera on a crowd, C ~ 0.4-0.6, whose whole-frame
+        critical point means nothing). Above 1: never.
     """
 
     name: str = "default"
@@ -117,6 +124,7 @@ class DetectorConfig:
     cp_shift: float = 0.25
     fit_change: float = 0.2
     use_cp_shift: bool = False
+    cp_min_fit: float = 0.8
 
     def __post_init__(self) -> None:
         check_choice("scorer", self.scorer, SCORERS)
@@ -145,6 +153,7 @@ class DetectorConfig:
         )
         check_float_range("cp_shift", self.cp_shift, 0.0, float("inf"), lo_open=True, hi_open=True)
         check_float_range("fit_change", self.fit_change, 0.0, 1.0, lo_open=True)
+        check_float_range("cp_min_fit", self.cp_min_fit, 0.0, float("inf"))
         if not isinstance(self.use_cp_shift, bool):
             raise FlowPortraitError(f"`use_cp_shift` must be true or false, got {self.use_cp_shift!r}")
         if self.warmup_s > self.reference_s:

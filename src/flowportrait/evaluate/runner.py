@@ -407,7 +407,8 @@ class _Progress:
             self.bar.close()
 
 
-def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize, cache, progress):
+def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize, cache, progress,
+                  cache_blocks=()):
     from ..detect.detector import Detector
     from ..flow import get_method
     from ..io.video import open_source
@@ -450,12 +451,22 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
             baseline = cached.flow_mean.astype(np.float64)
             flow_source, flow_frames = "cache", 0
         else:
-            fields, flow_frames = _compute_stream(seq, det, fm, masks, resize, stages, record, fps)
+            extra = {}
+            if cache is not None:  # fields at other block sizes, reduced from the same flow
+                for b in sorted(set(int(b) for b in cache_blocks) - {cfg.block}):
+                    kb, ib = cache_key(seq.sources, flow=fm.name, flow_params=fm.params, block=b,
+                                       masks=masks, resize=resize)
+                    if not cache.path(seq.name, kb).is_file():
+                        extra[b] = (kb, ib, Detector(cfg.replace(block=b), flow=fm, masks=list(masks)))
+            fields, flow_frames, extra_fields = _compute_stream(
+                seq, det, fm, masks, resize, stages, record, fps, {b: v[2] for b, v in extra.items()})
             baseline = fields.flow_mean.astype(np.float64)
             flow_source = "computed"
             if cache is not None:
                 t0 = time.perf_counter()
                 cache.save(seq.name, key, fields, identity)
+                for b, f in extra_fields.items():
+                    cache.save(seq.name, extra[b][0], f, extra[b][1])
                 stages["cache"] += time.perf_counter() - t0
     finally:
         bar.close()
@@ -477,8 +488,14 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
     ), det
 
 
-def _compute_stream(seq, det, fm, masks, resize, stages, record, fps):
-    """Decode the sources back to back, compute flow, reduce, record and score each frame."""
+def _compute_stream(seq, det, fm, masks, resize, stages, record, fps, extra_reducers=None):
+    """Decode the sources back to back, compute flow, reduce, record and score each frame.
+
+    ``extra_reducers`` (block -> Detector) reduce the same masked flow at other block
+    sizes, for the cache only.
+    """
+    extra_reducers = dict(extra_reducers or {})
+    extra_rec: dict[int, FieldRecorder] = {}
     from ..io.video import build_mask, open_source
 
     prev = None
@@ -505,13 +522,17 @@ def _compute_stream(seq, det, fm, masks, resize, stages, record, fps):
                     break
                 stages["decode"] += time.perf_counter() - t0
                 n_read += 1
-                if i >= seq.n_frames:
-                    break  # reported below as a frame-count mismatch
+                if n_read > seq.segments[si]:
+                    raise InputError(
+                        f"sequence {seq.name!r}: {str(path)!r} has more frames than the "
+                        f"{seq.segments[si]} the dataset lists; the labels would not line up"
+                    )
                 if prev is None:
                     shape = frame.shape
                     if masks:
                         mask = build_mask(shape, masks)
                     recorder = FieldRecorder(det.config.block, shape)
+                    extra_rec = {b: FieldRecorder(b, shape) for b in extra_reducers}
                     record(det.zero_frame(), i)
                 else:
                     if frame.shape != shape:
@@ -532,6 +553,8 @@ def _compute_stream(seq, det, fm, masks, resize, stages, record, fps):
                     ok = np.isfinite(mag)
                     mean = float(mag[ok].mean()) if ok.any() else 0.0
                     fld = recorder.add(det.reduce(flow), mean)
+                    for b, red in extra_reducers.items():
+                        extra_rec[b].add(red.reduce(flow), mean)
                     det.timer.add("field", time.perf_counter() - t0)
                     record(det.update_field(fld), i)
                 prev = frame
@@ -543,7 +566,8 @@ def _compute_stream(seq, det, fm, masks, resize, stages, record, fps):
                 f"sequence {seq.name!r}: {str(path)!r} decoded {n_read} frames but the dataset "
                 f"lists {seq.segments[si]}; the labels would not line up"
             )
-    return recorder.finish(seq.segments, fps), flow_frames
+    extra = {b: r.finish(seq.segments, fps) for b, r in extra_rec.items()}
+    return recorder.finish(seq.segments, fps), flow_frames, extra
 
 
 def evaluate(
@@ -562,6 +586,7 @@ def evaluate(
     out_dir=None,
     cache_dir=None,
     use_cache: bool = True,
+    cache_blocks: Seq[int] = (),
     plots: bool = True,
     progress: bool = False,
     echo: Callable[[str], None] | None = None,
@@ -598,6 +623,9 @@ def evaluate(
         The field cache folder (default :func:`~flowportrait.evaluate.cache.default_cache_dir`).
     use_cache : bool
         False neither reads nor writes the cache.
+    cache_blocks : sequence of int, optional
+        While the flow is computed, also cache the fields at these other block
+        sizes (for later runs with another ``block``; costs one reduction each).
     plots : bool
         Write the PNG figures (with ``out_dir``).
     progress : bool
@@ -653,7 +681,7 @@ def evaluate(
     det = None
     for seq in seqs:
         r, det = _run_sequence(seq, cfg, flow=flow_name, flow_params=fparams, extra_masks=extra_masks,
-                               resize=size, cache=cache, progress=progress)
+                               resize=size, cache=cache, progress=progress, cache_blocks=cache_blocks)
         results.append(r)
         if out is not None:
             p = out / "scores" / f"{_safe_name(r.name)}.csv"
