@@ -150,3 +150,20 @@ def test_bad_stride_raises(stride):
     with pytest.raises(FlowPortraitError) as exc:
         make_windows(f, 10, stride)
     assert "stride" in str(exc.value)
+
+
+def test_cover_adds_edge_flush_windows_so_every_cell_is_used():
+    # 29 x 19 cells (a 238x158 frame at B = 8) with 10 x 10 windows, stride 10:
+    # without cover, columns 20-28 and rows 10-18 lie in no window.
+    rows, cols, grid = window_grid((19, 29), 10, 10)
+    assert grid == (1, 2)
+    rows_c, cols_c, grid_c = window_grid((19, 29), 10, 10, cover=True)
+    assert grid_c == (2, 3)
+    assert sorted(set(rows_c.tolist())) == [0, 9]
+    assert sorted(set(cols_c.tolist())) == [0, 10, 19]
+    covered = np.zeros((19, 29), bool)
+    for r, c in zip(rows_c, cols_c):
+        covered[r:r + 10, c:c + 10] = True
+    assert covered.all()
+    # An exact tiling is unchanged.
+    assert window_grid((30, 40), 10, 10, cover=True)[2] == (3, 4)

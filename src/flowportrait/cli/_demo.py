@@ -20,19 +20,6 @@ from .main import cli
 __all__ = ["run_demo", "demo_command"]
 
 
-def _field_fit(field, cfg):
-    """The detector's window fits of one (averaged) orientation field, as a FieldFit for the plots."""
-    from ..classify import classify
-    from ..field import make_windows
-    from ..fits import get_method
-    from ..pipeline import FieldFit
-
-    windows = make_windows(field, cfg.window, cfg.stride)
-    options = {"rng": 0} if cfg.method in ("cmaes", "linear", "lm") else {}
-    result = get_method(cfg.method)(windows, **options)
-    return FieldFit(field=field, windows=windows, result=result, portraits=classify(result))
-
-
 def run_demo(
     out_dir: str | Path = "flowportrait-demo",
     *,
@@ -114,7 +101,9 @@ def run_demo(
         paths["still"] = p
     ff = None
     if "field" in kept:
-        ff = _field_fit(kept["field"], cfg)
+        from ..detect import Detector
+
+        ff = Detector(cfg).field_fit(kept["field"])
         ax = plot_portrait_field(ff)
         ax.set_title(f"detector windows at frame {snap} (escape), {cfg.method}", fontsize="medium")
         paths["portraits"] = save_figure(ax, out / "portraits.png")

@@ -339,11 +339,24 @@ class Detector:
         self._index += 1
         return res
 
-    def _features(self, fld: OrientationField, i: int) -> FrameFeatures:
+    def field_fit(self, fld: OrientationField):
+        """The window fits of one orientation field as this detector makes them.
+
+        Returns a :class:`~flowportrait.pipeline.FieldFit` (windows, fit
+        result, portraits) for plots and inspection.
+        """
+        from ..pipeline import FieldFit
+
         cfg = self.config
-        data = make_windows(fld, cfg.window, cfg.stride)
+        h, w = fld.shape
+        size = (min(cfg.window, h), min(cfg.window, w))
+        data = make_windows(fld, size, cfg.stride, cover=cfg.cover)
         res = self._fit(data, **self._fit_options)
-        pt = classify(res)
+        return FieldFit(field=fld, windows=data, result=res, portraits=classify(res))
+
+    def _features(self, fld: OrientationField, i: int) -> FrameFeatures:
+        ff = self.field_fit(fld)
+        data, res, pt = ff.windows, ff.result, ff.portraits
         whole = make_windows(fld, None)
         gres = self._fit(whole, **self._fit_options)
         gpt = classify(gres)

@@ -45,6 +45,11 @@ class DetectorConfig:
         Blocks whose magnitude is below this (px / frame) carry no motion.
     window, stride : int
         Window size and stride in field cells (10, 10: 4 x 3 windows on 40x30).
+        A field smaller than the window is analysed as one window.
+    cover : bool
+        Add windows flush with the bottom/right edges when the stride leaves
+        a remainder, so that every cell of any frame size lies in a window
+        (no effect on 320x240 with the defaults).
     average : int
         Fields are averaged over this many frames before fitting (thesis K).
     predict_every : int
@@ -108,6 +113,7 @@ class DetectorConfig:
     noise_threshold: float = 0.05
     window: int = 10
     stride: int = 10
+    cover: bool = True
     average: int = 1
     predict_every: int = 1
     smooth_s: float = 1 / 3
@@ -154,6 +160,8 @@ class DetectorConfig:
         check_float_range("cp_shift", self.cp_shift, 0.0, float("inf"), lo_open=True, hi_open=True)
         check_float_range("fit_change", self.fit_change, 0.0, 1.0, lo_open=True)
         check_float_range("cp_min_fit", self.cp_min_fit, 0.0, float("inf"))
+        if not isinstance(self.cover, bool):
+            raise FlowPortraitError(f"`cover` must be true or false, got {self.cover!r}")
         if not isinstance(self.use_cp_shift, bool):
             raise FlowPortraitError(f"`use_cp_shift` must be true or false, got {self.use_cp_shift!r}")
         if self.warmup_s > self.reference_s:

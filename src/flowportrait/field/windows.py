@@ -25,7 +25,14 @@ def _pair(name: str, value, limit: tuple[int, int]) -> tuple[int, int]:
     return r, c
 
 
-def window_grid(shape: tuple[int, int], size, stride=None) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+def _starts(length: int, size: int, step: int, cover: bool) -> np.ndarray:
+    starts = np.arange(0, length - size + 1, step)
+    if cover and starts[-1] + size < length:
+        starts = np.append(starts, length - size)
+    return starts
+
+
+def window_grid(shape: tuple[int, int], size, stride=None, cover: bool = False) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
     """Top-left cell indices of the windows scanned over a field of ``shape``.
 
     Parameters
@@ -37,7 +44,11 @@ def window_grid(shape: tuple[int, int], size, stride=None) -> tuple[np.ndarray, 
     stride : int or (rows, cols) or None
         Step between windows in cells; None = the window size
         (non-overlapping). Windows that would run past the field are not made,
-        so a remainder smaller than a window at the bottom/right is unused.
+        so a remainder smaller than a window at the bottom/right is unused...
+    cover : bool
+        ... unless ``cover`` is true: then one more row/column of windows is
+        placed flush with the bottom/right edge, overlapping its neighbour, so
+        that every cell lies in some window.
 
     Returns
     -------
@@ -56,19 +67,19 @@ def window_grid(shape: tuple[int, int], size, stride=None) -> tuple[np.ndarray, 
             f"`window` must be a positive int no larger than the field ({w}x{h} cells), got {nr_}"
         )
     sr, sc = (nr_, nc_) if stride is None else _pair("stride", stride, shape)
-    r0 = np.arange(0, h - nr_ + 1, sr)
-    c0 = np.arange(0, w - nc_ + 1, sc)
+    r0 = _starts(h, nr_, sr, cover)
+    c0 = _starts(w, nc_, sc, cover)
     R, C = np.meshgrid(r0, c0, indexing="ij")
     return R.ravel().astype(np.int64), C.ravel().astype(np.int64), (len(r0), len(c0))
 
 
-def make_windows(field: OrientationField, size=None, stride=None) -> WindowData:
+def make_windows(field: OrientationField, size=None, stride=None, cover: bool = False) -> WindowData:
     """Cut the orientation field into windows of ``size`` cells.
 
     Parameters
     ----------
     field : OrientationField
-    size, stride : see :func:`window_grid`.
+    size, stride, cover : see :func:`window_grid`.
 
     Returns
     -------
@@ -86,7 +97,7 @@ def make_windows(field: OrientationField, size=None, stride=None) -> WindowData:
     >>> d.n_windows, d.n_cells, int(d.x[1]), int(d.width[0])
     (12, 100, 80, 80)
     """
-    rows, cols, grid = window_grid(field.shape, size, stride)
+    rows, cols, grid = window_grid(field.shape, size, stride, cover)
     if size is None:
         nr, nc = field.shape
     else:
