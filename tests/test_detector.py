@@ -23,14 +23,17 @@ from flowportrait.errors import InputError
 
 FPS = 30.0
 SIZE = (320, 240)  # (W, H): 40 x 30 field, 4 x 3 windows with the presets
-OFFSET = (96.0, 136.0)  # where the frame's top-left pixel sits in the 512x512 texture at t = 0
+OFFSET = (300.0, 300.0)  # where the frame's top-left pixel sits in the texture at t = 0
 
 
 @pytest.fixture(scope="module")
 def tex() -> np.ndarray:
+    """The camera photo mirror-tiled to 1024x1024: frames never show past its border, so the
+    motion is exactly the intended one everywhere in every frame (no reflected bands)."""
     from skimage import data
 
-    return data.camera()
+    t = data.camera()
+    return np.ascontiguousarray(np.block([[t, t[:, ::-1]], [t[::-1], t[::-1, ::-1]]]))
 
 
 # --------------------------------------------------------------------------- #
@@ -105,6 +108,23 @@ def test_sudden_motion_after_still_scene_jumps_at_onset_and_stays_high(tex, kind
     # ... and the anomaly does not become the new normal: flagged for the whole abnormal span
     assert a[first:].all(), np.flatnonzero(~a[first:]) + first
     assert s[first:].min() >= 1.0
+
+
+def test_thesis_preset_flags_the_first_prediction_after_onset_then_forgets(tex):
+    """Table 5.1: fields averaged over K = 30, one prediction every 30 frames (1, 31, 61, 91, ...).
+
+    Still until frame 79, then 3 px/frame: the prediction at 91 (first to see the motion)
+    is anomalous and held to 120; by 151 the motion has become the reference (the
+    thesis's own documented failure, 5.1.2), which the default preset fixes (test above).
+    """
+    v = np.zeros((179, 2))
+    v[ONSET - 1:] = (3.0, 1.0)
+    _, res, s, a = run(translated(tex, v), config="thesis")
+    assert [r.frame for r in res if r.predicted] == [1, 31, 61, 91, 121, 151]
+    assert not a[:91].any()
+    assert a[91:121].all() and (s[91:121] == s[91]).all() and s[91] >= 1.0
+    assert res[91].components["type_changes"] >= 7  # still -> moving in (almost) every window
+    assert not a[151:].any()  # same speed as the prediction before: no magnitude change
 
 
 def test_steady_normal_translation_gives_no_alarm(tex):

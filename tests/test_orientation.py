@@ -135,8 +135,9 @@ def test_direction_restored(vec, theta, direction):
     assert 0.0 <= f.theta.min() and f.theta.max() < np.pi
     assert _angle_diff_mod(f.direction, direction, 2 * np.pi).max() < 1e-7
     np.testing.assert_allclose(f.vectors, np.broadcast_to(vec, (2, 3, 2)), atol=1e-6)
-    np.testing.assert_allclose(f.magnitude, np.hypot(*vec), rtol=1e-7)
-    np.testing.assert_allclose(f.coherence, 1.0, rtol=1e-7)
+    # float32 flow is reduced in float32: agreement to its precision
+    np.testing.assert_allclose(f.magnitude, np.hypot(*vec), rtol=1e-6)
+    np.testing.assert_allclose(f.coherence, 1.0, rtol=1e-6)
 
 
 def test_block_1_is_the_field_itself():

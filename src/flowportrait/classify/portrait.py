@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from functools import lru_cache
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from .._validate import check_float_range
 from ..fits._data import STATUS_OK, FitResult, critical_points
@@ -107,11 +108,29 @@ class Portraits:
         return [ROTATION_NAMES[int(r)] for r in self.rotation]
 
 
+def _type_table(*codes) -> np.ndarray:
+    t = np.zeros(len(PORTRAIT_TYPES), bool)
+    t[list(codes)] = True
+    return t
+
+
+_HAS_STABILITY = _type_table(NODE, STAR_NODE, IMPROPER_NODE, SPIRAL)
+_HAS_ROTATION = _type_table(CENTER, SPIRAL)
+_NO_CRITICAL_POINT = _type_table(STILL, UNIFORM, DEGENERATE)
+
+
+@lru_cache(maxsize=8)
+def _chi2_crit(z: float) -> float:
+    """chi^2(3) quantile at the two-sided level of ``z`` standard errors."""
+    return float(special.chdtri(3, 2 * special.ndtr(-z)))
+
+
 def _se(g: np.ndarray, cov: np.ndarray | None) -> np.ndarray:
     if cov is None:
         return np.zeros(g.shape[:-1])
     v = np.einsum("ni,nij,nj->n", g, cov, g)
-    return np.sqrt(np.clip(np.nan_to_num(v), 0.0, None))
+    v[~(v > 0)] = 0.0  # NaN (failed fits) and round-off negatives
+    return np.sqrt(v)
 
 
 def classify_matrices(
@@ -199,10 +218,10 @@ def classify_matrices(
     t_rel = np.sqrt((a - d) ** 2 / 2.0 + bb * bb + c * c) <= tol.star * np.sqrt(nrm2)
     if cov is not None:
         J = np.array([[0.5, 0, 0, -0.5], [0, 1.0, 0, 0], [0, 0, 1.0, 0]])
-        St = np.einsum("ij,njk,lk->nil", J, np.nan_to_num(cov), J) + 1e-300 * np.eye(3)
+        St = np.einsum("ij,njk,lk->nil", J, np.where(np.isfinite(cov), cov, 0.0), J) + 1e-300 * np.eye(3)
         with np.errstate(all="ignore"):
             chi2 = np.einsum("ni,ni->n", t, np.linalg.solve(St, t[..., None])[..., 0])
-        crit = stats.chi2.isf(2 * stats.norm.sf(tol.z), 3)
+        crit = _chi2_crit(tol.z)
         t_stat = np.isfinite(chi2) & (chi2 <= crit)
     else:
         t_stat = np.zeros(n, bool)
@@ -233,11 +252,11 @@ def classify_matrices(
     stability = np.full(n, UNKNOWN, dtype=np.int8)
     rotation = np.full(n, UNKNOWN, dtype=np.int8)
     if signed:
-        has_stab = np.isin(typ, (NODE, STAR_NODE, IMPROPER_NODE, SPIRAL))
+        has_stab = _HAS_STABILITY[typ]
         stability[has_stab & (p < 0)] = STABLE
         stability[has_stab & (p > 0)] = UNSTABLE
         stability[typ == CENTER] = NEUTRAL
-        rot = np.isin(typ, (CENTER, SPIRAL))
+        rot = _HAS_ROTATION[typ]
         curl = c - bb
         rotation[rot & (curl > 0)] = CW
         rotation[rot & (curl < 0)] = CCW
@@ -246,7 +265,7 @@ def classify_matrices(
         cp = np.full((n, 2), np.nan)
     else:
         cp = critical_points(A, np.asarray(b, dtype=np.float64).reshape(n, 2))
-    cp[np.isin(typ, (STILL, UNIFORM, DEGENERATE))] = np.nan
+    cp[_NO_CRITICAL_POINT[typ]] = np.nan
     eig = np.stack([(p + np.sqrt(D + 0j)) / 2.0, (p - np.sqrt(D + 0j)) / 2.0], -1)
     return Portraits(type=typ, stability=stability, rotation=rotation, critical_point=cp, eigenvalues=eig)
 

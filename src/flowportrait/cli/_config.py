@@ -3,12 +3,14 @@
 A config file is JSON (``.json``) or TOML (``.toml``) with any of::
 
     preset = "default"            # or "thesis"
+    masks = [[0, 0, 173, 33]]     # x, y, w, h (top-level keys come before the tables)
+    fps = 30                      # used when the command line gives no --fps
+    resize = [320, 240]           # used when the command line gives no --resize
     [detector]                    # DetectorConfig fields
     predict_every = 1
     [flow]
     name = "dis"
     params = { preset = "fast" }
-    masks = [[0, 0, 173, 33]]
 
 A run's own ``summary.json`` is also a config file: its ``parameters`` block
 reruns it exactly.
@@ -43,7 +45,7 @@ def load_config_file(path) -> dict[str, Any]:
         raise InputError(f"config file {path} must hold a table/object at the top level")
     if "parameters" in doc and isinstance(doc["parameters"], dict):  # a summary.json
         doc = doc["parameters"]
-    allowed = {"preset", "detector", "flow", "masks", "fps"}
+    allowed = {"preset", "detector", "flow", "masks", "fps", "resize"}
     unknown = sorted(set(doc) - allowed)
     if unknown:
         raise InputError(f"config file {path}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")

@@ -62,6 +62,12 @@ def detect_command(input, out_dir, camera, preset, flow, flow_params, method, pr
         flow_params=parse_assignments(flow_params, "--flow-param"),
         masks=[parse_mask(m) for m in masks],
     )
+    if config_file is not None:  # the file's frame rate and size, unless given on the command line
+        from ._config import load_config_file
+
+        doc = load_config_file(config_file)
+        fps = fps if fps is not None else doc.get("fps")
+        resize = resize if resize is not None else doc.get("resize")
     if max_frames is not None and max_frames < 1:
         raise FlowPortraitError(f"--max-frames must be >= 1, got {max_frames}")
     if out_dir is None:
@@ -96,3 +102,5 @@ def detect_command(input, out_dir, camera, preset, flow, flow_params, method, pr
         if overlay_writer is not None:
             overlay_writer.close()
     finish_detect_outputs(summary, plots=plots, labels=labels, overlay=overlay_writer)
+    if summary.status == "interrupted":  # Ctrl-C: files are valid, but the run did not finish
+        raise SystemExit(130)

@@ -272,10 +272,8 @@ class Detector:
 
     def reduce(self, flow: np.ndarray) -> OrientationField:
         """Mask a dense flow and reduce it to the dominant orientation field (no averaging)."""
-        if self._mask is not None:
-            flow = np.array(flow, dtype=np.float32, copy=True)
-            flow[self._mask] = np.nan
-        return dominant_orientation(flow, block=self.config.block, noise_threshold=self.config.noise_threshold)
+        return dominant_orientation(flow, block=self.config.block, noise_threshold=self.config.noise_threshold,
+                                    mask=self._mask)
 
     def update_field(self, field: OrientationField) -> FrameResult:
         """Feed the next frame's precomputed (masked) orientation field, e.g. from a cache.
@@ -294,16 +292,15 @@ class Detector:
     def _process(self, flow: np.ndarray) -> FrameResult:
         t0 = time.perf_counter()
         fld = self.reduce(flow)
-        self.timer.add("field", time.perf_counter() - t0)
-        return self._process_field(fld)
+        return self._process_field(fld, reduce_s=time.perf_counter() - t0)
 
-    def _process_field(self, fld: OrientationField) -> FrameResult:
+    def _process_field(self, fld: OrientationField, reduce_s: float = 0.0) -> FrameResult:
         cfg = self.config
         i = self._index
         t0 = time.perf_counter()
         fld = self._averaged_field(fld)
         t1 = time.perf_counter()
-        self.timer.add("field", t1 - t0)
+        self.timer.add("field", reduce_s + (t1 - t0))  # one call per frame: reduction + averaging
         predict = (i - 1) % max(1, cfg.predict_every) == 0 or self._last is None
         if not predict:
             last = self._last

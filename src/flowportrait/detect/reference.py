@@ -7,7 +7,6 @@ become the new normal). Memory is fixed at construction.
 
 from __future__ import annotations
 
-import warnings
 
 import numpy as np
 
@@ -70,9 +69,20 @@ class RingBuffer:
 
 
 def _nanmedian(a, axis=None):
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return np.nanmedian(a, axis=axis)
+    """``np.nanmedian`` without its masked-array overhead (NaN where a slice is all NaN)."""
+    a = np.asarray(a, dtype=float)
+    if axis is None:
+        a = a.ravel()
+        axis = 0
+    nan = np.isnan(a)
+    if not nan.any():
+        return np.median(a, axis=axis) if a.shape[axis] else np.full(np.delete(a.shape, axis), np.nan)[()]
+    s = np.sort(a, axis=axis)  # NaN sort last
+    n = np.expand_dims((~nan).sum(axis=axis), axis)
+    lo = np.take_along_axis(s, np.maximum((n - 1) // 2, 0), axis)
+    hi = np.take_along_axis(s, np.maximum(n // 2, 0), axis)
+    med = np.squeeze(np.where(n > 0, (lo + hi) / 2.0, np.nan), axis=axis)
+    return med[()] if med.ndim == 0 else med
 
 
 def robust_location_scale(values, axis=None, floor: float = 0.0):

@@ -101,7 +101,8 @@ def run_detection(
     from_flows = src.kind == "flow"
     rate = src.fps or fps
     det = Detector(config, flow=flow_name, flow_params=flow_params, masks=masks, fps=rate)
-    params = det.parameters()
+    run_size = list(src.size) if (resize and src.size) else None
+    params = {**det.parameters(), "resize": run_size}  # with fps and masks: enough to rerun exactly
     summary: dict[str, Any] = {
         "flowportrait": __version__,
         "input": str(input),
@@ -176,7 +177,7 @@ def run_detection(
                 "stages": stages,
                 "analysis_ms_per_frame": round(1e3 * analysis / max(n_frames - 1, 1), 4),
             },
-            parameters=det.parameters(),
+            parameters={**det.parameters(), "resize": run_size},
         )
         if writer is not None:
             writer.close()

@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property, lru_cache
 
+import cv2
 import numpy as np
 
 from .._validate import check_flow, check_nonneg_float, check_positive_int
+from ..errors import InputError
 
 __all__ = ["OrientationField", "dominant_orientation"]
 
@@ -56,7 +59,7 @@ class OrientationField:
         """``(h, w)`` of the reduced field."""
         return tuple(self.theta.shape)  # type: ignore[return-value]
 
-    @property
+    @cached_property
     def vectors(self) -> np.ndarray:
         """(h, w, 2) reduced vector field ``rho * (cos, sin)(direction)``, px / frame."""
         return np.stack(
@@ -111,15 +114,31 @@ class OrientationField:
 
     def positions(self) -> np.ndarray:
         """(h, w, 2) block centres ``(x, y)`` in input-frame pixels."""
-        h, w = self.shape
-        c = (self.block - 1) / 2.0
-        xs = np.arange(w) * self.block + c
-        ys = np.arange(h) * self.block + c
-        X, Y = np.meshgrid(xs, ys)
-        return np.stack([X, Y], axis=-1)
+        return _positions(self.shape, self.block)
+
+    @cached_property
+    def unit(self) -> np.ndarray:
+        """(h, w, 2) unit orientation vectors ``(cos theta, sin theta)``."""
+        return np.stack([np.cos(self.theta), np.sin(self.theta)], axis=-1)
 
 
-def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0) -> OrientationField:
+@lru_cache(maxsize=32)
+def _positions_cached(shape: tuple[int, int], block: int) -> np.ndarray:
+    h, w = shape
+    c = (block - 1) / 2.0
+    xs = np.arange(w) * block + c
+    ys = np.arange(h) * block + c
+    X, Y = np.meshgrid(xs, ys)
+    out = np.stack([X, Y], axis=-1)
+    out.flags.writeable = False
+    return out
+
+
+def _positions(shape, block) -> np.ndarray:
+    return _positions_cached(tuple(int(s) for s in shape), int(block))
+
+
+def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mask=None) -> OrientationField:
     """Reduce a dense flow field to its dominant orientation field.
 
     Parameters
@@ -134,6 +153,8 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0) -> 
     noise_threshold : float
         Blocks whose projected magnitude ``rho`` is not above this
         (px / frame) get weight 0 (Table 5.1 uses 0.05).
+    mask : (H, W) bool array_like, optional
+        True where pixels contribute no flow (ROI masks), as if they were NaN.
 
     Returns
     -------
@@ -174,31 +195,58 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0) -> 
     noise_threshold = check_nonneg_float("noise_threshold", noise_threshold)
     H, W = flow.shape[:2]
     h, w = H // block, W // block
-    f = np.asarray(flow[: h * block, : w * block], dtype=np.float64)
-    u, v = f[..., 0], f[..., 1]
-    ok = np.isfinite(u) & np.isfinite(v)
-    u = np.where(ok, u, 0.0)
-    v = np.where(ok, v, 0.0)
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (H, W):
+            raise InputError(f"`mask` must have the flow's shape {(H, W)}, got {mask.shape}")
+    # Contiguous components in the input's precision: float32 flow (all of OpenCV's)
+    # is reduced in float32, float64 fields (analytic ones) in float64.
+    dt = np.float64 if flow.dtype == np.float64 else np.float32
+    u = np.array(flow[: h * block, : w * block, 0], dtype=dt, order="C")
+    v = np.array(flow[: h * block, : w * block, 1], dtype=dt, order="C")
+    bad = None
+    if not np.isfinite(u.sum() + v.sum()):
+        bad = ~np.isfinite(u + v)
+    if mask is not None:
+        mk = mask[: h * block, : w * block]
+        bad = mk if bad is None else (bad | mk)
+    if bad is not None:
+        u[bad] = 0.0
+        v[bad] = 0.0
 
-    def bsum(a):
-        return a.reshape(h, block, w, block).sum(axis=(1, 3))
+    def bmean(a):
+        # Block means. float32: OpenCV's INTER_AREA resize by an integer factor is
+        # the B x B mean (and far faster than numpy reductions over short axes);
+        # it scales by a float32 1/B^2, so float64 input takes numpy's exact sums.
+        if dt == np.float32:
+            return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA).astype(np.float64)
+        return a.reshape(h, block, w, block).sum(axis=(1, 3)) / (block * block)
 
-    c2 = bsum(u * u - v * v)
-    s2 = bsum(2.0 * u * v)
+    uu = u * u
+    vv = v * v
+    c2 = bmean(uu - vv)          # mean G^2 cos 2theta
+    s2 = 2.0 * bmean(u * v)      # mean G^2 sin 2theta
+    mu, mv = bmean(u), bmean(v)  # mean vector
     theta = 0.5 * np.arctan2(s2, c2)
-    ct = np.repeat(np.repeat(np.cos(theta), block, 0), block, 1)
-    st = np.repeat(np.repeat(np.sin(theta), block, 0), block, 1)
-    proj = u * ct + v * st
-    sum_abs = bsum(np.abs(proj))
-    sum_signed = bsum(proj)
-    sum_g = bsum(np.hypot(u, v))
-    n_valid = bsum(ok.astype(np.float64))
-    valid = n_valid > 0
-    rho = np.where(valid, sum_abs / np.maximum(n_valid, 1.0), 0.0)
-    coherence = np.where(sum_g > 0, sum_abs / np.where(sum_g > 0, sum_g, 1.0), 0.0)
-    direction = np.where(sum_signed < 0, theta + np.pi, theta)
+    ct, st = np.cos(theta), np.sin(theta)
+    CT = cv2.resize(ct.astype(dt), (w * block, h * block), interpolation=cv2.INTER_NEAREST)
+    ST = cv2.resize(st.astype(dt), (w * block, h * block), interpolation=cv2.INTER_NEAREST)
+    proj = u * CT
+    proj += v * ST
+    np.abs(proj, out=proj)
+    mean_abs = bmean(proj)                     # mean |G cos(theta - theta_hat)|
+    uu += vv
+    np.sqrt(uu, out=uu)
+    mean_g = bmean(uu)                         # mean G
+    signed = ct * mu + st * mv                 # mean G cos(theta - theta_hat)
+    frac = np.ones((h, w)) if bad is None else bmean((~bad).astype(dt))
+    valid = frac > 0
+    rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
+    coherence = np.where(mean_g > 0, mean_abs / np.where(mean_g > 0, mean_g, 1.0), 0.0)
+    direction = np.where(signed < 0, theta + np.pi, theta)
     direction = np.arctan2(np.sin(direction), np.cos(direction))
     theta = np.mod(theta, np.pi)
+    theta[theta >= np.pi] = 0.0
     weights = (valid & (rho > noise_threshold)).astype(np.float64)
     return OrientationField(
         theta=theta,

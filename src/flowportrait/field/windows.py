@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from .._validate import check_positive_int
@@ -97,35 +99,54 @@ def make_windows(field: OrientationField, size=None, stride=None, cover: bool = 
     >>> d.n_windows, d.n_cells, int(d.x[1]), int(d.width[0])
     (12, 100, 80, 80)
     """
-    rows, cols, grid = window_grid(field.shape, size, stride, cover)
-    if size is None:
-        nr, nc = field.shape
-    else:
-        nr, nc = (size, size) if not isinstance(size, (tuple, list)) else size
+    g = _geometry(tuple(field.shape), _key(size), _key(stride), bool(cover), int(field.block))
+    flat = g.flat
+    return WindowData(
+        positions=g.positions,
+        vectors=field.vectors.reshape(-1, 2)[flat],
+        orientation=field.theta.ravel()[flat],
+        weights=field.weights.ravel()[flat],
+        x=g.x,
+        y=g.y,
+        width=g.width,
+        height=g.height,
+        cell_size=float(field.block),
+        grid_shape=g.grid,
+        offsets=g.offsets,
+        layout=g.layout,
+        unit_vectors=field.unit.reshape(-1, 2)[flat],
+    )
+
+
+def _key(v):
+    return tuple(v) if isinstance(v, (tuple, list)) else v
+
+
+class _Geometry:
+    """Index arrays and rectangles of one window layout (cached: fields repeat their shape)."""
+
+    __slots__ = ("flat", "positions", "x", "y", "width", "height", "grid", "offsets", "layout")
+
+
+@lru_cache(maxsize=64)
+def _geometry(shape, size, stride, cover, block) -> _Geometry:
+    from .orientation import _positions
+
+    rows, cols, grid = window_grid(shape, size, stride, cover)
+    nr, nc = shape if size is None else ((size, size) if not isinstance(size, tuple) else size)
     dr, dc = np.meshgrid(np.arange(nr), np.arange(nc), indexing="ij")
     ri = rows[:, None] + dr.ravel()[None, :]
     ci = cols[:, None] + dc.ravel()[None, :]
-    allpos = field.positions()
-    pos = allpos[ri, ci]
-    vec = field.vectors[ri, ci]
-    theta = field.theta[ri, ci]
-    wts = field.weights[ri, ci]
-    unit = np.stack([np.cos(field.theta), np.sin(field.theta)], axis=-1)[ri, ci]
-    B = field.block
-    offsets = allpos[rows, cols]
-    layout = np.stack([dc.ravel() * float(B), dr.ravel() * float(B)], axis=-1)
-    return WindowData(
-        positions=pos,
-        vectors=vec,
-        orientation=theta,
-        weights=wts,
-        x=cols * B,
-        y=rows * B,
-        width=np.full(rows.shape, nc * B, dtype=np.int64),
-        height=np.full(rows.shape, nr * B, dtype=np.int64),
-        cell_size=float(B),
-        grid_shape=grid,
-        offsets=offsets,
-        layout=layout,
-        unit_vectors=unit,
-    )
+    allpos = _positions(shape, block)
+    g = _Geometry()
+    g.flat = ri * shape[1] + ci
+    g.positions = allpos[ri, ci]
+    g.x, g.y = cols * block, rows * block
+    g.width = np.full(rows.shape, nc * block, dtype=np.int64)
+    g.height = np.full(rows.shape, nr * block, dtype=np.int64)
+    g.grid = grid
+    g.offsets = allpos[rows, cols]
+    g.layout = np.stack([dc.ravel() * float(block), dr.ravel() * float(block)], axis=-1)
+    for a in (g.flat, g.positions, g.x, g.y, g.width, g.height, g.offsets, g.layout):
+        a.flags.writeable = False
+    return g

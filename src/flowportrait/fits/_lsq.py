@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from .._validate import check_float_range, check_positive_int
 from ._data import (
@@ -48,11 +48,12 @@ class _Moments:
     def __init__(self, data: WindowData, w: np.ndarray):
         self.o, self.L = _layout(data)
         vec = data.vectors
-        u = self.u = np.ascontiguousarray(vec[..., 0])
-        v = self.v = np.ascontiguousarray(vec[..., 1])
+        u, v = vec[..., 0], vec[..., 1]
+        # float32 copies for the fit-quality pass (C needs no more precision)
+        self.u32 = u.astype(np.float32)
+        self.v32 = v.astype(np.float32)
         uu = u * u
         uu += v * v
-        self.v2 = uu  # |v|^2 per cell
         wu, wv = w * u, w * v
         if self.L is not None:
             Lx, Ly = self.L[:, 0], self.L[:, 1]
@@ -71,17 +72,17 @@ class _Moments:
             self.q = q
         self.vv = np.einsum("nm,nm->n", w, uu)
 
-    def predict(self, G: np.ndarray, e: np.ndarray):
-        """``G q + e`` at every cell: two (n, M) arrays."""
+    def predict(self, G: np.ndarray, e: np.ndarray, dtype=np.float64):
+        """``G q + e`` at every cell: two (n, M) arrays of ``dtype``."""
         if self.L is not None:
-            X = np.stack([self.L[:, 0], self.L[:, 1], np.ones(len(self.L))])  # (3, M)
-            px = np.column_stack([G[:, 0, 0], G[:, 0, 1], e[:, 0]]) @ X
-            py = np.column_stack([G[:, 1, 0], G[:, 1, 1], e[:, 1]]) @ X
+            X = np.stack([self.L[:, 0], self.L[:, 1], np.ones(len(self.L))]).astype(dtype)  # (3, M)
+            px = np.column_stack([G[:, 0, 0], G[:, 0, 1], e[:, 0]]).astype(dtype) @ X
+            py = np.column_stack([G[:, 1, 0], G[:, 1, 1], e[:, 1]]).astype(dtype) @ X
             return px, py
         qx, qy = self.q[..., 0], self.q[..., 1]
         px = G[:, 0, 0, None] * qx + G[:, 0, 1, None] * qy + e[:, 0, None]
         py = G[:, 1, 0, None] * qx + G[:, 1, 1, None] * qy + e[:, 1, None]
-        return px, py
+        return px.astype(dtype, copy=False), py.astype(dtype, copy=False)
 
 
 def _solve(data: WindowData, w: np.ndarray):
@@ -161,19 +162,23 @@ def _fit_quality(data: WindowData, sol: "_Solution", w: np.ndarray) -> np.ndarra
     The observed orientation is that of the cell's vector (the data the fit
     used), so ``|sin| = |v x pred| / (|v| |pred|)`` needs no trigonometry.
     """
-    px, py = sol.M.predict(sol.G, sol.e)
-    u, v = sol.M.u, sol.M.v
+    M = sol.M
+    px, py = M.predict(sol.G, sol.e, np.float32)
+    u, v = M.u32, M.v32
     cross = u * py
     cross -= v * px
     cross *= cross
-    n2 = px * px
-    n2 += py * py
-    n2 *= sol.M.v2
-    sin = np.zeros_like(cross)
-    np.divide(cross, n2, out=sin, where=n2 > 0)
-    np.sqrt(sin, out=sin)
+    n2 = u * u
+    n2 += v * v
+    px *= px
+    py *= py
+    px += py
+    n2 *= px
+    np.maximum(n2, np.finfo(np.float32).tiny, out=n2)  # where n2 = 0 the cross product is 0 too
+    cross /= n2
+    np.sqrt(cross, out=cross)
     sw = w.sum(1)
-    return 1.0 - np.einsum("nm,nm->n", w, sin) / np.where(sw > 0, sw, 1.0)
+    return 1.0 - np.einsum("nm,nm->n", w, cross.astype(np.float64)) / np.where(sw > 0, sw, 1.0)
 
 
 def _finish(name, data, w, sol, alpha, extras):
@@ -192,7 +197,7 @@ def _finish(name, data, w, sol, alpha, extras):
     denom = np.maximum(rss_a_c, floor) / np.maximum(df2, 1)
     denom = np.where(denom > 0, denom, np.finfo(float).tiny)  # windows without motion
     F = np.maximum(rss_t_c - rss_a_c, 0.0) / 4.0 / denom
-    fcrit = stats.f.isf(alpha, 4, np.maximum(df2, 1))
+    fcrit = special.fdtri(4, np.maximum(df2, 1), 1.0 - alpha)  # F(4, df2) upper-alpha quantile
     uniform = good & (F < fcrit)
     sigma2 = denom  # RSS over 2m scalar observations / (2m - 6): per-component variance
     cov = np.zeros((len(status), 4, 4))
