@@ -23,6 +23,8 @@ from flowportrait.errors import FlowPortraitError
 
 N = 12  # 4 x 3 windows of the thesis layout
 FPS = 30.0
+#: frames the evidence must stay above 1 before the anomalous state is entered
+CONFIRM = round(get_preset("default").confirm_s * FPS)
 
 
 def feats(i, mag, types=None, div=0.0, cp=(160.0, 120.0), fit=None, gtype=NODE):
@@ -68,8 +70,9 @@ def test_step_in_magnitude_keeps_score_high_for_its_whole_duration():
     mags[start:stop] *= 4.0
     s, a = scores(run(make_scorer(get_preset("default"), FPS), mags, types, div))
     lag = 6  # the 1/3 s smoothing
+    confirm = round(get_preset("default").confirm_s * FPS)  # evidence above 1 for confirm_s first
     assert a[60:start].sum() == 0 and s[60:start].max() < 1.0
-    assert a[start + lag:stop].all(), "the anomaly must not become the new normal"
+    assert a[start + lag + confirm:stop].all(), "the anomaly must not become the new normal"
     assert s[start + lag:stop].min() >= 1.0
     # the score inside the anomaly ranks above every normal frame
     assert s[start + lag:stop].min() > s[:start].max()
@@ -82,7 +85,7 @@ def test_magnitude_only_change_counts():
     types = np.full((900, N), UNIFORM)
     mags[500:700] *= 3.0
     _, a = scores(run(make_scorer(get_preset("default"), FPS), mags, types, div))
-    assert a[510:700].all()
+    assert a[510 + CONFIRM:700].all()
     _, at = scores(run(ThesisScorer(get_preset("thesis")), mags, types, div))
     assert at.sum() == 0
 
@@ -95,7 +98,7 @@ def test_emptied_scene_stays_anomalous_and_normal_motion_releases():
     # from 1300 on normal motion resumes
     cfg = get_preset("default")
     s, a = scores(run(make_scorer(cfg, FPS), mags, types, div))
-    assert a[605:1300].all(), "no motion is no evidence that normal activity resumed"
+    assert a[605 + CONFIRM:1300].all(), "no motion is no evidence that normal activity resumed"
     R = int(cfg.reference_s * FPS)
     # released after about one reference length of normal-looking motion, then quiet
     assert a[1300 + R + 30:].sum() == 0
@@ -110,7 +113,7 @@ def test_reference_is_not_updated_during_an_anomaly():
     run(sc, mags[:400], types[:400], div[:400])
     assert (sc._mag.values().mean(1) > 0.6).sum() == 0
     res = run(sc, mags[400:], types[400:], div[400:])
-    assert all(r.anomaly for r in res[10:])
+    assert all(r.anomaly for r in res[10 + CONFIRM:])
     # only the smoothing ramp (< 1/3 s) may have entered before the state began
     assert (sc._mag.values().mean(1) > 0.6).sum() <= 10
 
@@ -137,7 +140,7 @@ def test_divergence_alone_triggers_with_the_source_criterion():
     div[500:700] = 5e-3  # the whole frame becomes a source, speeds unchanged
     res = run(make_scorer(get_preset("default"), FPS), mags, types, div)
     s, a = scores(res)
-    assert a[510:700].all()
+    assert a[510 + CONFIRM:700].all()
     assert res[600].components["divergence"] > 1.0 and res[600].components["magnitude"] < 1.0
     _, a0 = scores(run(make_scorer(get_preset("default", divergence_z=0.0), FPS), mags, types, div))
     assert a0[500:700].sum() == 0
@@ -180,7 +183,7 @@ def test_memory_is_bounded_and_relearn_resets():
     mags[200:] *= 5  # a permanent change of scene
     _, a = scores(run(sc, mags, types, div))
     assert sc._mag.capacity == 60 and len(sc._mag) <= 60
-    assert a[210:350].all()  # 5 s in the state ...
+    assert a[210 + CONFIRM:350].all()  # 5 s in the state ...
     assert a[-100:].sum() == 0  # ... then the new scene is relearnt as normal
 
 

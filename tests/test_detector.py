@@ -102,9 +102,12 @@ def test_sudden_motion_after_still_scene_jumps_at_onset_and_stays_high(tex, kind
     # nothing before the onset: the texture is still
     assert not a[:ONSET].any(), np.flatnonzero(a[:ONSET])
     assert s[:ONSET].max() < 0.5
-    # the jump is at the known frame (allow 2 frames of smoothing latency) ...
+    # the jump is at the known frame (allow 2 frames of smoothing latency, plus the
+    # confirm_s during which the evidence must stay above 1) ...
     first = int(np.flatnonzero(a)[0])
-    assert ONSET <= first <= ONSET + 2, first
+    confirm = get_preset("default").frames(get_preset("default").confirm_s, FPS)
+    assert ONSET <= first <= ONSET + 2 + confirm, first
+    assert (s[ONSET + 2:first] > 1.0).all()  # the score is already up while the state is confirmed
     # ... and the anomaly does not become the new normal: flagged for the whole abnormal span
     assert a[first:].all(), np.flatnonzero(~a[first:]) + first
     assert s[first:].min() >= 1.0
@@ -151,7 +154,8 @@ def test_magnitude_only_change_counts(tex):
     # smoothing over smooth_s (10 frames at 30 fps) delays the decision by at most that
     first = ONSET + int(np.flatnonzero(mag[ONSET:] >= 1.0)[0])
     assert first <= ONSET + det.config.frames(det.config.smooth_s, FPS) + 2
-    assert a[first:].all() and s[first:].min() >= 1.0
+    confirm = det.config.frames(det.config.confirm_s, FPS)
+    assert a[first + confirm:].all() and s[first:].min() >= 1.0
     # the direction did not change: every window's type and the divergence criterion stay put
     assert max(r.components["divergence"] for r in res[ONSET:]) < 1.0
     # once the smoothing window holds only fast frames the criterion measures the ratio:

@@ -62,6 +62,8 @@ _N_TYPES = len(PORTRAIT_TYPES)
 NORMAL_LEVEL = 0.5
 #: Critical-point distances are capped at this many frame diagonals.
 CP_CAP = 4.0
+#: Whole-frame types without a located critical point.
+_NO_LOCATION = tuple(PORTRAIT_TYPES.index(t) for t in ("still", "uniform", "degenerate"))
 
 
 @dataclass(frozen=True)
@@ -152,6 +154,23 @@ class ThesisScorer:
         return FrameScore(float(score), anomaly, comps, changed)
 
 
+def _located_critical_point(features) -> np.ndarray:
+    """The whole-frame critical point where it locates something, else NaN.
+
+    A still, uniform or degenerate whole-frame portrait has none, and a point
+    more than one frame size outside the frame is the ill-conditioned critical
+    point of a near-translation (a panning camera): its position carries no
+    information, so it takes no part in the critical-point criterion.
+    """
+    cp = np.asarray(features.global_critical_point, dtype=float)
+    if int(features.global_type) in _NO_LOCATION or not np.isfinite(cp).all():
+        return np.full(2, np.nan)
+    W, H = features.frame_size
+    if not (-W <= cp[0] <= 2 * W and -H <= cp[1] <= 2 * H):
+        return np.full(2, np.nan)
+    return cp
+
+
 def _cp_distance(p, q, diag: float) -> float:
     """Distance between two critical points in frame diagonals (capped; 0 when either is missing)."""
     p = np.asarray(p, float)
@@ -206,6 +225,7 @@ class ReferenceScorer:
         self._warmup = min(self._R, int(round(config.warmup_s * rate)))
         self._smooth = sec(config.smooth_s) if config.smooth_s > 0 else 1
         self._relearn = int(round(config.relearn_s * rate)) if config.relearn_s > 0 else None
+        self._confirm = max(1, int(round(config.confirm_s * rate)))
         self._n = None
 
     # ------------------------------------------------------------------ state
@@ -222,6 +242,7 @@ class ReferenceScorer:
         self._hist = RingBuffer(self._smooth, (n,))
         self._dhist = RingBuffer(self._smooth)
         self._state = False
+        self._above = 0
         self._peak = 0.0
         self._acc = 0.0
         self._time_in = 0
@@ -248,7 +269,7 @@ class ReferenceScorer:
         mag = np.asarray(features.magnitude, dtype=float)
         typ = np.asarray(features.type, dtype=float)
         fit = np.asarray(features.fit, dtype=float)
-        cp = np.asarray(features.global_critical_point, dtype=float)
+        cp = _located_critical_point(features)
         div = _global_divergence(features)
 
         self._hist.push(np.where(np.isfinite(mag), mag, 0.0))
@@ -281,7 +302,8 @@ class ReferenceScorer:
 
         cps = self._cp.values()
         e_cp = 0.0
-        if np.isfinite(cps).all(-1).any():
+        # The reference critical point exists when most normal frames had one.
+        if np.isfinite(cps).all(-1).mean() >= 0.5:
             cref = _nanmedian(cps, axis=0)
             e_cp = _cp_distance(cp, cref, _diag(features)) / cfg.cp_shift
 
@@ -323,7 +345,9 @@ class ReferenceScorer:
         else:
             score = E
             anomaly = 0
-            if E > 1.0:
+            self._above = self._above + 1 if E > 1.0 else 0
+            if self._above >= self._confirm:
+                self._above = 0
                 self._state = True
                 self._peak = E
                 self._acc = 0.0

@@ -65,6 +65,9 @@ class DetectorConfig:
     relearn_s : float
         After this long in one anomalous state the reference is thrown away and
         relearnt (a permanent change of scene becomes the new normal), seconds; 0 = never.
+    confirm_s : float
+        The evidence must exceed 1 for this long (seconds) before the
+        anomalous state is entered (0: the first frame above 1 enters it).
     magnitude_ratio : float
         Magnitude change criterion: a window changed when its magnitude is this
         factor above its normal level (the magnitude criterion is 1 at this ratio).
@@ -120,6 +123,7 @@ class DetectorConfig:
     reference_s: float = 10.0
     warmup_s: float = 2.0
     relearn_s: float = 60.0
+    confirm_s: float = 1 / 3
     magnitude_ratio: float = 2.0
     top_fraction: float = 0.25
     scene_quantile: float = 0.9
@@ -148,6 +152,7 @@ class DetectorConfig:
         check_float_range("reference_s", self.reference_s, 0.0, 3600.0, lo_open=True)
         check_float_range("warmup_s", self.warmup_s, 0.0, 3600.0)
         check_float_range("relearn_s", self.relearn_s, 0.0, float("inf"))
+        check_float_range("confirm_s", self.confirm_s, 0.0, float("inf"))
         check_float_range("magnitude_ratio", self.magnitude_ratio, 1.0, float("inf"), lo_open=True, hi_open=True)
         check_float_range("top_fraction", self.top_fraction, 0.0, 1.0, lo_open=True)
         check_float_range("scene_quantile", self.scene_quantile, 0.0, 1.0)
