@@ -422,3 +422,32 @@ def test_umn_subset_real_data(umn_root, tmp_path):
     _, score, _, label, _ = _read_scores(tmp_path / "o" / "scores" / "umn04.csv")
     assert r.metrics["per_sequence"]["umn04"]["auc"] == pytest.approx(roc_auc_score(label, score), abs=1e-12)
     assert s.auc > 0.8  # the escape scores above the milling (issue target 0.97 over 1-8)
+
+
+def test_ucsd_layout_frame_folders(tmp_path):
+    """UCSD layout: TestNNN/ folders of frames and a UCSDped1.m ground truth (1-based ranges)."""
+    from skimage import data
+
+    tex = data.camera()
+    root = tmp_path / "Test"
+    for k, axis in ((1, 0), (2, 1)):
+        d = root / f"Test{k:03d}"
+        d.mkdir(parents=True)
+        pos = 0.0
+        for t in range(40):
+            pos += SLOW if t < 25 else FAST
+            dx, dy = (50 + pos, 100) if axis == 0 else (100, 50 + pos)
+            M = np.float32([[1, 0, -dx], [0, 1, -dy]])
+            cv2.imwrite(str(d / f"{t + 1:03d}.tif"), cv2.warpAffine(tex, M, (160, 120)))
+    (root / "UCSDped1.m").write_text("TestDataset.gt{1} = [26:40];\nTestDataset.gt{2} = [26:40];\n")
+    r = evaluate("ucsd", tmp_path, flow="dis", cache_dir=tmp_path / "c", out_dir=tmp_path / "o", plots=False,
+                 overrides={"warmup_s": 0.3, "reference_s": 0.6})
+    assert [s.name for s in r.sequences] == ["Test001", "Test002"]
+    for s in r.sequences:
+        assert s.n_frames == 40 and s.labels.tolist() == [0] * 25 + [1] * 15
+        assert np.median(s.baseline[26:]) > 4 * np.median(s.baseline[2:25])
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["dataset"] == "ucsd" and m["labels"] == "gt"
+    assert m["parameters"]["detector"]["warmup_s"] == 0.3
+    r2 = evaluate("ucsd", tmp_path, flow="dis", cache_dir=tmp_path / "c")
+    assert r2.timings["flow_frames"] == 0

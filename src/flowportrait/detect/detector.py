@@ -150,6 +150,7 @@ class Detector:
         self._mask = None
         self._index = 0
         self._buffer: deque = deque(maxlen=max(1, int(self.config.average)))
+        self._sum = self._cnt = None
         self._last: FrameResult | None = None
         self._scorer = _make_scorer(self.config, self.fps)
 
@@ -254,17 +255,28 @@ class Detector:
     def _time(self, i: int) -> float:
         return i / self.fps if self.fps else float("nan")
 
+    def _accumulate(self, fld: OrientationField) -> None:
+        """Add a frame's reduced field to the running sums of the last ``average`` frames."""
+        if self.config.average <= 1:
+            return
+        vec = np.where(fld.valid[..., None], fld.vectors, 0.0)
+        cnt = fld.valid.astype(np.float64)
+        if self._sum is None:
+            self._sum, self._cnt = np.zeros_like(vec), np.zeros_like(cnt)
+        if len(self._buffer) == self._buffer.maxlen:
+            old_vec, old_cnt = self._buffer[0]
+            self._sum -= old_vec
+            self._cnt -= old_cnt
+        self._buffer.append((vec, cnt))
+        self._sum += vec
+        self._cnt += cnt
+
     def _averaged_field(self, fld: OrientationField) -> OrientationField:
-        K = self.config.average
-        if K <= 1:
+        """The mean vector field over the last ``average`` frames (the thesis's K)."""
+        if self.config.average <= 1:
             return fld
-        vec = np.where(fld.valid[..., None], fld.vectors, np.nan)
-        self._buffer.append(vec)
-        stack = np.stack(self._buffer)
-        with np.errstate(invalid="ignore"):
-            n = np.isfinite(stack[..., 0]).sum(0)
-            mean = np.nansum(stack, axis=0) / np.maximum(n, 1)[..., None]
-        mean[n == 0] = np.nan
+        n = np.rint(self._cnt)
+        mean = self._sum / np.maximum(n, 1.0)[..., None]
         return OrientationField.from_vectors(
             mean, block=fld.block, input_shape=fld.input_shape, noise_threshold=self.config.noise_threshold,
             valid=n > 0,
@@ -298,10 +310,12 @@ class Detector:
         cfg = self.config
         i = self._index
         t0 = time.perf_counter()
-        fld = self._averaged_field(fld)
+        self._accumulate(fld)
+        predict = (i - 1) % max(1, cfg.predict_every) == 0 or self._last is None
+        if predict:
+            fld = self._averaged_field(fld)
         t1 = time.perf_counter()
         self.timer.add("field", reduce_s + (t1 - t0))  # one call per frame: reduction + averaging
-        predict = (i - 1) % max(1, cfg.predict_every) == 0 or self._last is None
         if not predict:
             last = self._last
             res = FrameResult(
