@@ -8,7 +8,10 @@ import numpy as np
 
 from .errors import FlowPortraitError, InputError
 
-__all__ = ["check_flow", "check_positive_int", "check_nonneg_float", "check_choice", "check_float_range"]
+__all__ = [
+    "check_flow", "check_positive_int", "check_nonneg_float", "check_choice", "check_float_range",
+    "check_int", "check_positive_float", "check_rng",
+]
 
 
 def check_flow(flow, *, allow_nan: bool = True, name: str = "flow") -> np.ndarray:
@@ -58,3 +61,26 @@ def check_choice(name: str, value, choices) -> str:
     if value not in choices:
         raise FlowPortraitError(f"`{name}` must be one of {', '.join(map(str, choices))}; got {value!r}")
     return value
+
+
+def check_int(name: str, value, lo: int) -> int:
+    """An integer ``>= lo`` (bools refused)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < lo:
+        raise FlowPortraitError(f"`{name}` must be an int >= {lo}, got {value!r}")
+    return int(value)
+
+
+def check_positive_float(name: str, value) -> float:
+    """A finite number ``> 0`` (bools refused)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not np.isfinite(value) or value <= 0:
+        raise FlowPortraitError(f"`{name}` must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def check_rng(rng) -> np.random.Generator:
+    """A ``numpy.random.Generator`` from None, an int seed or a Generator (global state untouched)."""
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is None or (isinstance(rng, numbers.Integral) and not isinstance(rng, bool)):
+        return np.random.default_rng(rng)
+    raise FlowPortraitError(f"`rng` must be None, an int seed or a numpy Generator, got {type(rng).__name__}")

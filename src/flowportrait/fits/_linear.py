@@ -23,13 +23,14 @@ optional least-median-of-squares line fit loops over clusters.
 from __future__ import annotations
 
 import time
-from numbers import Integral, Real
 
 import numpy as np
 
+from .._validate import check_int as _check_int
+from .._validate import check_positive_float as _check_pos
+from .._validate import check_rng as _rng
 from ..errors import FlowPortraitError
 from ._data import STATUS_OK, FitResult, WindowData
-from ._nonlinear import _rng
 from ._objective import orientation_result, prepare, to_pixels
 from .interface import register
 
@@ -436,18 +437,6 @@ def _refine_p0(M6, A, p0):
     p = -np.stack([A[:, 1, 1] * b[:, 0] - A[:, 0, 1] * b[:, 1], -A[:, 1, 0] * b[:, 0] + A[:, 0, 0] * b[:, 1]], -1) / sa[:, None]
     moved = okG & okA & np.isfinite(p).all(1)
     return np.where(moved[:, None], p, p0), moved
-
-
-def _check_int(name, value, lo):
-    if isinstance(value, bool) or not isinstance(value, Integral) or value < lo:
-        raise FlowPortraitError(f"`{name}` must be an int >= {lo}, got {value!r}")
-    return int(value)
-
-
-def _check_pos(name, value):
-    if isinstance(value, bool) or not isinstance(value, Real) or not np.isfinite(value) or value <= 0:
-        raise FlowPortraitError(f"`{name}` must be a finite number > 0, got {value!r}")
-    return float(value)
 
 
 @register("linear")

@@ -13,11 +13,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import replace
-from numbers import Integral, Real
 
 import numpy as np
 from scipy.optimize import least_squares
 
+from .._validate import check_int as _check_int
+from .._validate import check_positive_float as _check_pos
+from .._validate import check_rng as _rng
 from ..errors import FlowPortraitError
 from ._data import STATUS_NOT_CONVERGED, STATUS_OK, FitResult, WindowData
 from ._objective import area_sum, orientation_result, prepare
@@ -28,26 +30,6 @@ __all__ = ["fit_cmaes", "fit_lm", "cmaes_batch", "cma_defaults"]
 N_PARAMS = 6
 #: Stop reasons of :func:`cmaes_batch` (``extras["stop"]`` codes).
 STOP_REASONS = {0: "running", 1: "ftarget", 2: "tolfun", 3: "tolx", 4: "conditioncov", 5: "maxiter"}
-
-
-def _rng(rng) -> np.random.Generator:
-    if isinstance(rng, np.random.Generator):
-        return rng
-    if rng is None or (isinstance(rng, Integral) and not isinstance(rng, bool)):
-        return np.random.default_rng(rng)
-    raise FlowPortraitError(f"`rng` must be None, an int seed or a numpy Generator, got {type(rng).__name__}")
-
-
-def _check_int(name, value, lo):
-    if isinstance(value, bool) or not isinstance(value, Integral) or value < lo:
-        raise FlowPortraitError(f"`{name}` must be an int >= {lo}, got {value!r}")
-    return int(value)
-
-
-def _check_pos(name, value):
-    if isinstance(value, bool) or not isinstance(value, Real) or not np.isfinite(value) or value <= 0:
-        raise FlowPortraitError(f"`{name}` must be a finite number > 0, got {value!r}")
-    return float(value)
 
 
 def cma_defaults(n: int = N_PARAMS, popsize: int | None = None) -> dict:
