@@ -345,7 +345,9 @@ class ReferenceScorer:
         else:
             score = E
             anomaly = 0
-            self._above = self._above + 1 if E > 1.0 else 0
+            # frames above 1 count up, frames below count down: an oscillating
+            # evidence enters once it has been above 1 for confirm_s more than below
+            self._above = self._above + 1 if E > 1.0 else max(0, self._above - 1)
             if self._above >= self._confirm:
                 self._above = 0
                 self._state = True

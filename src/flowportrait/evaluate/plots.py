@@ -122,6 +122,8 @@ def plot_sequence_timeline(r, *, ax: Axes | None = None) -> Axes:
     plot_timeline(r.scores, anomaly=r.anomaly, labels=r.labels, ax=ax)
     for off in np.cumsum(r.segments)[:-1]:
         ax.axvline(off - 0.5, color="k", ls=":", lw=1, gid="source-boundary")
+    if ax.get_legend() is not None:  # inside the axes: the outside legend gets clipped when saved
+        ax.legend(loc="upper left", fontsize="small", framealpha=0.85)
     a = r.auc
     ax.set_title(f"{r.name}" + (f" ({r.scene})" if r.scene else "")
                  + (f": AUC {a:.3f}" if np.isfinite(a) else ""), fontsize="medium")
