@@ -284,6 +284,8 @@ class Detector:
 
     def reduce(self, flow: np.ndarray) -> OrientationField:
         """Mask a dense flow and reduce it to the dominant orientation field (no averaging)."""
+        if self._shape is None:  # first flow of the stream: fixes the frame size and builds the masks
+            self._check_shape(tuple(np.shape(flow)[:2]), "flow")
         return dominant_orientation(flow, block=self.config.block, noise_threshold=self.config.noise_threshold,
                                     mask=self._mask)
 

@@ -17,6 +17,7 @@ from dataclasses import replace
 import numpy as np
 from scipy.optimize import least_squares
 
+from .._validate import check_float_range
 from .._validate import check_int as _check_int
 from .._validate import check_positive_float as _check_pos
 from .._validate import check_rng as _rng
@@ -92,6 +93,7 @@ def cmaes_batch(
     tolx: float = 1e-11,
     popsize: int | None = None,
     penalty: float = 0.5,
+    tolfun_rel: float = 0.0,
 ):
     """One batched CMA-ES run minimising the area objective of every window at once.
 
@@ -115,6 +117,8 @@ def cmaes_batch(
         is below ``tolfun * sum(w)``, or its best value is below that.
     tolx : float
         Stop when ``sigma * max(sqrt(diag C)) < tolx`` (``x`` has norm ~1).
+    tolfun_rel : float
+        Also stop when that range is below ``tolfun_rel`` times the best value.
     popsize : int, optional
         ``lambda``; default ``4 + floor(3 ln 6) = 9``.
     penalty : float
@@ -127,7 +131,9 @@ def cmaes_batch(
     dict
         ``x`` (W, 6) best point, ``f`` (W,) its area sum, ``fcma`` its
         penalised objective, ``iterations`` (W,), ``evaluations`` (W,),
-        ``stop`` (W,) codes of :data:`STOP_REASONS`.
+        ``stop`` (W,) codes of :data:`STOP_REASONS`. The initial mean is
+        evaluated first; a window whose start already meets ``tolfun`` stops
+        there (0 iterations).
 
     Notes
     -----
@@ -181,6 +187,21 @@ def cmaes_batch(
     eig_every = max(1, int(lam / ((c1 + cmu) * n * 10)))
     ev = np.ones((W, n))
     check_every = 2
+    # The initial mean is evaluated too (pycma's ``CMA_elitist='initial'`` in
+    # spirit): a start that already fits to ``tolfun`` (an exact algebraic
+    # solution) is returned at once instead of being rediscovered by sampling.
+    f0 = _objective(m[:, None, :], dz_a, cos_a, sin_a, hw_a, sw_a, penalty)[:, 0]
+    bf_a = np.minimum(bf_a, f0)
+    exact = f0 <= tolfun * sw_a
+    if exact.any():
+        gi = idx[exact]
+        best_x[gi] = m[exact]
+        best_f[gi] = f0[exact]
+        stop[gi] = 1
+        keep = ~exact
+        idx = idx[keep]
+        m, sigma, C, B, D, ev, pc, ps, hist = (a[keep] for a in (m, sigma, C, B, D, ev, pc, ps, hist))
+        dz_a, cos_a, sin_a, hw_a, sw_a, bf_a, bx_a = (a[keep] for a in (dz_a, cos_a, sin_a, hw_a, sw_a, bf_a, bx_a))
     while idx.size and it < maxiter:
         it += 1
         Wa = idx.size
@@ -224,7 +245,10 @@ def cmaes_batch(
         code[bf_a <= tol_abs] = 1
         if it >= hist_len:
             frange = np.maximum(hist.max(1), f[ar, order[:, -1]]) - np.minimum(hist.min(1), fs)
-            code[(code == 0) & (frange < tol_abs)] = 2
+            # stalled: the range is below tolfun * sum(w), or below tolfun_rel of the
+            # best value itself (a noisy window's minimum is far from 0, and its
+            # last digits do not change the portrait)
+            code[(code == 0) & (frange < np.maximum(tol_abs, tolfun_rel * bf_a))] = 2
         sdev = sigma * np.sqrt(np.diagonal(C, axis1=1, axis2=2).max(1))
         code[(code == 0) & (sdev < tolx)] = 3
         code[(code == 0) & (ev[:, -1] > 1e14 * ev[:, 0])] = 4
@@ -249,7 +273,7 @@ def cmaes_batch(
         iters[idx] = it
         stop[idx] = 5
     S = area_sum(best_x[:, None, :], pn, th, w)[:, 0]
-    return dict(x=best_x, f=S, fcma=best_f, iterations=iters, evaluations=iters * lam, stop=stop)
+    return dict(x=best_x, f=S, fcma=best_f, iterations=iters, evaluations=iters * lam + 1, stop=stop)
 
 
 def _random_unit(rng, shape):
@@ -266,6 +290,7 @@ def fit_cmaes(
     sigma0: float = 0.3,
     maxiter: int = 1500,
     tolfun: float = 1e-9,
+    tolfun_rel: float = 1e-6,
     tolx: float = 1e-9,
     popsize: int | None = None,
     x0: str = "algebraic",
@@ -281,12 +306,15 @@ def fit_cmaes(
     rng : None, int or numpy.random.Generator
         Seed of the run; the result is deterministic for a given seed.
     restarts : int
-        Independent runs per window (each from its own random start, all in the
-        same batch); the best is kept. Default 2.
+        Runs per window; the best is kept. The first starts at ``x0``; the
+        others start from random unit vectors, in one batch, and only for the
+        windows whose first run did not reach an exact fit. Default 2.
     sigma0 : float
         Initial step size in the normalised parameter space (``||p|| = 1``).
-    maxiter, tolfun, tolx, popsize
-        Stopping rules and population size of :func:`cmaes_batch`.
+    maxiter, tolfun, tolfun_rel, tolx, popsize
+        Stopping rules and population size of :func:`cmaes_batch`
+        (``tolfun_rel``: a window also stops when its objective has stalled to
+        this fraction of its own value).
     x0 : "algebraic" or "random"
         Initial mean of the first run: the algebraic solution of the
         orientation condition ``n_perp . (A p + b) = 0`` (the smallest
@@ -333,6 +361,7 @@ def fit_cmaes(
     maxiter = _check_int("maxiter", maxiter, 1)
     tolfun = _check_pos("tolfun", tolfun)
     tolx = _check_pos("tolx", tolx)
+    tolfun_rel = check_float_range("tolfun_rel", tolfun_rel, 0.0, 1.0)
     if popsize is not None:
         popsize = _check_int("popsize", popsize, 4)
     if x0 not in ("algebraic", "random"):
@@ -348,25 +377,38 @@ def fit_cmaes(
     stop = np.zeros(n, dtype=np.int8)
     t0 = time.perf_counter()
     if good.size:
-        rep = np.tile(good, restarts)
-        start = _random_unit(gen, (rep.size, N_PARAMS))
         if x0 == "algebraic":
             from ._linear import _normal6
 
             M6 = _normal6(prep.pn[good], prep.theta[good], prep.w[good])
-            start[: good.size] = np.linalg.eigh(M6)[1][..., 0]
-        out = cmaes_batch(
-            prep.pn[rep], prep.theta[rep], prep.w[rep], start, gen,
-            sigma0=sigma0, maxiter=maxiter, tolfun=tolfun, tolx=tolx, popsize=popsize,
-        )
-        f = out["fcma"].reshape(restarts, good.size)
+            first = np.linalg.eigh(M6)[1][..., 0]
+        else:
+            first = _random_unit(gen, (good.size, N_PARAMS))
+        kw = dict(sigma0=sigma0, maxiter=maxiter, tolfun=tolfun, tolx=tolx, popsize=popsize, tolfun_rel=tolfun_rel)
+        runs = [cmaes_batch(prep.pn[good], prep.theta[good], prep.w[good], first, gen, **kw)]
+        # Restarts from random unit vectors, only for windows whose first run did
+        # not reach an exact fit (stop reason ftarget).
+        todo = np.flatnonzero(runs[0]["stop"] != 1)
+        for _ in range(restarts - 1):
+            out = {k: np.array(v, copy=True) for k, v in runs[0].items()}
+            out["fcma"] = np.full(good.size, np.inf)
+            out["iterations"] = np.zeros(good.size, dtype=np.int64)
+            out["evaluations"] = np.zeros(good.size, dtype=np.int64)
+            if todo.size:
+                g = good[todo]
+                r = cmaes_batch(prep.pn[g], prep.theta[g], prep.w[g], _random_unit(gen, (todo.size, N_PARAMS)),
+                                gen, **kw)
+                for k in r:
+                    out[k][todo] = r[k]
+            runs.append(out)
+        f = np.stack([r["fcma"] for r in runs])
         pick = f.argmin(0)
-        sel = pick * good.size + np.arange(good.size)
-        params[good] = out["x"][sel]
-        obj[good] = out["f"][sel]
-        iters[good] = out["iterations"].reshape(restarts, -1).sum(0)
-        evals[good] = out["evaluations"].reshape(restarts, -1).sum(0)
-        stop[good] = out["stop"][sel]
+        cols = np.arange(good.size)
+        params[good] = np.stack([r["x"] for r in runs])[pick, cols]
+        obj[good] = np.stack([r["f"] for r in runs])[pick, cols]
+        iters[good] = sum(r["iterations"] for r in runs)
+        evals[good] = sum(r["evaluations"] for r in runs)
+        stop[good] = np.stack([r["stop"] for r in runs])[pick, cols]
     status = prep.status.copy()
     status[(status == STATUS_OK) & (stop == 5)] = STATUS_NOT_CONVERGED
     extras = dict(
