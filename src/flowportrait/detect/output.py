@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..classify import PORTRAIT_TYPES
+from ..errors import InputError
 from ..fits import STATUS_NAMES
 from .detector import FrameResult
 
@@ -72,6 +73,8 @@ class ResultWriter:
 
     def __init__(self, out_dir, component_names, *, windows: bool = True):
         self.out = Path(out_dir)
+        if self.out.exists() and not self.out.is_dir():
+            raise InputError(f"the output folder {str(self.out)!r} is an existing file; give a folder")
         self.out.mkdir(parents=True, exist_ok=True)
         self.components = list(component_names)
         self.columns = ["frame", "time_s", "score", "anomaly", *self.components,

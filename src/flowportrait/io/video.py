@@ -438,6 +438,22 @@ class VideoFileSource(_CaptureSource):
             self._cap = None
 
 
+class _quiet_opencv:
+    """Silence OpenCV's own log lines while probing a device; our error says what failed."""
+
+    def __enter__(self):
+        try:
+            self._level = cv2.utils.logging.getLogLevel()
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+        except AttributeError:  # pragma: no cover - builds without the logging API
+            self._level = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._level is not None:
+            cv2.utils.logging.setLogLevel(self._level)
+
+
 class CameraSource(_CaptureSource):
     """Live frames from a camera (``cv2.VideoCapture(index)``); one pass only.
 
@@ -460,7 +476,8 @@ class CameraSource(_CaptureSource):
         super().__init__(resize)
         self.index = int(index)
         self.name = f"camera:{self.index}"
-        cap = cv2.VideoCapture(self.index)
+        with _quiet_opencv():  # OpenCV prints its own warnings for a missing device
+            cap = cv2.VideoCapture(self.index)
         if not cap.isOpened():
             cap.release()
             raise InputError(f"cannot open camera {self.index} (no such device, or it is busy)")
