@@ -69,6 +69,7 @@ def variants():
         ("lm", "lm", {}),
         ("lm (x0=random, 1 start)", "lm", {"x0": "random", "starts": 1}),
         ("cmaes", "cmaes", {}),
+        ("cmaes (x0=random: CMA-ES alone)", "cmaes", {"x0": "random"}),
     ]
 
 
@@ -250,7 +251,9 @@ def main(argv=None):
         "Orientation-only methods (`linear`, `lm`, `cmaes`) know `A, b` up to a non-zero factor of either sign:"
         " their stability and rotation are null and only the type is compared. `lm` and `cmaes` start from the"
         " algebraic solution of the orientation condition plus random starts (`x0`); `lm (x0=random, 1 start)`"
-        " is the plain baseline of Table 4.1. `linear (refine=0)` is the thesis's linear algorithm with no"
+        " is the plain baseline of Table 4.1. `cmaes` evaluates its start first and stops there when it already"
+        " fits exactly (the noise-free Tables case), so `cmaes (x0=random)`, two runs from random unit vectors,"
+        " is the thesis's CMA-ES alone. `linear (refine=0)` is the thesis's linear algorithm with no"
         " refinement of the critical point.",
         "",
     ]
