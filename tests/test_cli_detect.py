@@ -347,6 +347,10 @@ def test_ctrl_c_on_a_real_process(tmp_path):
         [sys.executable, "-m", "flowportrait", "detect", str(video), "--out", str(out), "--flow", "farneback",
          "--quiet", "--no-plots"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # A job started in the background (as CI may run us) inherits SIGINT ignored, and
+        # Python then installs no KeyboardInterrupt handler: restore the default as a
+        # terminal would have it.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         deadline = time.monotonic() + 60

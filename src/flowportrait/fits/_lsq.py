@@ -49,9 +49,8 @@ class _Moments:
         self.o, self.L = _layout(data)
         vec = data.vectors
         u, v = vec[..., 0], vec[..., 1]
-        # float32 copies for the fit-quality pass (C needs no more precision)
-        self.u32 = u.astype(np.float32)
-        self.v32 = v.astype(np.float32)
+        self.u = np.ascontiguousarray(u)
+        self.v = np.ascontiguousarray(v)
         uu = u * u
         uu += v * v
         wu, wv = w * u, w * v
@@ -163,8 +162,8 @@ def _fit_quality(data: WindowData, sol: "_Solution", w: np.ndarray) -> np.ndarra
     used), so ``|sin| = |v x pred| / (|v| |pred|)`` needs no trigonometry.
     """
     M = sol.M
-    px, py = M.predict(sol.G, sol.e, np.float32)
-    u, v = M.u32, M.v32
+    px, py = M.predict(sol.G, sol.e)
+    u, v = M.u, M.v
     cross = u * py
     cross -= v * px
     cross *= cross
@@ -174,11 +173,11 @@ def _fit_quality(data: WindowData, sol: "_Solution", w: np.ndarray) -> np.ndarra
     py *= py
     px += py
     n2 *= px
-    np.maximum(n2, np.finfo(np.float32).tiny, out=n2)  # where n2 = 0 the cross product is 0 too
+    np.maximum(n2, np.finfo(np.float64).tiny, out=n2)  # where n2 = 0 the cross product is 0 too
     cross /= n2
     np.sqrt(cross, out=cross)
     sw = w.sum(1)
-    return 1.0 - np.einsum("nm,nm->n", w, cross.astype(np.float64)) / np.where(sw > 0, sw, 1.0)
+    return 1.0 - np.einsum("nm,nm->n", w, cross) / np.where(sw > 0, sw, 1.0)
 
 
 def _finish(name, data, w, sol, alpha, extras):
