@@ -48,6 +48,7 @@ from typing import Any
 
 import numpy as np
 
+from .._numeric import norm2
 from .. import __version__
 from ..errors import FlowPortraitError, InputError
 from .cache import FieldCache, FieldRecorder, cache_key
@@ -549,7 +550,7 @@ def _compute_stream(seq, det, fm, masks, resize, stages, record, fps, extra_redu
                     if mask is not None:
                         flow = np.array(flow, dtype=np.float32, copy=True)
                         flow[mask] = np.nan
-                    mag = np.hypot(flow[..., 0], flow[..., 1])
+                    mag = norm2(flow[..., 0], flow[..., 1])
                     ok = np.isfinite(mag)
                     mean = float(mag[ok].mean()) if ok.any() else 0.0
                     fld = recorder.add(det.reduce(flow), mean)

@@ -8,6 +8,7 @@ from functools import cached_property, lru_cache
 import cv2
 import numpy as np
 
+from .._numeric import norm2
 from .._validate import check_flow, check_nonneg_float, check_positive_int
 from ..errors import InputError
 
@@ -97,7 +98,7 @@ class OrientationField:
         v = np.asarray(vectors, dtype=np.float64)
         ok = np.isfinite(v).all(-1) if valid is None else (np.asarray(valid, bool) & np.isfinite(v).all(-1))
         v = np.where(ok[..., None], v, 0.0)
-        mag = np.hypot(v[..., 0], v[..., 1])
+        mag = norm2(v[..., 0], v[..., 1])
         direction = np.arctan2(v[..., 1], v[..., 0])
         coh = (mag > 0).astype(np.float64) if coherence is None else np.asarray(coherence, dtype=np.float64)
         return cls(

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from .._numeric import norm2
+
 __all__ = [
     "WindowData",
     "FitResult",
@@ -127,7 +129,7 @@ class WindowData:
     @property
     def magnitude(self) -> np.ndarray:
         """(n, M) length of each cell's dominant vector."""
-        return np.hypot(self.vectors[..., 0], self.vectors[..., 1])
+        return norm2(self.vectors[..., 0], self.vectors[..., 1])
 
     def subset(self, index) -> "WindowData":
         """The windows selected by ``index`` (an int array or boolean mask)."""
@@ -182,7 +184,7 @@ class WindowData:
             )
         finite = np.isfinite(v).all(-1) & np.isfinite(p).all(-1)
         v = np.where(finite[..., None], v, 0.0)
-        mag = np.hypot(v[..., 0], v[..., 1])
+        mag = norm2(v[..., 0], v[..., 1])
         if weights is None:
             w = (finite & (mag > 0)).astype(np.float64)
         else:

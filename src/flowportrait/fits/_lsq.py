@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import special
 
+from .._numeric import norm2
 from .._validate import check_float_range, check_positive_int
 from ._data import (
     MIN_CELLS,
@@ -302,7 +303,7 @@ def fit_irls(data: WindowData, *, rng=None, alpha: float = 1e-3, iterations: int
     for _ in range(iterations):
         sol = _solve(data, w)
         px, py = sol.M.predict(sol.G, sol.e)
-        r = np.hypot(v[..., 0] - px, v[..., 1] - py)
+        r = norm2(v[..., 0] - px, v[..., 1] - py)
         med = np.zeros(len(has))
         if has.any():
             med[has] = np.nanmedian(np.where(w0[has] > 0, r[has], np.nan), axis=1)

@@ -35,6 +35,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import stats
 
+from .._numeric import norm2
 from ..errors import FlowPortraitError
 from ._data import (
     MIN_CELLS,
@@ -83,7 +84,7 @@ def abs_sin(theta: np.ndarray, pred: np.ndarray) -> np.ndarray:
         In ``[0, 1]``; 0 where ``pred`` is exactly zero.
     """
     cross = pred[..., 0] * np.sin(theta) - pred[..., 1] * np.cos(theta)
-    norm = np.hypot(pred[..., 0], pred[..., 1])
+    norm = norm2(pred[..., 0], pred[..., 1])
     return np.divide(np.abs(cross), norm, out=np.zeros_like(norm), where=norm > 0)
 
 
