@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from scipy import special
 
@@ -181,6 +183,17 @@ def _fit_quality(data: WindowData, sol: "_Solution", w: np.ndarray) -> np.ndarra
     return 1.0 - np.einsum("nm,nm->n", w, cross) / np.where(sw > 0, sw, 1.0)
 
 
+@lru_cache(maxsize=4096)
+def _f_crit_one(alpha: float, df2: int) -> float:
+    return float(special.fdtri(4, df2, 1.0 - alpha))  # F(4, df2) upper-alpha quantile
+
+
+def _f_critical(alpha: float, df2: np.ndarray) -> np.ndarray:
+    """Upper ``alpha`` quantiles of ``F(4, df2)`` (cached: windows share a few ``df2`` values)."""
+    values, inverse = np.unique(df2, return_inverse=True)
+    return np.array([_f_crit_one(alpha, int(v)) for v in values])[inverse.reshape(df2.shape)]
+
+
 def _finish(name, data, w, sol, alpha, extras):
     # ``w``: the weights the solution used; C is measured with the data's own weights.
     status, m, sw = sol.status, sol.m, sol.sw
@@ -197,7 +210,7 @@ def _finish(name, data, w, sol, alpha, extras):
     denom = np.maximum(rss_a_c, floor) / np.maximum(df2, 1)
     denom = np.where(denom > 0, denom, np.finfo(float).tiny)  # windows without motion
     F = np.maximum(rss_t_c - rss_a_c, 0.0) / 4.0 / denom
-    fcrit = special.fdtri(4, np.maximum(df2, 1), 1.0 - alpha)  # F(4, df2) upper-alpha quantile
+    fcrit = _f_critical(alpha, np.maximum(df2, 1))
     uniform = good & (F < fcrit)
     sigma2 = denom  # RSS over 2m scalar observations / (2m - 6): per-component variance
     cov = np.zeros((len(status), 4, 4))
