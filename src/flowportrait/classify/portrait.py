@@ -46,7 +46,10 @@ class Tolerances:
     ----------
     degenerate : float
         ``|det A| <= degenerate * ||A||_F^2 / 2`` -> degenerate (for a
-        symmetric ``A`` the left side is ``2|l1 l2| / (l1^2 + l2^2)``).
+        symmetric ``A`` the left side is ``2|l1 l2| / (l1^2 + l2^2)``). This
+        one has no significance test: a determinant that the noise cannot
+        tell from zero still has a sign, and a window is called degenerate
+        only when its ``A`` really is close to singular.
     star : float
         ``||A - tr(A)/2 I||_F <= star * ||A||_F`` -> star node.
     equal : float
@@ -173,7 +176,8 @@ def classify_matrices(
 
     1. fit failed (too few cells, collinear cells) -> ``still``;
     2. ``uniform`` (model selection in the fit) or ``A = 0`` -> ``uniform``;
-    3. ``q ~ 0`` -> ``degenerate`` (a line of fixed points, a shear);
+    3. ``|q| <= degenerate ||A||^2 / 2`` (relative tolerance only) ->
+       ``degenerate`` (a line of fixed points, a shear);
     4. ``q < 0`` -> ``saddle``;
     5. traceless part ``A - p/2 I ~ 0`` -> ``star_node``;
     6. ``D ~ 0`` -> ``improper_node``;
@@ -209,10 +213,9 @@ def classify_matrices(
     nrm2 = a * a + bb * bb + c * c + d * d
     zero = nrm2 == 0.0
 
-    se_q = _se(np.stack([d, -c, -bb, a], -1), cov)
     se_p = _se(np.broadcast_to(np.array([1.0, 0.0, 0.0, 1.0]), (n, 4)), cov)
     se_D = _se(np.stack([2 * (a - d), 4 * c, 4 * bb, -2 * (a - d)], -1), cov)
-    q_zero = np.abs(q) <= np.maximum(tol.degenerate * nrm2 / 2.0, tol.z * se_q)
+    q_zero = np.abs(q) <= tol.degenerate * nrm2 / 2.0
     # Star: the traceless part t = ((a-d)/2, b, c) is zero: relative size or chi^2(3) test.
     t = np.stack([(a - d) / 2.0, bb, c], -1)
     t_rel = np.sqrt((a - d) ** 2 / 2.0 + bb * bb + c * c) <= tol.star * np.sqrt(nrm2)
