@@ -24,7 +24,31 @@ from typing import Any
 
 from ..errors import FlowPortraitError, InputError
 
-__all__ = ["load_config_file", "parse_assignments", "build_run_config"]
+__all__ = ["load_config_file", "parse_assignments", "build_run_config", "detector_options"]
+
+
+def detector_options(func):
+    """The options every command that runs the detector shares (one table, one help text)."""
+    import click
+
+    options = [
+        click.option("--preset", type=click.Choice(["default", "thesis"]), default=None,
+                     help="Detector preset [default: default]."),
+        click.option("--flow", "flow", default=None, help="Flow backend: farneback (default), dis, tvl1, file."),
+        click.option("--flow-param", "flow_params", multiple=True, metavar="NAME=VALUE",
+                     help="Flow backend parameter, e.g. preset=ultrafast (repeatable)."),
+        click.option("--method", default=None, help="Window fit method: lsq (default), irls, linear, lm, cmaes."),
+        click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
+                     help="Any detector parameter (see summary.json), e.g. window=5 (repeatable)."),
+        click.option("--mask", "masks", multiple=True, metavar="X,Y,W,H",
+                     help="Rectangle (frame pixels) whose pixels contribute no flow (repeatable)."),
+        click.option("--resize", default=None, metavar="WxH", help="Resize frames before the flow, e.g. 320x240."),
+        click.option("--config", "config_file", type=click.Path(path_type=Path), default=None,
+                     help="JSON/TOML config; a run's summary.json (or metrics.json) reruns its parameters."),
+    ]
+    for opt in reversed(options):
+        func = opt(func)
+    return func
 
 
 def load_config_file(path) -> dict[str, Any]:

@@ -6,29 +6,18 @@ from pathlib import Path
 
 import click
 
+from ._config import detector_options
 from .main import cli
 
 
 @cli.command("detect")
 @click.argument("input", required=False)
+@detector_options
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
               help="Output folder [default: ./flowportrait-out/<input name>].")
 @click.option("--camera", type=int, default=None, help="Read from camera INDEX instead of INPUT.")
-@click.option("--preset", type=click.Choice(["default", "thesis"]), default=None,
-              help="Detector preset [default: default].")
-@click.option("--flow", "flow", default=None, help="Flow backend: farneback (default), dis, tvl1, file.")
-@click.option("--flow-param", "flow_params", multiple=True, metavar="NAME=VALUE",
-              help="Flow backend parameter, e.g. preset=ultrafast (repeatable).")
-@click.option("--method", default=None, help="Window fit method: lsq (default), irls, linear, lm, cmaes.")
 @click.option("--predict-every", type=int, default=None, help="Recompute the fits every K frames.")
-@click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
-              help="Any detector parameter (see summary.json), e.g. window=5 (repeatable).")
-@click.option("--mask", "masks", multiple=True, metavar="X,Y,W,H",
-              help="Rectangle (frame pixels) whose pixels contribute no flow (repeatable).")
-@click.option("--resize", default=None, metavar="WxH", help="Resize frames before the flow, e.g. 320x240.")
 @click.option("--fps", type=float, default=None, help="Frame rate when the input has none.")
-@click.option("--config", "config_file", type=click.Path(path_type=Path), default=None,
-              help="JSON/TOML config (a run's summary.json reruns it exactly).")
 @click.option("--overlay", is_flag=True, help="Also write overlay.mp4 (annotated video).")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write timeline.png.")
 @click.option("--labels", "labels_file", type=click.Path(path_type=Path), default=None,

@@ -6,31 +6,20 @@ from pathlib import Path
 
 import click
 
+from ._config import detector_options
 from .main import cli
 
 
 @cli.command("evaluate")
 @click.argument("dataset", metavar="DATASET")
 @click.argument("root", metavar="ROOT")
-@click.option("--preset", type=click.Choice(["default", "thesis"]), default=None,
-              help="Detector preset [default: default].")
-@click.option("--flow", "flow", default=None, help="Flow backend: farneback (default), dis, tvl1.")
-@click.option("--flow-param", "flow_params", multiple=True, metavar="NAME=VALUE",
-              help="Flow backend parameter, e.g. preset=fast (repeatable).")
-@click.option("--method", default=None, help="Window fit method: lsq (default), irls, linear, lm, cmaes.")
+@detector_options
 @click.option("--labels", default=None,
               help="Label convention: umn: onset (default), burned, thirdparty; ucsd: gt; csv: csv.")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), default=None,
               help="Output folder [default: ./flowportrait-eval/DATASET].")
-@click.option("--set", "sets", multiple=True, metavar="NAME=VALUE",
-              help="Any detector parameter, e.g. window=5 (repeatable).")
-@click.option("--mask", "masks", multiple=True, metavar="X,Y,W,H",
-              help="Extra rectangle masked in every sequence (repeatable); UMN's caption is masked anyway.")
-@click.option("--resize", default=None, metavar="WxH", help="Resize frames before the flow.")
 @click.option("--sequence", "only", multiple=True, metavar="NAME",
               help="Evaluate only this sequence (repeatable), e.g. umn01.")
-@click.option("--config", "config_file", type=click.Path(path_type=Path), default=None,
-              help="JSON/TOML config; a metrics.json or summary.json reruns its parameters.")
 @click.option("--cache", "cache_dir", type=click.Path(path_type=Path), default=None,
               help="Flow-field cache folder [default: $FLOWPORTRAIT_CACHE or ~/.cache/flowportrait].")
 @click.option("--no-cache", is_flag=True, help="Neither read nor write the flow-field cache.")
