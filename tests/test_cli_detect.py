@@ -242,10 +242,14 @@ def test_predict_every_holds_scores(media, tmp_path):
     assert len(rows) == N_FRAMES
     pred = [int(r["predicted"]) for r in rows]
     assert pred == [0] + [int((i - 1) % K == 0) for i in range(1, N_FRAMES)]
+    # the decision and its criteria are held between predictions; the whole-frame
+    # critical point (cp_x, cp_y, global_type) is tracked every frame
+    per_frame = ("frame", "time_s", "predicted", "cp_x", "cp_y", "global_type")
     for i in range(1, N_FRAMES):
         j = 1 + K * ((i - 1) // K)
-        held = {k: v for k, v in rows[i].items() if k not in ("frame", "time_s", "predicted")}
-        assert held == {k: v for k, v in rows[j].items() if k not in ("frame", "time_s", "predicted")}, i
+        held = {k: v for k, v in rows[i].items() if k not in per_frame}
+        assert held == {k: v for k, v in rows[j].items() if k not in per_frame}, i
+    assert all(rows[i]["global_type"] for i in range(1, N_FRAMES))
     lines = (tmp_path / "windows.jsonl").read_text().splitlines()
     assert [json.loads(x)["frame"] for x in lines] == list(range(1, N_FRAMES, K))
     s = json.loads((tmp_path / "summary.json").read_text())

@@ -319,11 +319,15 @@ class Detector:
         t1 = time.perf_counter()
         self.timer.add("field", reduce_s + (t1 - t0))  # one call per frame: reduction + averaging
         if not predict:
+            # The decision is held, but the whole-frame portrait is fitted every
+            # frame so that its critical point is tracked frame by frame (METHOD 7).
             last = self._last
+            gtype, gcp = self._whole_frame(fld)
+            self.timer.add("fit", time.perf_counter() - t1)
             res = FrameResult(
                 frame=i, time_s=self._time(i), score=last.score, anomaly=last.anomaly,
-                components=dict(last.components), global_critical_point=last.global_critical_point,
-                global_type=last.global_type, features=last.features, predicted=False,
+                components=dict(last.components), global_critical_point=gcp,
+                global_type=gtype, features=last.features, predicted=False,
                 window_changed=last.window_changed, field=fld,
             )
             self._index += 1
@@ -366,6 +370,14 @@ class Detector:
         data = make_windows(fld, size, cfg.stride, cover=cfg.cover)
         res = self._fit(data, **self._fit_options)
         return FieldFit(field=fld, windows=data, result=res, portraits=classify(res))
+
+    def _whole_frame(self, fld: OrientationField):
+        """Type name and critical point of one fit over the whole field."""
+        from ..classify import PORTRAIT_TYPES
+
+        res = self._fit(make_windows(fld, None), **self._fit_options)
+        pt = classify(res)
+        return PORTRAIT_TYPES[int(pt.type[0])], pt.critical_point[0]
 
     def _features(self, fld: OrientationField, i: int) -> FrameFeatures:
         ff = self.field_fit(fld)
