@@ -40,6 +40,18 @@ def _layout(data: WindowData):
     return o, None
 
 
+@lru_cache(maxsize=64)
+def _monomials(m: int, layout_bytes: bytes):
+    """Monomials ``(1, x, y, x^2, xy, y^2)`` (M, 6) and ``(x, y, 1)`` (3, M) of a shared layout."""
+    L = np.frombuffer(layout_bytes, dtype=np.float64).reshape(m, 2)
+    Lx, Ly = L[:, 0], L[:, 1]
+    Q = np.stack([np.ones_like(Lx), Lx, Ly, Lx * Lx, Lx * Ly, Ly * Ly], axis=1)
+    X = np.stack([Lx, Ly, np.ones_like(Lx)])
+    Q.flags.writeable = False
+    X.flags.writeable = False
+    return Q, X
+
+
 class _Moments:
     """Weighted first and second moments of every window, in window-local coordinates.
 
@@ -58,8 +70,7 @@ class _Moments:
         uu += v * v
         wu, wv = w * u, w * v
         if self.L is not None:
-            Lx, Ly = self.L[:, 0], self.L[:, 1]
-            Q = np.stack([np.ones_like(Lx), Lx, Ly, Lx * Lx, Lx * Ly, Ly * Ly], axis=1)
+            Q, self.X = _monomials(self.L.shape[0], self.L.tobytes())
             self.Mw = w @ Q
             self.Mu = wu @ Q[:, :3]
             self.Mv = wv @ Q[:, :3]
@@ -72,14 +83,18 @@ class _Moments:
             self.Mu = np.stack([wu.sum(1), (wu * qx).sum(1), (wu * qy).sum(1)], 1)
             self.Mv = np.stack([wv.sum(1), (wv * qx).sum(1), (wv * qy).sum(1)], 1)
             self.q = q
+            self.X = None
         self.vv = np.einsum("nm,nm->n", w, uu)
 
     def predict(self, G: np.ndarray, e: np.ndarray, dtype=np.float64):
         """``G q + e`` at every cell: two (n, M) arrays of ``dtype``."""
         if self.L is not None:
-            X = np.stack([self.L[:, 0], self.L[:, 1], np.ones(len(self.L))]).astype(dtype)  # (3, M)
-            px = np.column_stack([G[:, 0, 0], G[:, 0, 1], e[:, 0]]).astype(dtype) @ X
-            py = np.column_stack([G[:, 1, 0], G[:, 1, 1], e[:, 1]]).astype(dtype) @ X
+            X = self.X if dtype == np.float64 else self.X.astype(dtype)  # (3, M): x, y, 1
+            C = np.empty((G.shape[0], 2, 3), dtype=dtype)
+            C[:, :, :2] = G
+            C[:, :, 2] = e
+            px = C[:, 0] @ X
+            py = C[:, 1] @ X
             return px, py
         qx, qy = self.q[..., 0], self.q[..., 1]
         px = G[:, 0, 0, None] * qx + G[:, 0, 1, None] * qy + e[:, 0, None]
@@ -94,7 +109,9 @@ def _solve(data: WindowData, w: np.ndarray):
     sw = M.Mw[:, 0]
     safe = np.where(sw > 0, sw, 1.0)
     c = M.Mw[:, 1:3] / safe[:, None]
-    vbar = np.stack([M.Mu[:, 0], M.Mv[:, 0]], 1) / safe[:, None]
+    vbar = np.empty((len(sw), 2))
+    vbar[:, 0] = M.Mu[:, 0] / safe
+    vbar[:, 1] = M.Mv[:, 0] / safe
     Sxx = M.Mw[:, 3] / safe - c[:, 0] ** 2
     Sxy = M.Mw[:, 4] / safe - c[:, 0] * c[:, 1]
     Syy = M.Mw[:, 5] / safe - c[:, 1] ** 2
@@ -125,7 +142,8 @@ def _solve(data: WindowData, w: np.ndarray):
     # Residual sums without per-cell predictions: RSS_t = sum w |v - vbar|^2,
     # RSS_a = RSS_t - sw tr(G S G^T).
     rss_t = np.maximum(M.vv - sw * (vbar**2).sum(1), 0.0)
-    S = np.stack([np.stack([Sxx, Sxy], -1), np.stack([Sxy, Syy], -1)], 1)
+    S = np.empty((len(sw), 2, 2))
+    S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1] = Sxx, Sxy, Sxy, Syy
     explained = sw * np.einsum("nij,njk,nik->n", G, S, G)
     rss_a = np.maximum(rss_t - explained, 0.0)
     return _Solution(M, A, b, G, e, Sinv, sw, m, status, rss_a, rss_t)
