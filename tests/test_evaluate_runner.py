@@ -339,6 +339,20 @@ def test_umn_layout_is_one_stream_with_the_caption_masked(umn_like, tmp_path):
     assert rr.micro_auc == pytest.approx(1 - r.micro_auc, abs=1e-9)
 
 
+def test_caption_mask_follows_the_frames_when_resized():
+    from flowportrait.evaluate.runner import sequence_mask
+
+    # UMN's caption (0, 0, 173, 33) in a 320x240 video analysed at 640x480 covers rows 0-65 and
+    # columns 0-345 of the analysed frames; a command-line mask stays in those frames' pixels.
+    m = sequence_mask((480, 640), [(0, 0, 173, 33)], [(600, 400, 40, 80)], (320, 240))
+    rows, cols = np.nonzero(m[:200, :400])
+    assert rows.max() == 65 and cols.max() == 345 and m[:66, :346].all()
+    assert m[400:, 600:].all() and m.sum() == 66 * 346 + 40 * 80
+    # without resizing the caption keeps its own rectangle
+    m1 = sequence_mask((240, 320), [(0, 0, 173, 33)], [], (320, 240))
+    assert m1.sum() == 173 * 33 and m1[:33, :173].all()
+
+
 def test_sources_of_different_sizes_are_refused(umn_like, tmp_path):
     d = tmp_path / "bad"
     (d / "scene1").mkdir(parents=True)

@@ -489,6 +489,25 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
     ), det
 
 
+def sequence_mask(shape, dataset_masks, extra_masks, input_size) -> np.ndarray:
+    """The pixels of an analysed frame of ``shape`` that contribute no flow.
+
+    ``dataset_masks`` (e.g. UMN's burned-in caption) are rectangles in the
+    video's own pixels (``input_size`` = (W, H)) and scale with the frames when
+    they are resized; ``extra_masks`` (from the command line) are in the
+    analysed frame's pixels.
+    """
+    from ..io.video import build_mask
+
+    mask = np.zeros(shape, bool)
+    own = [tuple(int(v) for v in m) for m in dataset_masks]
+    if own:
+        mask |= build_mask(shape, own, frame_size=input_size)
+    if extra_masks:
+        mask |= build_mask(shape, [tuple(int(v) for v in m) for m in extra_masks])
+    return mask
+
+
 def _compute_stream(seq, det, fm, masks, resize, stages, record, fps, extra_reducers=None):
     """Decode the sources back to back, compute flow, reduce, record and score each frame.
 
@@ -531,7 +550,8 @@ def _compute_stream(seq, det, fm, masks, resize, stages, record, fps, extra_redu
                 if prev is None:
                     shape = frame.shape
                     if masks:
-                        mask = build_mask(shape, masks)
+                        mask = sequence_mask(shape, seq.masks, [m for m in masks if m not in seq.masks],
+                                             src.input_size)
                     recorder = FieldRecorder(det.config.block, shape)
                     extra_rec = {b: FieldRecorder(b, shape) for b in extra_reducers}
                     record(det.zero_frame(), i)
@@ -615,7 +635,8 @@ def evaluate(
     masks : sequence of (x, y, w, h), optional
         Rectangles masked in every sequence, besides the dataset's own (UMN's caption).
     resize : "WxH" or (W, H), optional
-        Resize frames before the flow; masks are in the resized frame's pixels.
+        Resize frames before the flow. The dataset's own masks (UMN's caption)
+        are scaled with the frames; ``masks`` are in the resized frame's pixels.
     sequences : sequence of str, optional
         Evaluate only these sequence names (default all).
     out_dir : path-like, optional
