@@ -26,12 +26,17 @@ __all__ = [
     "STATUS_NAMES",
     "STATUS_MESSAGES",
     "MIN_CELLS",
+    "COLLINEAR_RTOL",
 ]
 
 #: Fewest cells with motion for which an affine system is fitted: 6 unknowns
 #: from 2 equations a cell, plus at least one residual degree of freedom per
 #: component so that the uniform-vs-affine model selection is defined.
 MIN_CELLS = 4
+
+#: Collinearity: the smaller principal spread of a window's weighted cell
+#: positions below this fraction of the larger one makes it singular.
+COLLINEAR_RTOL = 1e-8
 
 STATUS_OK = 0
 STATUS_TOO_FEW_CELLS = 1

@@ -10,6 +10,7 @@ from scipy import special
 from .._numeric import norm2
 from .._validate import check_float_range, check_positive_int
 from ._data import (
+    COLLINEAR_RTOL,
     MIN_CELLS,
     STATUS_OK,
     STATUS_SINGULAR,
@@ -19,13 +20,10 @@ from ._data import (
 )
 from .interface import register
 
-__all__ = ["fit_lsq", "fit_irls", "affine_lsq"]
+__all__ = ["fit_lsq", "fit_irls"]
 
 #: Relative noise floor: residuals below ``NOISE_FLOOR * rms|v|`` count as exact.
 NOISE_FLOOR = 1e-6
-#: Collinearity: the smaller principal spread of the cells' positions below this
-#: fraction of the larger one makes the system singular.
-COLLINEAR_RTOL = 1e-8
 
 
 def _layout(data: WindowData):
@@ -86,11 +84,11 @@ class _Moments:
             self.X = None
         self.vv = np.einsum("nm,nm->n", w, uu)
 
-    def predict(self, G: np.ndarray, e: np.ndarray, dtype=np.float64):
-        """``G q + e`` at every cell: two (n, M) arrays of ``dtype``."""
+    def predict(self, G: np.ndarray, e: np.ndarray):
+        """``G q + e`` at every cell: two (n, M) arrays."""
         if self.L is not None:
-            X = self.X if dtype == np.float64 else self.X.astype(dtype)  # (3, M): x, y, 1
-            C = np.empty((G.shape[0], 2, 3), dtype=dtype)
+            X = self.X  # (3, M): x, y, 1
+            C = np.empty((G.shape[0], 2, 3))
             C[:, :, :2] = G
             C[:, :, 2] = e
             px = C[:, 0] @ X
@@ -99,7 +97,7 @@ class _Moments:
         qx, qy = self.q[..., 0], self.q[..., 1]
         px = G[:, 0, 0, None] * qx + G[:, 0, 1, None] * qy + e[:, 0, None]
         py = G[:, 1, 0, None] * qx + G[:, 1, 1, None] * qy + e[:, 1, None]
-        return px.astype(dtype, copy=False), py.astype(dtype, copy=False)
+        return px, py
 
 
 def _solve(data: WindowData, w: np.ndarray):
@@ -155,25 +153,6 @@ class _Solution:
     def __init__(self, M, A, b, G, e, Sinv, sw, m, status, rss_a, rss_t):
         self.M, self.A, self.b, self.G, self.e, self.Sinv = M, A, b, G, e, Sinv
         self.sw, self.m, self.status, self.rss_a, self.rss_t = sw, m, status, rss_a, rss_t
-
-
-def affine_lsq(p, v, w):
-    """Weighted least-squares affine fits ``v ~ A p + b`` of stacked point sets.
-
-    Parameters
-    ----------
-    p, v : (n, M, 2) float
-        Positions and vectors.
-    w : (n, M) float
-        Non-negative weights.
-
-    Returns
-    -------
-    A : (n, 2, 2), b : (n, 2), status : (n,) int8
-    """
-    data = WindowData.from_points(p, v, weights=w)
-    sol = _solve(data, data.weights)
-    return sol.A, sol.b, sol.status
 
 
 def _fit_quality(data: WindowData, sol: "_Solution", w: np.ndarray) -> np.ndarray:

@@ -38,6 +38,7 @@ from scipy import stats
 from .._numeric import norm2
 from ..errors import FlowPortraitError
 from ._data import (
+    COLLINEAR_RTOL,
     MIN_CELLS,
     STATUS_OK,
     STATUS_SINGULAR,
@@ -60,9 +61,6 @@ __all__ = [
     "ORIENTATION_NOISE_FLOOR",
 ]
 
-#: The smaller principal spread of the weighted cell positions below this
-#: fraction of the larger one makes a window singular (collinear cells).
-COLLINEAR_RTOL = 1e-8
 #: Orientation residuals below this (radians, per cell) count as exact in the
 #: uniform-vs-affine model selection.
 ORIENTATION_NOISE_FLOOR = 1e-6
