@@ -374,6 +374,15 @@ def lines_point(normal, d, keep, weight=None, *, inlier_factor=2.5):
 # --------------------------------------------------------------------------- A
 
 
+def algebraic_solution(pn, theta, w) -> np.ndarray:
+    """(n, 6) unit ``(a, b, c, d, e, f)`` minimising ``sum w (n_perp . (A p + b))^2``.
+
+    The closed-form (smallest-eigenvector) solution of the orientation
+    condition: ``linear``'s joint fallback, and the start of ``lm`` and ``cmaes``.
+    """
+    return np.linalg.eigh(_normal6(pn, theta, w))[1][..., 0]
+
+
 def _normal6(pn, theta, w):
     """(n, 6, 6) normal matrix of the orientation condition ``n_perp . (A p + b) = 0``.
 

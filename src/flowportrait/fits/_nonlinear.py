@@ -378,10 +378,9 @@ def fit_cmaes(
     t0 = time.perf_counter()
     if good.size:
         if x0 == "algebraic":
-            from ._linear import _normal6
+            from ._linear import algebraic_solution
 
-            M6 = _normal6(prep.pn[good], prep.theta[good], prep.w[good])
-            first = np.linalg.eigh(M6)[1][..., 0]
+            first = algebraic_solution(prep.pn[good], prep.theta[good], prep.w[good])
         else:
             first = _random_unit(gen, (good.size, N_PARAMS))
         kw = dict(sigma0=sigma0, maxiter=maxiter, tolfun=tolfun, tolx=tolx, popsize=popsize, tolfun_rel=tolfun_rel)
@@ -519,10 +518,10 @@ def fit_lm(
     nfev = np.zeros(n, dtype=np.int64)
     x0s = _random_unit(gen, (n, starts, N_PARAMS))
     if x0 == "algebraic" and prep.good.any():
-        from ._linear import _normal6
+        from ._linear import algebraic_solution
 
         g = prep.good
-        x0s[g, 0] = np.linalg.eigh(_normal6(prep.pn[g], prep.theta[g], prep.w[g]))[1][..., 0]
+        x0s[g, 0] = algebraic_solution(prep.pn[g], prep.theta[g], prep.w[g])
     status = prep.status.copy()
     for i in np.flatnonzero(prep.good):
         used = prep.w[i] > 0
