@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from ..classify import classify
+from ..classify import PORTRAIT_TYPES, classify
 from ..classify._types import STILL
 from ..errors import InputError
 from ..field import OrientationField, dominant_orientation, make_windows
@@ -322,7 +322,8 @@ class Detector:
             # The decision is held, but the whole-frame portrait is fitted every
             # frame so that its critical point is tracked frame by frame (METHOD 7).
             last = self._last
-            gtype, gcp = self._whole_frame(fld)
+            _, _, gpt = self._whole_frame(fld)
+            gtype, gcp = PORTRAIT_TYPES[int(gpt.type[0])], gpt.critical_point[0]
             self.timer.add("fit", time.perf_counter() - t1)
             res = FrameResult(
                 frame=i, time_s=self._time(i), score=last.score, anomaly=last.anomaly,
@@ -337,8 +338,6 @@ class Detector:
         self.timer.add("fit", t2 - t1)
         fs = self._scorer.update(feats)
         self.timer.add("score", time.perf_counter() - t2)
-        from ..classify import PORTRAIT_TYPES
-
         res = FrameResult(
             frame=i,
             time_s=self._time(i),
@@ -372,19 +371,15 @@ class Detector:
         return FieldFit(field=fld, windows=data, result=res, portraits=classify(res))
 
     def _whole_frame(self, fld: OrientationField):
-        """Type name and critical point of one fit over the whole field."""
-        from ..classify import PORTRAIT_TYPES
-
-        res = self._fit(make_windows(fld, None), **self._fit_options)
-        pt = classify(res)
-        return PORTRAIT_TYPES[int(pt.type[0])], pt.critical_point[0]
+        """One fit over the whole field: its window, fit result and portrait (METHOD 7)."""
+        whole = make_windows(fld, None)
+        gres = self._fit(whole, **self._fit_options)
+        return whole, gres, classify(gres)
 
     def _features(self, fld: OrientationField, i: int) -> FrameFeatures:
         ff = self.field_fit(fld)
         data, res, pt = ff.windows, ff.result, ff.portraits
-        whole = make_windows(fld, None)
-        gres = self._fit(whole, **self._fit_options)
-        gpt = classify(gres)
+        whole, gres, gpt = self._whole_frame(fld)
         mag = data.magnitude * (data.weights > 0)
         A = res.A
         H, W = fld.input_shape
