@@ -52,12 +52,10 @@ def finish_detect_outputs(summary, *, plots: bool = True, labels=None, overlay=N
     if plots and out is not None and len(summary.scores):
         from ..viz.plots import plot_timeline, save_figure
 
-        fps = summary.summary.get("fps")
         ax = plot_timeline(summary.scores, anomaly=summary.anomaly, labels=labels, events=summary.events)
         ax.set_title(f"flowportrait: {Path(str(summary.summary.get('input', ''))).name}")
         paths["timeline"] = out / "timeline.png"
         save_figure(ax, paths["timeline"])
-        del fps
     if overlay is not None:
         paths["overlay"] = overlay.path
     s = summary.summary

@@ -14,14 +14,13 @@ from .orientation import OrientationField
 __all__ = ["make_windows", "window_grid"]
 
 
-def _pair(name: str, value, limit: tuple[int, int]) -> tuple[int, int]:
+def _pair(name: str, value) -> tuple[int, int]:
     if isinstance(value, (tuple, list)):
         if len(value) != 2:
             raise FlowPortraitError(f"`{name}` must be an int or a (rows, cols) pair, got {value!r}")
         r, c = value
     else:
         r = c = value
-    h, w = limit
     r = check_positive_int(name, r)
     c = check_positive_int(name, c)
     return r, c
@@ -61,14 +60,14 @@ def window_grid(shape: tuple[int, int], size, stride=None, cover: bool = False) 
     h, w = shape
     if size is None:
         size = (h, w)
-    nr_, nc_ = _pair("window", size, shape)
+    nr_, nc_ = _pair("window", size)
     if nr_ > h or nc_ > w:
         raise FlowPortraitError(
             f"`window` must be a positive int no larger than the field ({w}x{h} cells), got {nr_}x{nc_}"
             if nr_ != nc_ else
             f"`window` must be a positive int no larger than the field ({w}x{h} cells), got {nr_}"
         )
-    sr, sc = (nr_, nc_) if stride is None else _pair("stride", stride, shape)
+    sr, sc = (nr_, nc_) if stride is None else _pair("stride", stride)
     r0 = _starts(h, nr_, sr, cover)
     c0 = _starts(w, nc_, sc, cover)
     R, C = np.meshgrid(r0, c0, indexing="ij")
