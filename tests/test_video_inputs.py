@@ -4,6 +4,7 @@ and masks, and every bad input a user can hand them."""
 from __future__ import annotations
 
 import csv
+import re
 
 import cv2
 import numpy as np
@@ -176,7 +177,7 @@ def test_folder_frame_size_change(tmp_path):
     _write_pngs(tmp_path / "seq", imgs, ["0.png", "1.png", "2.png"])
     src = open_source(tmp_path / "seq")
     it = iter(src)
-    next(it), next(it)  # the first two frames are fine
+    next(it), next(it)  # the first two frames are fine; a sound image of another size is an error
     with pytest.raises(InputError, match=r"frame 2 \(2.png\) is 162x120 but frame 0 \(0.png\) is 160x120"):
         next(it)
 
@@ -185,8 +186,12 @@ def test_folder_corrupt_image(tmp_path):
     d = tmp_path / "seq"
     _write_pngs(d, [np.zeros((H, W), np.uint8)], ["0.png"])
     (d / "1.png").write_bytes(b"not a png")
-    with pytest.raises(InputError, match="cannot decode image .*1.png"):
-        list(open_source(d))
+    _write_pngs(d, [np.full((H, W), 9, np.uint8)], ["2.png"])
+    src = open_source(d)
+    frames = list(src)  # the damaged image in the middle is skipped, counted
+    assert [int(f[0, 0]) for f in frames] == [0, 9]
+    assert [s["index"] for s in src.skipped] == [1]
+    assert re.search(r"1.png: cannot decode the image", src.skipped[0]["reason"])
 
 
 # --------------------------------------------------------------------- flow folders

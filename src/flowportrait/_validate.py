@@ -10,7 +10,7 @@ from .errors import FlowPortraitError, InputError
 
 __all__ = [
     "check_flow", "check_positive_int", "check_nonneg_float", "check_choice", "check_float_range",
-    "check_int", "check_positive_float", "check_rng",
+    "check_int", "check_positive_float", "check_rng", "check_stack",
 ]
 
 
@@ -84,3 +84,17 @@ def check_rng(rng) -> np.random.Generator:
     if rng is None or (isinstance(rng, numbers.Integral) and not isinstance(rng, bool)):
         return np.random.default_rng(rng)
     raise FlowPortraitError(f"`rng` must be None, an int seed or a numpy Generator, got {type(rng).__name__}")
+
+
+def check_stack(name: str, value, tail: tuple[int, ...], n: int | None = None) -> np.ndarray:
+    """``value`` as a float64 array of shape ``(..., *tail)`` (``n`` stacked items when given)."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"`{name}` must be a numeric array, got {type(value).__name__}") from None
+    want = "(..., " + ", ".join(map(str, tail)) + ")" if tail else "(...)"
+    if tuple(arr.shape[arr.ndim - len(tail):]) != tuple(tail) or arr.ndim < len(tail):
+        raise InputError(f"`{name}` must have shape {want}, got {arr.shape}")
+    if n is not None and arr.size != n * int(np.prod(tail, dtype=np.int64)):
+        raise InputError(f"`{name}` must hold {n} item(s) of shape {tuple(tail)}, got shape {arr.shape}")
+    return arr

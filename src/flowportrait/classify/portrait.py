@@ -8,7 +8,8 @@ from functools import lru_cache
 import numpy as np
 from scipy import special
 
-from .._validate import check_float_range
+from .._validate import check_float_range, check_stack
+from ..errors import InputError
 from ..fits._data import STATUS_OK, FitResult, critical_points
 from ._types import (
     CCW,
@@ -195,11 +196,15 @@ def classify_matrices(
     ['saddle', 'spiral']
     """
     tol = tolerances or Tolerances()
-    A = np.asarray(A, dtype=np.float64)
-    if A.shape[-2:] != (2, 2):
-        raise ValueError(f"A must have shape (..., 2, 2), got {A.shape}")
-    A = A.reshape(-1, 2, 2)
+    A = check_stack("A", A, (2, 2)).reshape(-1, 2, 2)
     n = A.shape[0]
+    if b is not None:
+        b = check_stack("b", b, (2,), n)
+    if cov is not None:
+        cov = check_stack("cov", cov, (4, 4), n)
+    for name, arr in (("ok", ok), ("uniform", uniform)):
+        if arr is not None and np.size(arr) != n:
+            raise InputError(f"`{name}` must hold {n} value(s), one per system, got shape {np.shape(arr)}")
     a, bb, c, d = A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1]
     if cov is not None:
         cov = np.asarray(cov, dtype=np.float64).reshape(n, 4, 4)

@@ -55,7 +55,12 @@ def load_config_file(path) -> dict[str, Any]:
     p = Path(path)
     if not p.is_file():
         raise InputError(f"config file not found: {path}")
-    text = p.read_text()
+    try:
+        text = p.read_bytes().decode("utf-8-sig")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the config file: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a text config file (byte {exc.start} is not UTF-8)") from None
     try:
         if p.suffix.lower() == ".toml":
             import tomllib
@@ -64,16 +69,72 @@ def load_config_file(path) -> dict[str, Any]:
         else:
             doc = json.loads(text)
     except Exception as exc:  # noqa: BLE001 - any parse error is the user's file
-        raise InputError(f"cannot parse config file {path}: {exc}") from None
+        raise InputError(f"{path}: cannot parse the config file: {_first_line(exc)}") from None
     if not isinstance(doc, dict):
-        raise InputError(f"config file {path} must hold a table/object at the top level")
+        raise InputError(f"{path}: a config file must hold a table/object at the top level")
     if "parameters" in doc and isinstance(doc["parameters"], dict):  # a summary.json
         doc = doc["parameters"]
     allowed = {"preset", "detector", "flow", "masks", "fps", "resize"}
     unknown = sorted(set(doc) - allowed)
     if unknown:
-        raise InputError(f"config file {path}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
+        raise InputError(f"{path}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
+    _check_config_doc(doc, path)
     return doc
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0][:200] if text else type(exc).__name__
+
+
+def _check_config_doc(doc: dict[str, Any], path) -> None:
+    """The types of a config file's values (their ranges are checked where they are used)."""
+    def bad(key, want):
+        raise InputError(f"{path}: `{key}` must be {want}, got {doc_value(key)!r}"[:400])
+
+    def doc_value(key):
+        cur: Any = doc
+        for k in key.split("."):
+            cur = cur.get(k) if isinstance(cur, dict) else None
+        return cur
+
+    if doc.get("preset") is not None and not isinstance(doc["preset"], str):
+        bad("preset", "a preset name (a string)")
+    if doc.get("detector") is not None and not isinstance(doc["detector"], dict):
+        bad("detector", "a table of detector parameters")
+    flow = doc.get("flow")
+    if flow is not None:
+        if not isinstance(flow, dict):
+            bad("flow", "a table with `name` and `params`")
+        if flow.get("name") is not None and not isinstance(flow["name"], str):
+            bad("flow.name", "a flow backend name (a string)")
+        if flow.get("params") is not None and not isinstance(flow["params"], dict):
+            bad("flow.params", "a table of backend parameters")
+        extra = sorted(set(flow) - {"name", "params"})
+        if extra:
+            raise InputError(f"{path}: unknown key(s) in `flow`: {', '.join(map(str, extra))}; allowed: name, params")
+    masks = doc.get("masks")
+    if masks is not None:
+        if not isinstance(masks, list) or not all(isinstance(m, (list, str)) for m in masks):
+            bad("masks", "a list of [x, y, w, h] rectangles")
+        from ..io.video import parse_mask
+
+        for m in masks:
+            try:
+                parse_mask(m)
+            except FlowPortraitError as exc:
+                raise InputError(f"{path}: `masks`: {exc}") from None
+    fps = doc.get("fps")
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, (int, float))):
+        bad("fps", "a number")
+    resize = doc.get("resize")
+    if resize is not None:
+        from ..io.video import parse_resize
+
+        try:
+            parse_resize(resize)
+        except FlowPortraitError as exc:
+            raise InputError(f"{path}: {exc}") from None
 
 
 def _parse_value(text: str):
@@ -87,7 +148,7 @@ def parse_assignments(items, what: str) -> dict[str, Any]:
     """``["a=1", "b=fast"]`` -> ``{"a": 1, "b": "fast"}`` (values parsed as JSON when they can be)."""
     out: dict[str, Any] = {}
     for item in items or ():
-        if "=" not in item:
+        if "=" not in item or not item.split("=", 1)[0].strip():
             raise FlowPortraitError(f"{what} must look like name=value, got {item!r}")
         k, v = item.split("=", 1)
         out[k.strip().replace("-", "_")] = _parse_value(v.strip())
@@ -104,11 +165,18 @@ def build_run_config(*, preset=None, config_file=None, overrides=None, flow=None
     cfg = get_preset(base)
     d = cfg.to_dict()
     d.update(doc.get("detector", {}) or {})
+    if doc.get("detector"):  # the file's own values, so that its errors name it
+        try:
+            DetectorConfig.from_dict(d)
+        except FlowPortraitError as exc:
+            raise InputError(f"{config_file}: {exc}") from None
     d.update(overrides or {})
     cfg = DetectorConfig.from_dict(d)
     fdoc = doc.get("flow", {}) or {}
     flow_name = flow or fdoc.get("name") or cfg.flow
     params = dict(fdoc.get("params", {}) or {}) if (flow is None or flow == fdoc.get("name")) else {}
     params.update(flow_params or {})
-    all_masks = [tuple(m) for m in (doc.get("masks") or [])] + [tuple(m) for m in (masks or [])]
+    from ..io.video import parse_mask
+
+    all_masks = [parse_mask(m) for m in (doc.get("masks") or [])] + [tuple(m) for m in (masks or [])]
     return cfg, flow_name, params, all_masks

@@ -91,5 +91,9 @@ def detect_command(input, out_dir, camera, preset, flow, flow_params, method, pr
         if overlay_writer is not None:
             overlay_writer.close()
     finish_detect_outputs(summary, plots=plots, labels=labels, overlay=overlay_writer)
+    n_skipped = summary.summary.get("skipped_frames", 0)
+    if n_skipped:
+        what = input if input is not None else f"camera {camera}"
+        click.echo(f"warning: {what}: {n_skipped} damaged frame(s) skipped (listed in summary.json)", err=True)
     if summary.status == "interrupted":  # Ctrl-C: files are valid, but the run did not finish
         raise SystemExit(130)

@@ -13,25 +13,39 @@ from ..errors import InputError
 __all__ = ["finish_detect_outputs", "read_labels"]
 
 
+#: Largest frame number a labels file may give (over three days at 30 fps).
+MAX_LABEL_FRAME = 10_000_000
+
+
 def read_labels(path) -> np.ndarray:
     """Read a ``frame,label`` CSV (header optional) into an int8 array indexed by frame."""
     p = Path(path)
     if not p.is_file():
         raise InputError(f"labels file not found: {path}")
     frames, labels = [], []
-    with open(p, newline="") as fh:
-        for k, row in enumerate(csv.reader(fh)):
-            if not row or (k == 0 and not row[0].strip().lstrip("-").isdigit()):
-                continue
-            try:
-                frames.append(int(row[0]))
-                labels.append(int(row[-1]))
-            except (ValueError, IndexError):
-                raise InputError(f"{path}: line {k + 1} must be frame,label with integers, got {row!r}") from None
+    try:
+        with open(p, newline="", encoding="utf-8-sig") as fh:
+            for k, row in enumerate(csv.reader(fh)):
+                if not row or (k == 0 and not row[0].strip().lstrip("-").isdigit()):
+                    continue
+                try:
+                    frames.append(int(row[0]))
+                    labels.append(int(row[-1]))
+                except (ValueError, IndexError):
+                    raise InputError(f"{path}: line {k + 1} must be frame,label with integers, "
+                                     f"got {row!r}"[:300]) from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a text CSV file (byte {exc.start} is not UTF-8)") from None
+    except csv.Error as exc:
+        raise InputError(f"{path}: damaged CSV file: {exc}") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read the labels file: {exc.strerror or exc}") from None
     if not frames:
         raise InputError(f"{path}: no frame,label rows")
     if min(frames) < 0 or set(labels) - {0, 1}:
         raise InputError(f"{path}: frames must be >= 0 and labels 0 or 1")
+    if max(frames) > MAX_LABEL_FRAME:
+        raise InputError(f"{path}: frame numbers must be at most {MAX_LABEL_FRAME}, got {max(frames)}")
     out = np.zeros(max(frames) + 1, dtype=np.int8)
     out[frames] = labels
     return out

@@ -165,7 +165,10 @@ def run_detection(
             for s in STAGES
         }
         analysis = sum(timer.totals[s] for s in ("field", "fit", "score"))
+        skipped = list(getattr(src, "skipped", []))  # damaged frames the source could not decode
         summary.update(
+            skipped_frames=len(skipped),
+            warnings=[f"input frame {d['index']} skipped: {d['reason']}" for d in skipped[:1000]],
             status=status,
             error=error,
             frames=n_frames,

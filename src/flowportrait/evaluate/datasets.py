@@ -169,6 +169,10 @@ def _read_table(path: Path, required: tuple[str, ...]) -> tuple[list[dict[str, s
                 rows.append(row)  # blank lines are skipped by csv.DictReader
     except OSError as exc:
         raise InputError(f"cannot read {str(path)!r}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{str(path)!r}: not a text CSV table (byte {exc.start} is not UTF-8)") from None
+    except csv.Error as exc:
+        raise InputError(f"{str(path)!r}: damaged CSV table: {exc}") from None
     missing = [c for c in required if c not in header]
     if missing:
         raise InputError(
@@ -178,19 +182,27 @@ def _read_table(path: Path, required: tuple[str, ...]) -> tuple[list[dict[str, s
     return rows, header
 
 
+#: Largest frame number or count a label table may give (over three days at 30 fps).
+MAX_FRAMES = 10_000_000
+
+
 def _int(value: str, path: Path, line: int, column: str, *, minimum: int | None = None) -> int:
     try:
         f = float(value)
         if not f.is_integer():
             raise ValueError
         v = int(f)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(
-            f"{str(path)!r} line {line}: `{column}` must be an integer, got {value!r}"
+            f"{str(path)!r} line {line}: `{column}` must be an integer, got {value!r}"[:300]
         ) from None
     if minimum is not None and v < minimum:
         raise InputError(
             f"{str(path)!r} line {line}: `{column}` must be >= {minimum}, got {v}"
+        )
+    if abs(v) > MAX_FRAMES:
+        raise InputError(
+            f"{str(path)!r} line {line}: `{column}` must be at most {MAX_FRAMES}, got {v}"
         )
     return v
 
@@ -397,6 +409,8 @@ def _parse_ranges(body: str, path: Path, entry: str) -> list[tuple[int, int]]:
         if not m:
             raise InputError(f"{str(path)!r}: {entry}: cannot read the frame range {tok!r}")
         a, b, c = (int(g) if g is not None else None for g in m.groups())
+        if max(a, b or 0, c or 0) > MAX_FRAMES:
+            raise InputError(f"{str(path)!r}: {entry}: frame numbers must be at most {MAX_FRAMES} in {tok!r}")
         if b is None:
             spans.append((a, a))
         elif c is None:

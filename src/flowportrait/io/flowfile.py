@@ -126,8 +126,8 @@ def _read_flo(path: Path) -> np.ndarray:
     if len(raw) != expected:
         what = "truncated" if len(raw) < expected else "oversized"
         raise InputError(
-            f"{what} .flo file '{path}': a {width}x{height} flow needs expected "
-            f"{expected} bytes, got {len(raw)}"
+            f"{what} .flo file '{path}': a {width}x{height} flow needs 12 + 8 * width * height "
+            f"bytes: expected {expected} bytes, got {len(raw)}"
         )
     flow = np.frombuffer(raw, dtype="<f4", offset=_HEADER_BYTES).reshape(height, width, 2)
     flow = flow.astype(np.float32)  # native byte order, writable copy
@@ -139,11 +139,19 @@ def _read_flo(path: Path) -> np.ndarray:
 def _read_kitti_png(path: Path) -> np.ndarray:
     import cv2
 
+    from ._quiet import captured_stderr
+
     raw = _read_bytes(path)
     buf = np.frombuffer(raw, dtype=np.uint8)
-    img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
+    img = None
+    with captured_stderr() as said:
+        try:
+            img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
+        except cv2.error:
+            img = None
     if img is None:
-        raise InputError(f"cannot decode '{path}' as a PNG image")
+        why = f" ({said.last_line})" if said.last_line else ""
+        raise InputError(f"{path}: cannot decode it as a PNG image (damaged or not a PNG){why}")
     channels = 1 if img.ndim == 2 else img.shape[2]
     if img.dtype != np.uint16 or channels != 3:
         raise InputError(
@@ -158,18 +166,59 @@ def _read_kitti_png(path: Path) -> np.ndarray:
     return _mask_invalid(flow, valid == 0)
 
 
+def _npy_header(path: Path, fh) -> tuple[tuple, bool, np.dtype]:
+    """Read and check an ``.npy`` header without trusting any of it."""
+    fmt = np.lib.format
+    try:
+        version = fmt.read_magic(fh)
+        if version == (1, 0):
+            shape, fortran, dtype = fmt.read_array_header_1_0(fh)
+        elif version in ((2, 0), (3, 0)):
+            shape, fortran, dtype = fmt.read_array_header_2_0(fh)
+        else:
+            raise ValueError(f"unsupported .npy format version {version}")
+    except Exception as exc:  # noqa: BLE001 - numpy raises ValueError, SyntaxError, TokenError ... on damage
+        msg = str(exc).splitlines()[0][:160] if str(exc) else type(exc).__name__
+        raise InputError(f"cannot read '{path}' as a .npy array: damaged or not an .npy file ({msg})") from None
+    if not isinstance(dtype, np.dtype) or not isinstance(shape, tuple):
+        raise InputError(f"cannot read '{path}' as a .npy array: damaged header")
+    return shape, bool(fortran), dtype
+
+
 def _read_npy(path: Path) -> np.ndarray:
     _check_file(path)
     try:
-        arr = np.load(path, allow_pickle=False)
-    except (ValueError, OSError, EOFError) as exc:
-        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise InputError(f"cannot read '{path}' as a .npy array: {msg}") from None
-    if not isinstance(arr, np.ndarray):  # an .npz archive behind a .npy name
-        arr.close()
-        raise InputError(f"cannot read '{path}' as a .npy array: not a single array")
-    _check_flow_array(arr, f"array in '{path}'", allow_integer=False)
-    return _mask_invalid(arr.astype(np.float32))
+        with open(path, "rb") as fh:
+            head = fh.read(6)
+            fh.seek(0)
+            if head[:2] == b"PK":  # an .npz archive behind an .npy name
+                raise InputError(f"cannot read '{path}' as a .npy array: not a single array (an .npz archive)")
+            shape, fortran, dtype = _npy_header(path, fh)
+            what = f"array in '{path}'"
+            if dtype.hasobject:
+                raise InputError(f"cannot read '{path}' as a .npy array: it holds Python objects "
+                                 "(pickles are never loaded)")
+            if len(shape) != 3 or shape[2] != 2 or shape[0] < 1 or shape[1] < 1:
+                raise InputError(f"{what} must have shape (H, W, 2), got {shape}")
+            if dtype.kind != "f" or dtype.hasobject or dtype.itemsize not in (2, 4, 8):
+                raise InputError(f"{what} must have dtype float16, float32 or float64, got {dtype}")
+            h, w = int(shape[0]), int(shape[1])
+            if h > FLO_MAX_DIM or w > FLO_MAX_DIM:
+                raise InputError(f"absurd .npy header in '{path}': shape {shape}; H and W must be at most {FLO_MAX_DIM}")
+            offset = fh.tell()
+            need = h * w * 2 * dtype.itemsize
+            have = os.fstat(fh.fileno()).st_size - offset
+            if have != need:
+                what_size = "truncated" if have < need else "oversized"
+                raise InputError(
+                    f"{what_size} .npy file '{path}': a {shape} {dtype} array needs {need} data bytes, got {have}"
+                )
+            data = np.frombuffer(fh.read(need), dtype=dtype)
+    except OSError as exc:
+        raise InputError(f"cannot read flow file '{path}': {exc.strerror or exc}") from None
+    arr = data.reshape(shape, order="F" if fortran else "C")
+    with np.errstate(over="ignore", invalid="ignore"):  # float64 beyond float32's range becomes inf
+        return _mask_invalid(arr.astype(np.float32))
 
 
 _READERS = {".flo": _read_flo, ".png": _read_kitti_png, ".npy": _read_npy}

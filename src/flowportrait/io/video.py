@@ -32,6 +32,9 @@ import cv2
 import numpy as np
 
 from ..errors import FlowPortraitError, InputError
+from ._quiet import apply_defaults, captured_stderr
+
+apply_defaults()  # before the first VideoCapture starts FFmpeg
 
 __all__ = [
     "FrameSource",
@@ -54,6 +57,8 @@ IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 FLOW_EXTENSIONS = (".flo", ".npy")
 
 _KINDS = ("auto", "frames", "flow")
+#: A video's stream is taken to have ended after this many failed reads in a row.
+MAX_BAD_READS = 25
 
 
 # ----------------------------------------------------------------------------
@@ -302,6 +307,12 @@ class FrameSource:
 
     def __init__(self, resize=None):
         self.resize = parse_resize(resize)
+        #: Damaged frames the last pass skipped: ``{"index": i, "reason": "..."}`` each
+        #: (``index`` counts the input's frames, skipped ones included).
+        self.skipped: list[dict] = []
+
+    def _skip(self, index: int, reason: str) -> None:
+        self.skipped.append({"index": int(index), "reason": reason})
 
     def _set_input_size(self, size: tuple[int, int]) -> None:
         self.input_size = (int(size[0]), int(size[1]))
@@ -349,19 +360,37 @@ class _CaptureSource(FrameSource):
 
     _cap: cv2.VideoCapture | None = None
 
+    #: Retry a failed read (a damaged frame) while the stream may go on.
+    _retry_reads = True
+
     def _frames_from(self, cap: cv2.VideoCapture, first: np.ndarray | None) -> Iterator[np.ndarray]:
+        self.skipped = []
         index = 0
         frame = first
+        failed: list[tuple[int, str]] = []  # failed reads not yet followed by a good one
         while True:
             if frame is None:
-                ok, frame = cap.read()
+                with captured_stderr() as said:
+                    try:
+                        ok, frame = cap.read()
+                    except cv2.error as exc:
+                        ok, frame = False, None
+                        said.text = str(exc)
                 if not ok or frame is None:
-                    return
+                    frame = None
+                    failed.append((index, said.last_line))
+                    index += 1
+                    if not self._retry_reads or len(failed) >= MAX_BAD_READS:
+                        return  # the end of the stream (or of what can be decoded)
+                    continue
+            for i, why in failed:
+                self._skip(i, f"damaged frame, not decoded{': ' + why if why else ''}")
+            failed = []
             gray = _to_gray(frame)
+            frame = None
             self._check_size(gray, index)
             yield self._resize(gray)
             index += 1
-            frame = None
 
 
 class VideoFileSource(_CaptureSource):
@@ -396,11 +425,16 @@ class VideoFileSource(_CaptureSource):
             raise InputError(f"not a video file: {self.name}")
         cap = self._open()
         try:
-            ok, first = cap.read()
+            with captured_stderr() as said:
+                try:
+                    ok, first = cap.read()
+                except cv2.error:
+                    ok, first = False, None
             if not ok or first is None:
+                why = f" ({said.last_line})" if said.last_line else ""
                 raise InputError(
                     f"{self.name}: OpenCV opened the file but decoded no frame "
-                    "(empty, truncated or unsupported codec)"
+                    f"(empty, truncated or unsupported codec){why}"
                 )
             file_fps = cap.get(cv2.CAP_PROP_FPS)
             count = int(round(cap.get(cv2.CAP_PROP_FRAME_COUNT)))
@@ -414,11 +448,19 @@ class VideoFileSource(_CaptureSource):
         self.n_frames = count if count > 0 else None
 
     def _open(self) -> cv2.VideoCapture:
-        cap = cv2.VideoCapture(str(self.path))
-        if not cap.isOpened():
-            cap.release()
+        with captured_stderr() as said:
+            try:
+                cap = cv2.VideoCapture(str(self.path))
+                opened = cap.isOpened()
+            except cv2.error as exc:
+                cap, opened = None, False
+                said.text = str(exc)
+        if not opened:
+            if cap is not None:
+                cap.release()
+            why = f" ({said.last_line})" if said.last_line else ""
             raise InputError(
-                f"cannot open video {self.name}: not a video OpenCV can read (corrupt or unknown format)"
+                f"{self.name}: not a video OpenCV can read (damaged or unknown format){why}"
             )
         return cap
 
@@ -472,6 +514,8 @@ class CameraSource(_CaptureSource):
         When the camera cannot be opened or gives no frame.
     """
 
+    _retry_reads = False  # a camera that stops giving frames has gone away
+
     def __init__(self, index: int, *, resize=None, fps=None):
         super().__init__(resize)
         self.index = int(index)
@@ -523,10 +567,16 @@ def _imread(path: Path, flags: int) -> np.ndarray:
     try:
         buf = np.fromfile(str(path), dtype=np.uint8)
     except OSError as exc:
-        raise InputError(f"cannot read image {path}: {exc.strerror or exc}") from None
-    img = cv2.imdecode(buf, flags) if buf.size else None
-    if img is None:
-        raise InputError(f"cannot decode image {path} (corrupt or not an image)")
+        raise InputError(f"{path}: cannot read the image: {exc.strerror or exc}") from None
+    img = None
+    with captured_stderr() as said:
+        try:
+            img = cv2.imdecode(buf, flags) if buf.size else None
+        except cv2.error:
+            img = None
+    if img is None or img.size == 0:
+        why = f" ({said.last_line})" if said.last_line else ""
+        raise InputError(f"{path}: cannot decode the image (damaged or not an image){why}")
     return img
 
 
@@ -566,10 +616,15 @@ class FolderSource(FrameSource):
         self.n_frames = len(self.files)
 
     def __iter__(self) -> Iterator[np.ndarray]:
+        self.skipped = []
         for i, path in enumerate(self.files):
-            gray = _to_gray(_imread(path, cv2.IMREAD_GRAYSCALE))
+            try:
+                gray = _to_gray(_imread(path, cv2.IMREAD_GRAYSCALE))
+            except InputError as exc:  # a damaged image in the middle: skip it, counted
+                self._skip(i, str(exc))
+                continue
             got = (gray.shape[1], gray.shape[0])
-            if got != self.input_size:
+            if got != self.input_size:  # a sound image of another size: the folder mixes sequences
                 raise InputError(
                     f"{self.name}: frame {i} ({path.name}) is {_fmt_size(got)} but frame 0 "
                     f"({self.files[0].name}) is {_fmt_size(self.input_size)}; all frames must have one size"
@@ -655,8 +710,13 @@ class FlowFolderSource(FrameSource):
         return out.astype(np.float32, copy=False)
 
     def __iter__(self) -> Iterator[np.ndarray]:
+        self.skipped = []
         for i, path in enumerate(self.files):
-            flow = self._read(i)
+            try:
+                flow = self._read(i)
+            except InputError as exc:  # a damaged flow file in the middle: skip it, counted
+                self._skip(i, str(exc))
+                continue
             got = (flow.shape[1], flow.shape[0])
             if got != self.input_size:
                 raise InputError(
