@@ -59,7 +59,7 @@ def test_fit_json_example_matches_the_command(tmp_path):
     np.testing.assert_allclose(w["critical_point"], e["critical_point"], atol=1e-6)
 
 
-@pytest.mark.parametrize("command", ["demo", "detect", "fit", "plot-fit", "synth", "evaluate"])
+@pytest.mark.parametrize("command", ["demo", "detect", "fit", "plot-fit", "synth", "evaluate", "report"])
 def test_every_documented_command_exists(command):
     assert f"flowportrait {command}" in README
     r = subprocess.run([sys.executable, "-m", "flowportrait", command, "--help"], capture_output=True, text=True)

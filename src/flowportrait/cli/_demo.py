@@ -126,7 +126,8 @@ def run_demo(
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the synthetic scene.")
 @click.option("--frames", type=int, default=None, help="Number of frames (>= 60) [default: 300].")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
-def demo_command(out_dir, seed, frames, quiet):
+@click.option("--no-report", is_flag=True, help="Do not write OUT/report.html (the run's HTML page).")
+def demo_command(out_dir, seed, frames, quiet, no_report):
     """Detect the escape in a synthetic crowd video, with the overlay and plots.
 
     Makes the `escape` scene (walkers milling about, then running away from
@@ -135,3 +136,7 @@ def demo_command(out_dir, seed, frames, quiet):
     frame-level AUC against the scene's known labels. Nothing is downloaded.
     """
     run_demo(out_dir, seed=seed, frames=frames, progress=not quiet)
+    if not no_report:
+        from ._report import write_run_report
+
+        write_run_report(out_dir)

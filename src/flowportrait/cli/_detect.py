@@ -24,14 +24,16 @@ from .main import cli
               help="CSV of frame,label to shade labelled spans in the timeline.")
 @click.option("--max-frames", type=int, default=None, help="Stop after this many frames.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--no-report", is_flag=True, help="Do not write OUT/report.html (the run's HTML page).")
 def detect_command(input, out_dir, camera, preset, flow, flow_params, method, predict_every, sets, masks,
-                   resize, fps, config_file, overlay, plots, labels_file, max_frames, quiet):
+                   resize, fps, config_file, overlay, plots, labels_file, max_frames, quiet, no_report):
     """Score every frame of INPUT for motion anomalies.
 
     INPUT is a video file, a folder of frames (png/jpg/tif/bmp, sorted by
     name) or a folder of precomputed flows (.flo/.npy/KITTI png). Writes, as it
     runs: OUT/frames.csv (one row per input frame), OUT/windows.jsonl (per
-    frame, per window) and OUT/summary.json (parameters, events, throughput).
+    frame, per window) and OUT/summary.json (parameters, events, throughput),
+    and at the end OUT/report.html (see `flowportrait report`).
     Ctrl-C stops cleanly and leaves valid files.
     """
     from ..errors import FlowPortraitError
@@ -91,5 +93,9 @@ def detect_command(input, out_dir, camera, preset, flow, flow_params, method, pr
         if overlay_writer is not None:
             overlay_writer.close()
     finish_detect_outputs(summary, plots=plots, labels=labels, overlay=overlay_writer)
+    if not no_report:
+        from ._report import write_run_report
+
+        write_run_report(out_dir)
     if summary.status == "interrupted":  # Ctrl-C: files are valid, but the run did not finish
         raise SystemExit(130)

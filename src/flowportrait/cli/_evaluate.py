@@ -25,8 +25,9 @@ from .main import cli
 @click.option("--no-cache", is_flag=True, help="Neither read nor write the flow-field cache.")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures.")
 @click.option("--quiet", is_flag=True, help="No progress bars and no per-sequence lines.")
+@click.option("--no-report", is_flag=True, help="Do not write OUT/report.html (the run's HTML page).")
 def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, out_dir, sets, masks, resize,
-                     only, config_file, cache_dir, no_cache, plots, quiet):
+                     only, config_file, cache_dir, no_cache, plots, quiet, no_report):
     """Evaluate the detector on DATASET (umn, ucsd or csv) found at ROOT.
 
     Runs the detector over every sequence (UMN: the normal file then the onset
@@ -34,7 +35,7 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
     OUT/metrics.json (micro/macro AUC, EER, partial AUC, per-sequence AUCs, the
     thesis's confusion matrices for K = 10, 20, 30, the mean-magnitude
     baseline, every parameter), OUT/scores/<seq>.csv, OUT/roc.png,
-    OUT/timelines/<seq>.png and OUT/confusion_K*.png.
+    OUT/timelines/<seq>.png, OUT/confusion_K*.png and OUT/report.html.
 
     The masked orientation field of every frame is cached, so rerunning with
     other detector settings (same flow, block size and masks) computes no flow.
@@ -67,3 +68,7 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
     )
     click.echo(format_table(res))
     click.echo(f"results in {out_dir} (metrics.json, scores/, roc.png, timelines/, confusion_K*.png)")
+    if not no_report:
+        from ._report import write_run_report
+
+        write_run_report(out_dir)
