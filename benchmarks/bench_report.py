@@ -33,7 +33,7 @@ TYPES = ("uniform", "saddle", "node", "improper_node", "degenerate", "star_node"
 
 def synthesise(folder: Path, n: int, n_events: int, rng: np.random.Generator, video: bool) -> dict:
     score = np.abs(rng.normal(0.15, 0.08, n))
-    starts = np.sort(rng.choice(np.arange(200, n - 400), n_events, replace=False))
+    starts = np.sort(rng.choice(np.arange(200, n - 400, 320), n_events, replace=False))  # no overlaps
     events = []
     for s in starts:
         e = int(s + rng.integers(20, 300))

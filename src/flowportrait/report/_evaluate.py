@@ -206,6 +206,7 @@ def evaluate_context(run: Path) -> dict[str, Any]:
     dataset = str(doc.get("dataset", "?"))
     notes: list[str] = []
     per = doc.get("per_sequence") or {}
+    per = {k: (v if isinstance(v, dict) else {"value": v}) for k, v in per.items()} if isinstance(per, dict) else {}
     seq_names = list(per) or sorted(p.stem for p in (run / "scores").glob("*.csv"))
     fps = None
     det = ((doc.get("parameters") or {}).get("detector") or {})
