@@ -159,8 +159,9 @@ def build_seeds(root: Path) -> dict:
                                  'window = 5\naverage = 2\npredict_every = 2\n[flow]\nname = "farneback"\n')
     from flowportrait.detect.run import run_detection
 
-    run_detection(vids / "syn.avi", root / "run", config=_small_config(), flow="dis", max_frames=6)
+    run_detection(vids / "syn.avi", root / "run", config=_small_config(), flow="dis", max_frames=8)
     shutil.copy(root / "run" / "summary.json", cfgd / "summary.json")
+    s["_run_dir"] = [root / "run"]
     s["config"] = [cfgd / "c.json", cfgd / "c.toml", cfgd / "summary.json"]
 
     # labels
@@ -223,6 +224,7 @@ _INTERESTING_F32 = [float("nan"), float("inf"), -float("inf"), 1e30, -1e30, 1e10
 def mutate_bytes(data: bytes, rng: random.Random, *, header: int = 64) -> bytes:
     """One to three random byte-level mutations, biased towards the header."""
     b = bytearray(data)
+    header = max(header, 1)
     for _ in range(rng.choice((1, 1, 2, 3))):
         n = len(b)
         op = rng.randrange(10)
@@ -547,8 +549,35 @@ def t_options(c: Ctx):
         build_run_config(overrides=parse_assignments([v], "--set"))
 
 
+def _run_dir_copy(c: Ctx) -> Path:
+    """A copy of a finished detect run with one of its result files damaged."""
+    src = Path(c.seeds["_run_dir"][0])
+    d = c.scratch / "run"
+    if d.exists():
+        shutil.rmtree(d)
+    d.mkdir()
+    names = [p.name for p in sorted(src.iterdir()) if p.is_file() and p.suffix in (".json", ".csv", ".jsonl")]
+    bad = c.rng.choice(names)
+    for name in names:
+        data = (src / name).read_bytes()
+        if name == bad:
+            data = mutate_text(data, c.rng) if c.rng.random() < 0.7 else mutate_bytes(data, c.rng)
+            c.saved.append(str(d / name))
+        (d / name).write_bytes(data)
+    return d
+
+
+def t_report(c: Ctx):
+    try:
+        from flowportrait.report import write_report
+    except ImportError:  # an installation without the report
+        return
+    d = _run_dir_copy(c)
+    write_report(d, d / "report.html")
+
+
 READER_TARGETS = [t_flow_file("flo"), t_flow_file("npy"), t_flow_file("kitti_png"), t_video, t_real_video,
-                  t_frame_folder, t_flow_folder, t_config, t_labels, t_clips, t_ucsd, t_csv_table, t_options]
+                  t_frame_folder, t_flow_folder, t_config, t_labels, t_clips, t_ucsd, t_csv_table, t_options, t_report]
 
 
 # CLI targets: (name, function(ctx) -> argv)
@@ -567,7 +596,7 @@ def cli_plot_fit(c):
             "--block", "4"]
 
 
-_DETECT = ["--quiet", "--no-plots", "--flow", "dis", "--max-frames", "8", "--set", "block=4", "--set", "window=5"]
+_DETECT = ["--quiet", "--no-plots", "--no-report", "--flow", "dis", "--max-frames", "8", "--set", "block=4", "--set", "window=5"]
 
 
 def cli_detect_video(c):
@@ -580,21 +609,21 @@ def cli_detect_folder(c):
 
 def cli_detect_flows(c):
     return ["detect", str(_folder_with(c, "_flow_folder", "_flow_folder", "flowdir")), "--out", _out(c),
-            "--quiet", "--no-plots", "--set", "block=4", "--set", "window=5"]
+            "--quiet", "--no-plots", "--no-report", "--set", "block=4", "--set", "window=5"]
 
 
 def cli_detect_config(c):
-    return ["detect", c.seeds["video"][0], "--out", _out(c), "--quiet", "--no-plots", "--max-frames", "6",
-            "--config", str(c.mutated("config"))]
+    return ["detect", c.seeds["video"][0], "--out", _out(c), "--quiet", "--no-plots", "--no-report",
+            "--max-frames", "6", "--config", str(c.mutated("config"))]
 
 
 def cli_detect_labels(c):
-    return ["detect", c.seeds["video"][0], "--out", _out(c), *_DETECT, "--labels", str(c.mutated("labels")),
-            "--plots"]
+    argv = ["detect", c.seeds["video"][0], "--out", _out(c), *_DETECT, "--labels", str(c.mutated("labels")), "--plots"]
+    return argv if c.rng.random() < 0.2 else [a for a in argv if a != "--no-report"]
 
 
 def cli_detect_options(c):
-    argv = ["detect", c.seeds["video"][0], "--out", _out(c), "--quiet", "--no-plots", "--flow", "dis",
+    argv = ["detect", c.seeds["video"][0], "--out", _out(c), "--quiet", "--no-plots", "--no-report", "--flow", "dis",
             "--max-frames", "6"]
     for _ in range(c.rng.randint(1, 3)):
         kind = c.rng.choice(["mask", "resize", "set", "flow-param", "fps", "predict-every", "max-frames"])
@@ -611,7 +640,7 @@ def cli_evaluate(c):
         root = root / "UCSDped1"
     else:
         root = _dataset_copy(c, "csv_table", Path(c.seeds["csv_table"][0]).parent, "table.csv") / "table.csv"
-    return ["evaluate", which, str(root), "--out", _out(c), "--no-cache", "--no-plots", "--quiet",
+    return ["evaluate", which, str(root), "--out", _out(c), "--no-cache", "--no-plots", "--no-report", "--quiet",
             "--flow", "dis", "--set", "block=4", "--set", "window=5"]
 
 
@@ -629,9 +658,14 @@ def cli_synth(c):
     return ["synth", scene, "--out", _out(c)] + [v for kv in opts.items() for v in kv]
 
 
+def cli_report(c):
+    d = _run_dir_copy(c)
+    return ["report", str(d), "--out", str(d / "r.html")]
+
+
 CLI_TARGETS = [cli_fit, cli_plot_fit, cli_detect_video, cli_detect_folder, cli_detect_flows, cli_detect_config,
-               cli_detect_labels, cli_detect_options, cli_evaluate, cli_synth]
-_KNOWN_COMMANDS = {"fit", "plot-fit", "detect", "evaluate", "synth", "demo"}
+               cli_detect_labels, cli_detect_options, cli_evaluate, cli_synth, cli_report]
+_KNOWN_COMMANDS = {"fit", "plot-fit", "detect", "evaluate", "synth", "demo", "report"}
 
 
 def cli_generic_factory(name: str):
@@ -647,7 +681,7 @@ def cli_generic_factory(name: str):
 
 #: How many slots of the round-robin schedule a target gets (the slow ones fewer).
 WEIGHTS = {"t_real_video": 2, "cli_plot_fit": 1, "cli_synth": 1, "cli_detect_video": 2, "cli_detect_folder": 2,
-           "cli_detect_labels": 1, "cli_evaluate": 2, "cli_detect_flows": 2}
+           "cli_detect_labels": 1, "cli_evaluate": 2, "cli_detect_flows": 2, "t_report": 1, "cli_report": 1}
 
 
 def all_targets() -> list:
@@ -726,7 +760,10 @@ def run_one(i: int, seed: int, seeds: dict, scratch: Path, targets, sub_every: i
     except Hang as exc:
         rec.update(outcome="crash", detail=f"hang: {exc}")
     except Exception as exc:  # noqa: BLE001 - what the campaign looks for
-        rec.update(outcome="crash", detail="".join(traceback.format_exception(exc))[-1500:])
+        frames = traceback.extract_tb(exc.__traceback__)
+        in_package = any("/flowportrait/" in f.filename and "benchmarks" not in f.filename for f in frames)
+        rec.update(outcome="crash" if in_package else "harness",
+                   detail="".join(traceback.format_exception(exc))[-1500:])
     finally:
         signal.alarm(0)
     rec["s"] = round(time.perf_counter() - t0, 3)
@@ -850,7 +887,7 @@ def main() -> int:
                 fh.write(json.dumps(r) + "\n")
     table: dict[str, dict[str, int]] = {}
     for r in recs:
-        row = table.setdefault(r["target"], {"tried": 0, "ok": 0, "error": 0, "crash": 0, "noise": 0})
+        row = table.setdefault(r["target"], {"tried": 0, "ok": 0, "error": 0, "crash": 0, "noise": 0, "harness": 0})
         row["tried"] += 1
         row[r["outcome"]] += 1
         row["noise"] += 1 if r.get("noise") else 0
@@ -862,8 +899,10 @@ def main() -> int:
     tot = {k: sum(r[k] for r in table.values()) for k in ("tried", "ok", "error", "crash", "noise")}
     print(f"{'total':<26} {tot['tried']:>6} {tot['ok']:>6} {tot['error']:>6} {tot['crash']:>6} {tot['noise']:>6}")
     n_sub = sum(1 for r in recs if r.get("via") == "subprocess")
+    n_harness = sum(r["harness"] for r in table.values())
     print(f"\ninputs tried: {tot['tried']} (of {args.n} asked; {n_sub} CLI runs as real subprocesses), "
-          f"crashes: {tot['crash']}, inputs with library noise on stderr: {tot['noise']}, {elapsed:.0f} s")
+          f"crashes: {tot['crash']}, inputs with library noise on stderr: {tot['noise']}, {elapsed:.0f} s"
+          + (f"; {n_harness} input(s) lost to a bug of this script" if n_harness else ""))
     for r in [r for r in recs if r["outcome"] == "crash"][:20]:
         print(f"\nCRASH input {r['i']} {r['target']} {' '.join(r.get('argv', []))}\n  saved: {r.get('saved')}\n"
               + "\n".join("  " + ln for ln in r["detail"].strip().splitlines()[-6:]))

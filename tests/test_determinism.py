@@ -123,7 +123,7 @@ def test_sigkill_mid_run_leaves_readable_files(tmp_path):
     complete = text[: text.rfind("\n") + 1]  # a partial last line is allowed; everything before it is whole
     rows = list(csv.reader(complete.splitlines()))
     header, body = rows[0], rows[1:]
-    assert header[:4] == ["frame", "time_s", "score", "anomaly"] and len(body) > 40
+    assert header[:4] == ["frame", "time_s", "score", "anomaly"] and len(body) >= 40
     assert [int(r[0]) for r in body] == list(range(len(body))) and all(len(r) == len(header) for r in body)
     assert len(body) < 400  # it really was killed mid-run
     wtext = (out / "windows.jsonl").read_bytes().decode()

@@ -44,6 +44,17 @@ def _valid_flow(out) -> None:
     assert (finite[..., 0] == finite[..., 1]).all()  # unknown vectors are NaN in both components
 
 
+def _read_back(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` and read it as a flow: a valid flow or a one-line error."""
+    path.write_bytes(data)
+    try:
+        out = read_flow(path)
+    except FlowPortraitError as exc:
+        _one_line(exc)
+        return
+    _valid_flow(out)
+
+
 def _seed_bytes(tmp_path, ext: str) -> bytes:
     y, x = np.mgrid[0:6, 0:8].astype(np.float32)
     flow = np.stack([0.1 * (y - 3), -0.1 * (x - 4)], axis=-1).astype(np.float32)
@@ -86,14 +97,7 @@ def test_read_flow_of_damaged_files(tmp_path, ext):
     @FUZZ
     @given(data=mutated(seed))
     def check(data):
-        p = tmp_path / f"damaged{ext}"
-        p.write_bytes(data)
-        try:
-            out = read_flow(p)
-        except FlowPortraitError as exc:
-            _one_line(exc)
-            return
-        _valid_flow(out)
+        _read_back(tmp_path / f"damaged{ext}", data)
 
     check()
 
@@ -119,14 +123,7 @@ def test_read_flow_of_damaged_npy_headers(tmp_path):
         h = good
         for at, cut, tok in edits:
             h = h[:at] + tok + h[at + cut:]
-        p = tmp_path / "damaged.npy"
-        p.write_bytes(_npy_with_header(h, payload))
-        try:
-            out = read_flow(p)
-        except FlowPortraitError as exc:
-            _one_line(exc)
-            return
-        _valid_flow(out)
+        _read_back(tmp_path / "damaged.npy", _npy_with_header(h, payload))
 
     check()
 

@@ -408,6 +408,8 @@ def _parse_ranges(body: str, path: Path, entry: str) -> list[tuple[int, int]]:
         m = _RANGE.match(tok)
         if not m:
             raise InputError(f"{str(path)!r}: {entry}: cannot read the frame range {tok!r}")
+        if any(g is not None and len(g) > 9 for g in m.groups()):
+            raise InputError(f"{str(path)!r}: {entry}: frame numbers must be at most {MAX_FRAMES} in {tok[:40]!r}")
         a, b, c = (int(g) if g is not None else None for g in m.groups())
         if max(a, b or 0, c or 0) > MAX_FRAMES:
             raise InputError(f"{str(path)!r}: {entry}: frame numbers must be at most {MAX_FRAMES} in {tok!r}")
@@ -432,6 +434,8 @@ def _parse_ucsd_gt(path: Path) -> dict[int, list[tuple[int, int]]]:
     indexed = _GT_INDEXED.findall(text)
     if indexed:
         for idx, body in indexed:
+            if len(idx) > 9:
+                raise InputError(f"{str(path)!r}: gt{{{idx[:12]}...}}: the test number is absurdly large")
             i = int(idx)
             if i in gt:
                 raise InputError(f"{str(path)!r}: gt{{{i}}} is given twice")

@@ -583,9 +583,12 @@ def _compute_stream(seq, det, fm, masks, resize, stages, record, fps, extra_redu
         finally:
             src.close()
         if n_read != seq.segments[si]:
+            damaged = getattr(src, "skipped", [])
+            why = (f" ({len(damaged)} damaged frame(s) skipped, the first: {damaged[0]['reason']})"
+                   if damaged else "")
             raise InputError(
                 f"sequence {seq.name!r}: {str(path)!r} decoded {n_read} frames but the dataset "
-                f"lists {seq.segments[si]}; the labels would not line up"
+                f"lists {seq.segments[si]}; the labels would not line up{why}"
             )
     extra = {b: r.finish(seq.segments, fps) for b, r in extra_rec.items()}
     return recorder.finish(seq.segments, fps), flow_frames, extra

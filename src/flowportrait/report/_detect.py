@@ -45,7 +45,7 @@ def load_json(path: Path, what: str) -> dict[str, Any]:
     try:
         with open(path) as fh:
             doc = json.load(fh)
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, ValueError) as exc:  # ValueError: bad JSON or bytes that are not UTF-8
         raise InputError(f"cannot read {what} {str(path)!r}: {exc}") from None
     if not isinstance(doc, dict):
         raise InputError(f"{str(path)!r} is not a JSON object")
@@ -59,10 +59,18 @@ def _float(s: str) -> float:
         return math.nan
 
 
+def csv_rows(path: Path) -> list[list[str]]:
+    """Every row of a CSV result file; a damaged file is an InputError naming it."""
+    try:
+        with open(path, newline="") as fh:
+            return list(csv.reader(fh))
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"{str(path)!r}: cannot read the table: {exc}") from None
+
+
 def read_frames_csv(path: Path) -> dict[str, np.ndarray]:
     """``frames.csv`` as columns: numeric ones float64 (NaN for empty), ``global_type`` as str."""
-    with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
+    rows = csv_rows(path)
     if not rows:
         raise InputError(f"{str(path)!r} is empty")
     head, body = rows[0], rows[1:]
@@ -104,7 +112,7 @@ def read_window_lines(path: Path, wanted) -> dict[int, dict[str, Any]]:
             fh.seek(offsets[k])
             try:
                 out[int(w)] = json.loads(fh.readline())
-            except json.JSONDecodeError:  # a line cut by an interrupted run
+            except ValueError:  # a line cut by an interrupted run (or not UTF-8)
                 continue
     return out
 
@@ -113,7 +121,7 @@ def _read_labels(path: Path, n: int) -> np.ndarray | None:
     try:
         with open(path, newline="") as fh:
             rows = [r for r in csv.reader(fh) if r]
-    except OSError:
+    except (OSError, UnicodeDecodeError, csv.Error):
         return None
     y = np.zeros(n, dtype=np.int8)
     for r in rows:

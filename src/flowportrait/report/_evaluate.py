@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ._charts import Chart, runs
-from ._detect import EVENT_COLOR, LABEL_COLOR, SCORE_COLOR, _flat, _float, load_json
+from ._detect import EVENT_COLOR, LABEL_COLOR, SCORE_COLOR, _flat, _float, csv_rows, load_json
 
 __all__ = ["evaluate_context", "PUBLISHED"]
 
@@ -116,8 +116,7 @@ def _metric_rows(doc: dict) -> list[dict[str, str]]:
 
 
 def read_scores_csv(path: Path) -> dict[str, np.ndarray]:
-    with open(path, newline="") as fh:
-        rows = list(csv.reader(fh))
+    rows = csv_rows(path)
     if not rows:
         return {}
     head = rows[0]
