@@ -32,8 +32,8 @@ def detector_options(func):
     import click
 
     options = [
-        click.option("--preset", type=click.Choice(["default", "thesis"]), default=None,
-                     help="Detector preset [default: default]."),
+        click.option("--preset", type=click.Choice(["default", "thesis", "vehicle"]), default=None,
+                     help="Detector preset [default: default]; vehicle: a camera on a moving vehicle."),
         click.option("--flow", "flow", default=None, help="Flow backend: farneback (default), dis, tvl1, file."),
         click.option("--flow-param", "flow_params", multiple=True, metavar="NAME=VALUE",
                      help="Flow backend parameter, e.g. preset=ultrafast (repeatable)."),

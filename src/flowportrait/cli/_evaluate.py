@@ -27,7 +27,7 @@ from .main import cli
 @click.option("--quiet", is_flag=True, help="No progress bars and no per-sequence lines.")
 def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, out_dir, sets, masks, resize,
                      only, config_file, cache_dir, no_cache, plots, quiet):
-    """Evaluate the detector on DATASET (umn, ucsd or csv) found at ROOT.
+    """Evaluate the detector on DATASET (umn, ucsd, csv or kitti) found at ROOT.
 
     Runs the detector over every sequence (UMN: the normal file then the onset
     file as one stream), prints a per-sequence and overall table and writes
@@ -38,6 +38,16 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
 
     The masked orientation field of every frame is cached, so rerunning with
     other detector settings (same flow, block size and masks) computes no flow.
+
+    kitti: a KITTI odometry sequence (ROOT/image_0 or image_2, poses.txt,
+    calib.txt) with the vehicle preset: the camera's focus of expansion and
+    rotation per frame against the poses, turns as events. Frames are analysed
+    620 px wide unless --resize says otherwise. Writes OUT/frames.csv (foe_x,
+    foe_y in the original images' pixels, yaw_rate, pitch_rate, roll_rate in
+    rad/frame, score, anomaly, ...), OUT/truth.csv, OUT/metrics.json
+    (foe_median_px, foe_p90_px, foe_coverage, yaw_rate_rmse_deg, turn_auc,
+    straight_frames, turn_frames, baselines), OUT/foe_track.png,
+    OUT/yaw_rate.png and OUT/overlay.mp4.
     """
     from ..errors import FlowPortraitError
     from ..evaluate.datasets import DATASETS
@@ -45,6 +55,9 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
     from ..io.video import parse_mask
     from ._config import build_run_config, parse_assignments
 
+    if dataset == "kitti":
+        return _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize, config_file, out_dir,
+                               plots, quiet)
     if dataset not in DATASETS:
         raise FlowPortraitError(f"unknown dataset {dataset!r}; choose one of: {', '.join(sorted(DATASETS))}")
     if no_cache and cache_dir is not None:
@@ -67,3 +80,25 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
     )
     click.echo(format_table(res))
     click.echo(f"results in {out_dir} (metrics.json, scores/, roc.png, timelines/, confusion_K*.png)")
+
+
+def _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize, config_file, out_dir, plots,
+                    quiet):
+    """``evaluate kitti``: the vehicle preset over a KITTI odometry sequence, against its poses."""
+    from ..evaluate.kitti import evaluate_kitti, format_kitti
+    from ..io.video import parse_mask, parse_resize
+    from ._config import build_run_config, parse_assignments
+
+    overrides = parse_assignments(sets, "--set")
+    if method is not None:
+        overrides["method"] = method
+    cfg, flow_name, fparams, all_masks = build_run_config(
+        preset=preset or "vehicle", config_file=config_file, overrides=overrides, flow=flow,
+        flow_params=parse_assignments(flow_params, "--flow-param"), masks=[parse_mask(m) for m in masks],
+    )
+    if out_dir is None:
+        out_dir = Path("flowportrait-eval") / "kitti"
+    res = evaluate_kitti(root, config=cfg, flow=flow_name, flow_params=fparams, resize=parse_resize(resize),
+                         masks=all_masks, out_dir=out_dir, plots=plots, overlay=plots, progress=not quiet)
+    click.echo(format_kitti(res.metrics))
+    click.echo(f"results in {out_dir} (frames.csv, truth.csv, metrics.json, foe_track.png, yaw_rate.png, overlay.mp4)")

@@ -388,4 +388,8 @@ _SCORERS = {"reference": ReferenceScorer, "thesis": ThesisScorer}
 
 def make_scorer(config: DetectorConfig, fps: float | None = None):
     """The scorer that ``config.scorer`` names, for a stream at ``fps`` (30 when None)."""
+    if config.scorer == "vehicle":
+        from .vehicle import VehicleScorer
+
+        return VehicleScorer(config, fps=fps)
     return _SCORERS[config.scorer](config, fps=fps)

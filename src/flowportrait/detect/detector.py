@@ -403,7 +403,16 @@ class Detector:
             global_A=gres.A[0],
             global_b=gres.b[0],
             frame_size=(W, H),
+            egomotion=self._egomotion(fld),
         )
+
+    def _egomotion(self, fld: OrientationField):
+        """The camera motion of the field when the scorer needs it (vehicle preset), else None."""
+        if self.config.scorer != "vehicle":
+            return None
+        from .vehicle import egomotion_of
+
+        return egomotion_of(fld, self.config)
 
     # ---------------------------------------------------------------- streams
     def run(self, source: Iterable[np.ndarray], *, from_flows: bool = False) -> Iterator[FrameResult]:

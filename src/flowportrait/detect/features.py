@@ -9,6 +9,7 @@ classification) and hands it to the scorer of the chosen preset
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -57,6 +58,8 @@ class FrameFeatures:
     global_A : (2, 2) float64, global_b : (2,) float64
     frame_size : (int, int)
         ``(width, height)`` of the analysed frame in pixels.
+    egomotion : EgoMotion or None
+        The camera's rotation and focus of expansion (vehicle preset only).
     """
 
     frame: int
@@ -78,6 +81,7 @@ class FrameFeatures:
     global_A: np.ndarray
     global_b: np.ndarray
     frame_size: tuple[int, int]
+    egomotion: Any = None
 
     @property
     def n_windows(self) -> int:

@@ -69,9 +69,19 @@ class ResultWriter:
         The criteria components (CSV columns after ``anomaly``).
     windows : bool
         Write ``windows.jsonl`` (one JSON line per analysed frame).
+    egomotion : bool
+        Add the camera-motion columns (vehicle preset): ``foe_x``, ``foe_y``
+        (analysed-frame pixels, empty without an FOE), ``yaw_rate``,
+        ``pitch_rate``, ``roll_rate`` (radians per frame, camera axes) and the
+        whole-frame fit ``global_fit``.
+    position_scale : (float, float), optional
+        ``(sx, sy)``: the analysed frame is the original scaled by these;
+        positions (``cp_x, cp_y``, ``foe_x, foe_y``) are written in the
+        original frame's pixels. Default: analysed-frame pixels.
     """
 
-    def __init__(self, out_dir, component_names, *, windows: bool = True):
+    def __init__(self, out_dir, component_names, *, windows: bool = True, egomotion: bool = False,
+                 position_scale=None):
         self.out = Path(out_dir)
         if self.out.exists() and not self.out.is_dir():
             raise InputError(f"the output folder {str(self.out)!r} is an existing file; give a folder")
@@ -79,6 +89,12 @@ class ResultWriter:
         self.components = list(component_names)
         self.columns = ["frame", "time_s", "score", "anomaly", *self.components,
                         "cp_x", "cp_y", "global_type", "predicted"]
+        self._egomotion = bool(egomotion)
+        self._scale = None if position_scale is None else tuple(float(s) for s in position_scale)
+        if self._egomotion:
+            from .vehicle import EGOMOTION_COLUMNS
+
+            self.columns += list(EGOMOTION_COLUMNS)
         self._csv_fh = open(self.out / "frames.csv", "w", newline="", buffering=1)
         self._csv = csv.writer(self._csv_fh)
         self._csv.writerow(self.columns)
@@ -93,12 +109,20 @@ class ResultWriter:
             p["windows"] = self.out / "windows.jsonl"
         return p
 
+    def _position(self, p) -> np.ndarray:
+        p = np.asarray(p, np.float64)
+        if self._scale is None:
+            return p
+        return np.array([(p[0] + 0.5) / self._scale[0] - 0.5, (p[1] + 0.5) / self._scale[1] - 0.5])
+
     def write(self, r: FrameResult) -> None:
-        cp = r.global_critical_point
+        cp = self._position(r.global_critical_point)
         row = [r.frame, "" if not np.isfinite(r.time_s) else f"{r.time_s:.4f}", f"{r.score:.6g}", int(r.anomaly)]
         row += [f"{r.components.get(k, 0.0):.6g}" for k in self.components]
         row += ["" if not np.isfinite(cp[0]) else f"{cp[0]:.3f}", "" if not np.isfinite(cp[1]) else f"{cp[1]:.3f}",
                 r.global_type or "", int(r.predicted)]
+        if self._egomotion:
+            row += _egomotion_cells(r, self._position)
         self._csv.writerow(row)
         self.anomaly.append(bool(r.anomaly))
         self.scores.append(float(r.score))
@@ -110,6 +134,17 @@ class ResultWriter:
             if fh is not None and not fh.closed:
                 fh.flush()
                 fh.close()
+
+
+def _egomotion_cells(r: FrameResult, position) -> list[str]:
+    """The camera-motion cells of one row (empty where there is no estimate)."""
+    f = r.features
+    ego = getattr(f, "egomotion", None) if f is not None else None
+    if ego is None:
+        return [""] * 6
+    vals = [*position(ego.foe), *ego.omega[[1, 0, 2]]]
+    cells = ["" if not np.isfinite(v) else f"{v:.{3 if k < 2 else 7}f}" for k, v in enumerate(vals)]
+    return cells + ["" if not np.isfinite(f.global_fit) else f"{f.global_fit:.4f}"]
 
 
 def window_records(r: FrameResult) -> dict[str, Any]:

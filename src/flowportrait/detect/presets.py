@@ -21,8 +21,8 @@ from ..errors import FlowPortraitError
 
 __all__ = ["DetectorConfig", "PRESETS", "get_preset", "SCORERS"]
 
-#: Scorer kinds: ``reference`` (the default design) and ``thesis`` (Table 5.1).
-SCORERS = ("reference", "thesis")
+#: Scorer kinds: ``reference`` (the default design), ``thesis`` (Table 5.1) and ``vehicle`` (a moving camera).
+SCORERS = ("reference", "thesis", "vehicle")
 
 
 @dataclass(frozen=True)
@@ -106,6 +106,15 @@ class DetectorConfig:
         ``C`` is at least this (a forward-moving camera's focus of expansion,
         C ~ 0.95; a static camera on a crowd, C ~ 0.4-0.6, whose whole-frame
         critical point means nothing). Above 1: never.
+    focal : float
+        Vehicle scorer: the camera's focal length in pixels of the analysed
+        frame (after ``--resize``); 0 assumes a 70-degree horizontal field of view.
+    turn_rate : float
+        Vehicle scorer: a yaw rate of this many degrees per second counts 1
+        (10: 1 degree per frame at KITTI's 10 fps).
+    break_fraction : float
+        Vehicle scorer: a window with this fraction of its cells unexplained
+        by the camera's motion counts 1 (an overtaking car).
     """
 
     name: str = "default"
@@ -135,6 +144,9 @@ class DetectorConfig:
     fit_change: float = 0.2
     use_cp_shift: bool = False
     cp_min_fit: float = 0.8
+    focal: float = 0.0
+    turn_rate: float = 10.0
+    break_fraction: float = 0.5
 
     def __post_init__(self) -> None:
         check_choice("scorer", self.scorer, SCORERS)
@@ -165,6 +177,9 @@ class DetectorConfig:
         check_float_range("cp_shift", self.cp_shift, 0.0, float("inf"), lo_open=True, hi_open=True)
         check_float_range("fit_change", self.fit_change, 0.0, 1.0, lo_open=True)
         check_float_range("cp_min_fit", self.cp_min_fit, 0.0, float("inf"))
+        check_float_range("focal", self.focal, 0.0, float("inf"), hi_open=True)
+        check_float_range("turn_rate", self.turn_rate, 0.0, float("inf"), lo_open=True, hi_open=True)
+        check_float_range("break_fraction", self.break_fraction, 0.0, 1.0, lo_open=True)
         if not isinstance(self.cover, bool):
             raise FlowPortraitError(f"`cover` must be true or false, got {self.cover!r}")
         if not isinstance(self.use_cp_shift, bool):
@@ -238,6 +253,10 @@ PRESETS: dict[str, DetectorConfig] = {
         min_changed_windows=7,
         thesis_magnitude_ratio=1.5,
     ),
+    # A camera on a vehicle (METHOD 7; detect.vehicle): the camera's rotation and focus of expansion
+    # every frame; turns (yaw rate) and windows whose flow breaks the camera's portrait score. DIS flow:
+    # Farneback's classic parameters miss most of a turn's 20-40 px displacements (docs/results/kitti.md).
+    "vehicle": DetectorConfig(name="vehicle", scorer="vehicle", flow="dis"),
 }
 
 

@@ -116,7 +116,7 @@ def run_detection(
     writer = None
     paths: dict[str, Path] = {}
     if out_dir is not None:
-        writer = ResultWriter(out_dir, det.component_names, windows=windows)
+        writer = ResultWriter(out_dir, det.component_names, windows=windows, egomotion=config.scorer == "vehicle")
         paths = writer.paths
         write_json_atomic(paths["summary"], summary)
     total = None

@@ -78,6 +78,8 @@ class EgoMotion:
     grid_index : (n,) int64 or None
         Flat index of each used cell in the field it came from (None for
         direct point input).
+    vectors : (n, 2) float64 or None
+        The cells' flow as measured, px / frame.
     """
 
     foe: np.ndarray
@@ -94,6 +96,7 @@ class EgoMotion:
     positions: np.ndarray
     residual: np.ndarray
     grid_index: np.ndarray | None = None
+    vectors: np.ndarray | None = None
 
     @property
     def pitch_rate(self) -> float:
@@ -274,7 +277,7 @@ def _estimate(x, y, u, v, f, pp, size, min_snr, min_flow, grid, starts, iteratio
     positions = np.stack([x + pp[0], y + pp[1]], -1)
     if n < MIN_CELLS:
         return EgoMotion(nan2, np.full(3, np.nan), False, False, float("nan"), float("nan"), 0.0, n, f, pp,
-                         "too_few_cells", positions, np.full((n, 2), np.nan), index)
+                         "too_few_cells", positions, np.full((n, 2), np.nan), index, np.stack([u, v], -1))
     B = rotation_basis(x, y, f)
     W, H = size
     # Coarse stages on an evenly spread subset of the cells, the last steps on all of them.
@@ -327,4 +330,5 @@ def _estimate(x, y, u, v, f, pp, size, min_snr, min_flow, grid, starts, iteratio
         positions=positions,
         residual=np.stack([perp, radial], -1),
         grid_index=index,
+        vectors=np.stack([u, v], -1),
     )

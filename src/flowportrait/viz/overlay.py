@@ -465,7 +465,9 @@ class OverlayWriter:
     def _render(self, result, frame) -> np.ndarray | None:
         feats = getattr(result, "features", None)
         if feats is not None and getattr(result, "predicted", True):
-            self._track.append(np.asarray(result.global_critical_point, dtype=np.float64).copy())
+            ego = getattr(feats, "egomotion", None)  # a moving camera: track its focus of expansion
+            cp = ego.foe if ego is not None else result.global_critical_point
+            self._track.append(np.asarray(cp, dtype=np.float64).copy())
         s = float(result.score)
         if math.isfinite(s):
             self._peak = max(self._peak, s)
