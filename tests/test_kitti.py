@@ -72,6 +72,12 @@ def test_loader_uses_p2_with_image_2(tmp_path):
     assert seq.camera == "image_2" and seq.K[0, 0] == FX + 5
 
 
+def test_loader_reads_unnamed_calibration_rows(tmp_path):
+    calib = f"{FX} 0 {CX} 0 0 {FX} {CY} 0 0 0 1 0\n{FX} 0 {CX} -380 0 {FX} {CY} 0 0 0 1 0\n"
+    seq = load_kitti(_layout(tmp_path / "seq", calib=calib))
+    assert seq.K[0, 0] == FX and seq.P[0, 3] == 0
+
+
 @pytest.mark.parametrize("breakage, match", [
     (lambda r: (r / "poses.txt").unlink(), "poses.txt"),
     (lambda r: (r / "calib.txt").write_text("P1: 1 2 3\n"), "P0"),

@@ -4,7 +4,7 @@ Layout (KITTI odometry, one sequence): ``ROOT/image_0/*.png`` (or
 ``image_2``, colour, converted to gray), ``ROOT/poses.txt`` (one 3x4
 row-major camera-to-world pose per frame, 12 numbers a line) and
 ``ROOT/calib.txt`` (a line ``P0:`` + 12 numbers; ``P2:`` is used with
-``image_2`` when present). ``ROOT/times.txt`` gives the frame rate when
+``image_2`` when present; a file of unnamed rows is read as P0, P1, P2, P3). ``ROOT/times.txt`` gives the frame rate when
 present (else 10 fps).
 
 Frame ``i`` is scored from the flow between frames ``i - 1`` and ``i``.
@@ -100,10 +100,15 @@ class KittiSequence:
 
 def _read_calib(path: Path, key: str) -> np.ndarray:
     rows = {}
+    bare = []
     for line in path.read_text().splitlines():
         if ":" in line:
             k, v = line.split(":", 1)
             rows[k.strip()] = v.split()
+        elif line.strip():
+            bare.append(line.split())
+    if not rows:  # rows without names: P0, P1, P2, P3 in order
+        rows = {f"P{k}": v for k, v in enumerate(bare)}
     vals = rows.get(key) or rows.get("P0")
     if vals is None:
         raise InputError(f"{path} has no line '{key}: ' (or 'P0: ') with a 3x4 projection matrix")
