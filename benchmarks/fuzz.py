@@ -201,6 +201,21 @@ def build_seeds(root: Path) -> dict:
     (cd / "table.csv").write_text("video,frame,label,scene\n" + "".join(f"a.avi,{i},{int(i >= 5)},s\n" for i in range(8)))
     s["csv_table"] = [cd / "table.csv"]
 
+    # KITTI odometry layout: image_0/ frames, poses.txt, calib.txt, times.txt (real text when present)
+    kd = root / "kitti"
+    (kd / "image_0").mkdir(parents=True, exist_ok=True)
+    for k, f in enumerate(_frames(4, real=tex)):
+        cv2.imwrite(str(kd / "image_0" / f"{k:06d}.png"), f)
+    real_k = SHARED / "kitti-odometry-00"
+    poses = [ln for ln in (real_k / "poses.txt").read_text().splitlines()[:4]] if (real_k / "poses.txt").is_file() \
+        else [" ".join(map(str, [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1, 0.8 * k])) for k in range(4)]
+    (kd / "poses.txt").write_text("\n".join(poses) + "\n")
+    calib = (real_k / "calib.txt").read_text() if (real_k / "calib.txt").is_file() else \
+        "P0: 60 0 32 0 0 60 24 0 0 0 1 0\n"
+    (kd / "calib.txt").write_text(calib)
+    (kd / "times.txt").write_text("".join(f"{0.1 * k:.6e}\n" for k in range(4)))
+    s["kitti_text"] = [kd / "poses.txt", kd / "calib.txt", kd / "times.txt"]
+
     # flow folder
     fd = root / "flow_folder"
     fd.mkdir(exist_ok=True)
@@ -535,6 +550,36 @@ def t_csv_table(c: Ctx):
     load_csv(d / "table.csv")
 
 
+def _kitti_copy(c: Ctx) -> Path:
+    root = Path(c.seeds["kitti_text"][0]).parent
+    which = c.rng.choice(["poses.txt", "calib.txt", "times.txt", "image"])
+    if which == "image":
+        d = _dataset_copy(c, "kitti_text", root, "poses.txt")
+        (d / "poses.txt").unlink()
+        os.symlink(root / "poses.txt", d / "poses.txt")
+        img = d / "image_0" / f"{c.rng.randrange(4):06d}.png"
+        data = img.read_bytes()
+        img.unlink()
+        img.write_bytes(mutate_bytes(data, c.rng))
+        return d
+    d = c.scratch / "ds"
+    if d.exists():
+        shutil.rmtree(d)
+    shutil.copytree(root, d, symlinks=False)
+    p = d / which
+    p.write_bytes(mutate_text(p.read_bytes(), c.rng))
+    c.saved.append(str(p))
+    return d
+
+
+def t_kitti(c: Ctx):
+    try:
+        from flowportrait.evaluate.kitti import load_kitti
+    except ImportError:  # an installation without the KITTI evaluation
+        return
+    load_kitti(_kitti_copy(c))
+
+
 def t_options(c: Ctx):
     from flowportrait.cli._config import build_run_config, parse_assignments
     from flowportrait.io.video import build_mask, parse_mask, parse_resize
@@ -577,7 +622,7 @@ def t_report(c: Ctx):
 
 
 READER_TARGETS = [t_flow_file("flo"), t_flow_file("npy"), t_flow_file("kitti_png"), t_video, t_real_video,
-                  t_frame_folder, t_flow_folder, t_config, t_labels, t_clips, t_ucsd, t_csv_table, t_options, t_report]
+                  t_frame_folder, t_flow_folder, t_config, t_labels, t_clips, t_ucsd, t_csv_table, t_kitti, t_options, t_report]
 
 
 # CLI targets: (name, function(ctx) -> argv)
@@ -658,13 +703,18 @@ def cli_synth(c):
     return ["synth", scene, "--out", _out(c)] + [v for kv in opts.items() for v in kv]
 
 
+def cli_evaluate_kitti(c):
+    return ["evaluate", "kitti", str(_kitti_copy(c)), "--out", _out(c), "--no-plots", "--no-report", "--quiet",
+            "--flow", "dis", "--resize", "64x48"]
+
+
 def cli_report(c):
     d = _run_dir_copy(c)
     return ["report", str(d), "--out", str(d / "r.html")]
 
 
 CLI_TARGETS = [cli_fit, cli_plot_fit, cli_detect_video, cli_detect_folder, cli_detect_flows, cli_detect_config,
-               cli_detect_labels, cli_detect_options, cli_evaluate, cli_synth, cli_report]
+               cli_detect_labels, cli_detect_options, cli_evaluate, cli_evaluate_kitti, cli_synth, cli_report]
 _KNOWN_COMMANDS = {"fit", "plot-fit", "detect", "evaluate", "synth", "demo", "report"}
 
 
@@ -681,7 +731,7 @@ def cli_generic_factory(name: str):
 
 #: How many slots of the round-robin schedule a target gets (the slow ones fewer).
 WEIGHTS = {"t_real_video": 2, "cli_plot_fit": 1, "cli_synth": 1, "cli_detect_video": 2, "cli_detect_folder": 2,
-           "cli_detect_labels": 1, "cli_evaluate": 2, "cli_detect_flows": 2, "t_report": 1, "cli_report": 1}
+           "cli_detect_labels": 1, "cli_evaluate": 2, "cli_detect_flows": 2, "t_report": 1, "cli_report": 1, "cli_evaluate_kitti": 2}
 
 
 def all_targets() -> list:

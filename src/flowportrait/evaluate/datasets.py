@@ -154,6 +154,21 @@ def _existing_dir(root, what: str) -> Path:
     return p
 
 
+def _is_file(p: Path) -> bool:
+    """``p.is_file()``, False for a name the system refuses (too long, NUL byte ...)."""
+    try:
+        return p.is_file()
+    except (OSError, ValueError):
+        return False
+
+
+def _exists(p: Path) -> bool:
+    try:
+        return p.exists()
+    except (OSError, ValueError):
+        return False
+
+
 def _read_table(path: Path, required: tuple[str, ...]) -> tuple[list[dict[str, str]], list[str]]:
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
@@ -295,7 +310,7 @@ def load_umn(root, labels: str | None = "onset") -> list[Sequence]:
         for f in files:
             if not f:
                 raise InputError(f"{str(table)!r} line {line}: empty file name")
-            if not (root / f).is_file():
+            if not _is_file(root / f):
                 missing.append(root / f)
         entries.append((clip, line, row, files, counts))
     if missing:
@@ -608,7 +623,7 @@ def load_csv(root, labels: str | None = "csv") -> list[Sequence]:
             raise InputError(f"{str(path)!r} line {line}: frame {fr} of {video!r} listed twice")
         d[fr] = v
         scenes.setdefault(video, row.get("scene") or None)
-    missing = [base / v for v in per if not (base / v).exists()]
+    missing = [base / v for v in per if not _exists(base / v)]
     if missing:
         raise InputError(f"video(s) listed in {str(path)!r} not found: {_list_missing(missing)}")
     out = []

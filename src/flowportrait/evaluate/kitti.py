@@ -45,6 +45,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import InputError
+from ..io.video import read_image
 
 __all__ = ["KittiSequence", "load_kitti", "ground_truth", "evaluate_kitti", "KittiResult", "format_kitti",
            "STRAIGHT_MAX_DEG", "STRAIGHT_MIN_M", "TURN_MIN_DEG", "DEFAULT_WIDTH"]
@@ -98,10 +99,36 @@ class KittiSequence:
         return len(self.images)
 
 
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read it: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not a text file (byte {exc.start} is not UTF-8)") from None
+
+
+def _read_numbers(path: Path, ndmin: int) -> np.ndarray:
+    """A whitespace-separated table of finite numbers; a damaged one is an InputError naming the file."""
+    import io
+    import warnings
+
+    text = _read_text(path)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numpy's "empty input file" note: the checks below say it
+            arr = np.loadtxt(io.StringIO(text), ndmin=ndmin)
+    except (ValueError, IndexError) as exc:
+        raise InputError(f"{path}: not a table of numbers ({str(exc).splitlines()[0][:160]})") from None
+    if not np.isfinite(arr).all():
+        raise InputError(f"{path}: holds NaN or infinite values")
+    return arr
+
+
 def _read_calib(path: Path, key: str) -> np.ndarray:
     rows = {}
     bare = []
-    for line in path.read_text().splitlines():
+    for line in _read_text(path).splitlines():
         if ":" in line:
             k, v = line.split(":", 1)
             rows[k.strip()] = v.split()
@@ -119,6 +146,8 @@ def _read_calib(path: Path, key: str) -> np.ndarray:
     if P.size != 12:
         raise InputError(f"{path}: the line '{key}:' must hold 12 numbers (a 3x4 matrix), got {P.size}")
     P = P.reshape(3, 4)
+    if not np.isfinite(P).all():
+        raise InputError(f"{path}: the line '{key}:' holds NaN or infinite values")
     if not (P[0, 0] > 0 and P[1, 1] > 0):
         raise InputError(f"{path}: the focal lengths P[0,0], P[1,1] must be positive, got {P[0, 0]}, {P[1, 1]}")
     return P
@@ -138,10 +167,7 @@ def load_kitti(root) -> KittiSequence:
     for name in ("poses.txt", "calib.txt"):
         if not (root / name).is_file():
             raise InputError(f"{root} has no {name} (KITTI odometry layout: poses.txt, calib.txt)")
-    try:
-        poses = np.loadtxt(root / "poses.txt", ndmin=2)
-    except ValueError as exc:
-        raise InputError(f"{root / 'poses.txt'}: not a table of numbers ({exc})") from None
+    poses = _read_numbers(root / "poses.txt", 2)
     if poses.shape[1] != 12:
         raise InputError(f"{root / 'poses.txt'}: each line must hold 12 numbers (a 3x4 pose), got {poses.shape[1]}")
     if poses.shape[0] < len(images):
@@ -149,13 +175,11 @@ def load_kitti(root) -> KittiSequence:
     P = _read_calib(root / "calib.txt", "P2" if camera == "image_2" else "P0")
     fps = KITTI_FPS
     if (root / "times.txt").is_file():
-        t = np.loadtxt(root / "times.txt", ndmin=1)
+        t = _read_numbers(root / "times.txt", 1).ravel()
         dt = np.diff(t[: len(images)])
         if dt.size and np.median(dt) > 0:
             fps = float(1.0 / np.median(dt))
-    first = cv2.imread(str(images[0]), cv2.IMREAD_GRAYSCALE)
-    if first is None:
-        raise InputError(f"cannot read the image {images[0]}")
+    first = read_image(images[0])
     return KittiSequence(root, images, poses[: len(images)].reshape(-1, 3, 4), P, camera, fps,
                          (int(first.shape[1]), int(first.shape[0])))
 
@@ -443,9 +467,7 @@ def evaluate_kitti(
     try:
         for i in range(n):
             t0 = time.perf_counter()
-            img = cv2.imread(str(seq.images[i]), cv2.IMREAD_GRAYSCALE)
-            if img is None:
-                raise InputError(f"cannot read the image {seq.images[i]}")
+            img = read_image(seq.images[i])
             if (img.shape[1], img.shape[0]) != (W0, H0):
                 raise InputError(f"{seq.images[i]} is {img.shape[1]}x{img.shape[0]} px, the first frame {W0}x{H0}")
             img = cv2.resize(img, (aw, ah), interpolation=cv2.INTER_AREA) if (aw, ah) != (W0, H0) else img

@@ -76,6 +76,10 @@ def _extension(path: Path) -> str:
 
 
 def _check_file(path: Path) -> None:
+    try:
+        path.exists()
+    except (OSError, ValueError) as exc:  # a name the system refuses (too long, NUL byte, ...)
+        raise InputError(f"{str(path)[:200]}: not a usable path ({getattr(exc, 'strerror', None) or exc})") from None
     if not path.exists():
         raise InputError(f"flow file not found: '{path}'")
     if not path.is_file():

@@ -43,6 +43,7 @@ __all__ = [
     "FlowFolderSource",
     "CameraSource",
     "open_source",
+    "read_image",
     "parse_resize",
     "parse_mask",
     "build_mask",
@@ -563,6 +564,11 @@ def _list_files(folder: Path, exts: Sequence[str]) -> list[Path]:
     return files
 
 
+def read_image(path, flags: int = cv2.IMREAD_GRAYSCALE) -> np.ndarray:
+    """Decode one image file quietly; a damaged one is an InputError ``FILE: what is wrong``."""
+    return _imread(Path(path), flags)
+
+
 def _imread(path: Path, flags: int) -> np.ndarray:
     try:
         buf = np.fromfile(str(path), dtype=np.uint8)
@@ -787,7 +793,11 @@ def open_source(
             f"a source must be a path, a folder or a camera index, got {type(spec).__name__}"
         )
     path = Path(spec)
-    if not path.exists():
+    try:
+        exists = path.exists()
+    except (OSError, ValueError) as exc:  # a name the system refuses (too long, NUL byte, ...)
+        raise InputError(f"{str(spec)[:200]}: not a usable path ({getattr(exc, 'strerror', None) or exc})") from None
+    if not exists:
         hint = " (for a camera, pass camera=True)" if str(spec).isdigit() else ""
         raise InputError(f"no such file or folder: {spec}{hint}")
     if path.is_dir():
