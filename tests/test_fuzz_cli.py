@@ -108,10 +108,15 @@ def test_binary_config_and_labels(tmp_path):
 
 
 @pytest.mark.parametrize("opt, value", [("--mask", "1,2,3"), ("--mask", "0,0,9999,10"), ("--resize", "0x10"),
-                                        ("--set", "window=-1"), ("--set", "=3"), ("--set", "nope=1")])
+                                        ("--set", "window=-1"), ("--set", "=3"), ("--set", "nope=1"),
+                                        ("--set", 'confirm_s="0.5"'), ("--set", "confirm_s=inf")])
 def test_bad_option_values(tmp_path, opt, value):
+    """Refused before the run starts (a number given as a string once passed, then broke the run)."""
     video = _video(tmp_path / "v.avi", n=6)
-    _error_line(cli("detect", video, "--out", tmp_path / "o", *SMALL, opt, value))
+    out = tmp_path / "o"
+    _error_line(cli("detect", video, "--out", out, *SMALL, opt, value))
+    if opt == "--set":  # checked with the rest of the configuration, before anything is written
+        assert not (out / "frames.csv").exists()
 
 
 def test_a_bug_is_one_line_and_debug_gives_the_traceback(tmp_path, monkeypatch):

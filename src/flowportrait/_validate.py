@@ -44,6 +44,8 @@ def check_nonneg_float(name: str, value) -> float:
 
 
 def check_float_range(name: str, value, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False) -> float:
+    if isinstance(value, (str, bytes)):  # "0.5" would pass float() here and fail far downstream
+        raise FlowPortraitError(f"`{name}` must be a number, got the string {value!r}"[:300])
     try:
         x = float(value)
     except (TypeError, ValueError):

@@ -426,11 +426,14 @@ class VideoFileSource(_CaptureSource):
             raise InputError(f"not a video file: {self.name}")
         cap = self._open()
         try:
-            with captured_stderr() as said:
-                try:
-                    ok, first = cap.read()
-                except cv2.error:
-                    ok, first = False, None
+            for _ in range(MAX_BAD_READS):  # a damaged first frame is skipped like any other
+                with captured_stderr() as said:
+                    try:
+                        ok, first = cap.read()
+                    except cv2.error:
+                        ok, first = False, None
+                if ok and first is not None:
+                    break
             if not ok or first is None:
                 why = f" ({said.last_line})" if said.last_line else ""
                 raise InputError(
