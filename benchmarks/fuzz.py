@@ -690,8 +690,8 @@ def cli_evaluate(c):
 
 
 def cli_synth(c):
-    opts = {"--frames": "60", "--size": "32x24", "--fps": "30", "--seed": "0", "--codec": "MJPG"}
-    odd = {"--frames": ["0", "-1", "abc", "1e9", "59", "61", ""], "--size": ["0x0", "1x1", "8x8", "32x2", "abc", "x"],
+    opts = {"--frames": "60", "--size": "128x96", "--fps": "30", "--seed": "0", "--codec": "MJPG"}
+    odd = {"--frames": ["0", "-1", "abc", "1e9", "59", "61", ""], "--size": ["0x0", "1x1", "8x8", "32x2", "abc", "x", "127x96", "129x97"],
            "--fps": ["0", "-1", "nan", "inf", "1e308", "abc"], "--seed": ["-1", "abc", "99999999999999999999"],
            "--codec": ["FFV1", "XVID", "", "abcd", "\u00e9"]}
     for _ in range(c.rng.randint(1, 2)):

@@ -119,6 +119,18 @@ def test_bad_option_values(tmp_path, opt, value):
         assert not (out / "frames.csv").exists()
 
 
+def test_labels_covering_more_frames_than_the_run(tmp_path):
+    """A sound labels file longer than a --max-frames run shades what the run has (it was an error)."""
+    video = _video(tmp_path / "v.avi", n=12)
+    labels = tmp_path / "l.csv"
+    labels.write_text("frame,label\n" + "".join(f"{i},{int(i >= 6)}\n" for i in range(12)))
+    out = tmp_path / "o"
+    res = cli("detect", video, "--out", out, "--quiet", "--flow", "dis", "--set", "block=4", "--set", "window=5",
+              "--no-report", "--max-frames", "8", "--labels", labels)
+    assert res.exit_code == 0, res.output
+    assert (out / "timeline.png").stat().st_size > 0
+
+
 def test_a_bug_is_one_line_and_debug_gives_the_traceback(tmp_path, monkeypatch):
     import flowportrait.pipeline as pipeline
 

@@ -66,7 +66,12 @@ def finish_detect_outputs(summary, *, plots: bool = True, labels=None, overlay=N
     if plots and out is not None and len(summary.scores):
         from ..viz.plots import plot_timeline, save_figure
 
-        ax = plot_timeline(summary.scores, anomaly=summary.anomaly, labels=labels, events=summary.events)
+        shade = None
+        if labels is not None:  # a labels file may cover more or fewer frames than the run
+            shade = np.zeros(len(summary.scores), dtype=np.int8)
+            k = min(len(labels), len(shade))
+            shade[:k] = labels[:k]
+        ax = plot_timeline(summary.scores, anomaly=summary.anomaly, labels=shade, events=summary.events)
         ax.set_title(f"flowportrait: {Path(str(summary.summary.get('input', ''))).name}")
         paths["timeline"] = out / "timeline.png"
         save_figure(ax, paths["timeline"])
