@@ -51,15 +51,20 @@ W, H = 320, 240
 KITTI = Path(__file__).resolve().parents[2] / "shared" / "data" / "kitti-odometry-00"
 
 
-def median_time(fn, repeat: int) -> float:
-    """Median wall time of ``repeat`` calls after one warm-up, seconds."""
+def median_time(fn, repeat: int) -> tuple[float, float]:
+    """Median wall time and median process CPU time of ``repeat`` calls after one warm-up, seconds.
+
+    On a shared machine the wall time includes the waits for a core; the CPU
+    time (single-threaded here) does not.
+    """
     fn()
-    ts = []
+    ts, cs = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         fn()
         ts.append(time.perf_counter() - t0)
-    return float(np.median(ts))
+        cs.append(time.process_time() - c0)
+    return float(np.median(ts)), float(np.median(cs))
 
 
 def frames():
@@ -99,14 +104,15 @@ def main() -> int:
     print(f"input: {src}, {W}x{H}, threads={ARGS.threads}")
     print(f"estimate: foe=({ego.foe[0]:.1f}, {ego.foe[1]:.1f}) yaw={np.degrees(ego.yaw_rate):.3f} deg/frame "
           f"cells={ego.cells} ({len(whole.weights[0])} in the whole-frame window)")
-    print(f"{'stage':42s} {'ms/frame':>9s} {'x farneback':>12s}")
-    for name, t in [("egomotion from dense flow (block 8)", t_ego), ("egomotion from the 40x30 field", t_ego_field),
-                    ("baseline: farneback flow 320x240", t_fb), ("baseline: dis fast flow 320x240", t_dis),
-                    ("baseline: whole-frame lsq fit", t_lsq)]:
-        print(f"{name:42s} {1000 * t:9.2f} {t / t_fb:12.3f}")
-    ok = 1000 * t_ego <= TARGET_MS
+    print(f"{'stage':42s} {'wall ms':>8s} {'CPU ms':>8s} {'x farneback (CPU)':>18s}")
+    for name, (t, c) in [("egomotion from dense flow (block 8)", t_ego), ("egomotion from the 40x30 field", t_ego_field),
+                         ("baseline: farneback flow 320x240", t_fb), ("baseline: dis fast flow 320x240", t_dis),
+                         ("baseline: whole-frame lsq fit", t_lsq)]:
+        print(f"{name:42s} {1000 * t:8.2f} {1000 * c:8.2f} {c / t_fb[1]:18.3f}")
+    ok = 1000 * t_ego[1] <= TARGET_MS
     print(f"target <= {TARGET_MS:g} ms per frame on top of the flow: {'met' if ok else 'NOT met'} "
-          f"({1000 * t_ego:.2f} ms; {t_ego / t_fb:.2f} x the Farneback flow measured in this run)")
+          f"({1000 * t_ego[1]:.2f} ms CPU, {1000 * t_ego[0]:.2f} ms wall; {t_ego[1] / t_fb[1]:.2f} x the Farneback "
+          "flow measured in this run)")
     return 0
 
 

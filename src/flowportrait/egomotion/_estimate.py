@@ -30,7 +30,7 @@ MIN_CELLS = 20
 #: Cells the grid search and the refinement of its starts use (an even subset).
 SUBSET = 200
 #: Gauss-Newton steps per start before the starts are compared, and on all cells after the best one.
-START_STEPS = 6
+START_STEPS = 4
 FINAL_STEPS = 3
 #: Gauss-Newton stops when no parameter moves the flow by more than this (px).
 STEP_PX = 0.02
@@ -132,6 +132,13 @@ def _solve_omega(a, b, iterations: int = 2):
     return om, r
 
 
+def _median_abs(r) -> float:
+    """Median of ``|r|`` (the upper middle element for even sizes; cheaper than np.median)."""
+    a = np.abs(r)
+    k = a.size // 2
+    return float(np.partition(a, k)[k])
+
+
 def _perp_residual(x, y, du, dv, e):
     dx, dy = x - e[0], y - e[1]
     d = np.maximum(np.hypot(dx, dy), 1e-9)
@@ -143,7 +150,7 @@ def _refine(x, y, u, v, B, f, e, om, iterations):
     for _ in range(iterations):
         du, dv = derotate(x, y, u, v, om, f)
         dx, dy, d, r = _perp_residual(x, y, du, dv, e)
-        s = max(1.4826 * float(np.median(np.abs(r))), 1e-6)
+        s = max(1.4826 * _median_abs(r), 1e-6)
         wt = 1.0 / (1.0 + (r / (_CAUCHY * s)) ** 2)
         # d r / d omega = -n . B (first order), d r / d e = -d r / d p
         Jw = -((-dy / d)[:, None] * B[:, 0, :] + (dx / d)[:, None] * B[:, 1, :])
@@ -297,7 +304,7 @@ def _estimate(x, y, u, v, f, pp, size, min_snr, min_flow, grid, starts, iteratio
     for g in np.argsort(cost)[:starts]:
         e, w, du, dv = _refine(xs, ys, us, vs, Bs, f, np.array([ex[g], ey[g]]), om[g].copy(), first)
         _, _, _, res = _perp_residual(xs, ys, du, dv, e)
-        c = float(np.median(res * res))
+        c = _median_abs(res)
         if best is None or c < best[0]:
             best = (c, e, w)
     e, w, _, _ = _refine(xs, ys, us, vs, Bs, f, best[1], best[2], iterations - first)

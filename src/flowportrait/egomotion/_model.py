@@ -80,10 +80,11 @@ def derotate(x, y, u, v, omega, focal: float):
     whatever the size of the rotation. Returns ``(du, dv)``.
     """
     f = float(focal)
-    rays = np.stack([(x + u) / f, (y + v) / f, np.ones_like(x)], -1) @ rotation_matrix(omega).T
-    z = rays[:, 2]
+    R = rotation_matrix(omega)
+    X, Y = (x + u) / f, (y + v) / f
+    z = R[2, 0] * X + R[2, 1] * Y + R[2, 2]
     z = np.where(np.abs(z) < 1e-9, 1e-9, z)
-    return f * rays[:, 0] / z - x, f * rays[:, 1] / z - y
+    return f * (R[0, 0] * X + R[0, 1] * Y + R[0, 2]) / z - x, f * (R[1, 0] * X + R[1, 1] * Y + R[1, 2]) / z - y
 
 
 def _principal_point(shape, principal_point):
