@@ -71,6 +71,18 @@ def test_an_overtaking_car_breaks_the_portrait():
     assert not res1[6].anomaly
 
 
+def test_a_standing_camera_that_pans_has_no_foe_and_no_break():
+    Z = _depth()
+    pan = _rigid_flow(_rot(0.0, math.radians(0.5), 0.0), (0.0, 0.0, 0.0), Z)  # 5 deg/s, under turn_rate
+    _, res = _run([pan] * 5)
+    for r in res[1:]:
+        ego = r.features.egomotion
+        assert not ego.translating and np.isnan(ego.foe).all()
+        assert r.components["portrait_break"] == 0.0 and r.components["foe_shift"] == 0.0
+        assert r.components["turn"] == pytest.approx(0.5, rel=0.05)
+        assert not r.anomaly
+
+
 def test_frames_csv_gets_the_camera_motion_columns(tmp_path):
     Z = _depth()
     flows = [_rigid_flow(_rot(0.0, math.radians(1.0), 0.0), (0.0, 0.0, 1.0), Z)] * 3

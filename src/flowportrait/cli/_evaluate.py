@@ -57,10 +57,13 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
     from ._config import build_run_config, parse_assignments
 
     if dataset == "kitti":
+        if labels is not None or only:
+            raise FlowPortraitError("evaluate kitti takes no --labels or --sequence: the poses are the truth")
         return _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize, config_file, out_dir,
-                               plots, quiet)
+                               plots, quiet, no_report)
     if dataset not in DATASETS:
-        raise FlowPortraitError(f"unknown dataset {dataset!r}; choose one of: {', '.join(sorted(DATASETS))}")
+        names = ", ".join(sorted([*DATASETS, "kitti"]))
+        raise FlowPortraitError(f"unknown dataset {dataset!r}; choose one of: {names}")
     if no_cache and cache_dir is not None:
         raise FlowPortraitError("give either --cache DIR or --no-cache, not both")
     overrides = parse_assignments(sets, "--set")
@@ -88,7 +91,7 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
 
 
 def _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize, config_file, out_dir, plots,
-                    quiet):
+                    quiet, no_report):
     """``evaluate kitti``: the vehicle preset over a KITTI odometry sequence, against its poses."""
     from ..evaluate.kitti import evaluate_kitti, format_kitti
     from ..io.video import parse_mask, parse_resize
@@ -107,3 +110,7 @@ def _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize
                          masks=all_masks, out_dir=out_dir, plots=plots, overlay=plots, progress=not quiet)
     click.echo(format_kitti(res.metrics))
     click.echo(f"results in {out_dir} (frames.csv, truth.csv, metrics.json, foe_track.png, yaw_rate.png, overlay.mp4)")
+    if not no_report:
+        from ._report import write_run_report
+
+        write_run_report(out_dir)

@@ -114,7 +114,7 @@ def breaking_cells(ego) -> np.ndarray:
     breaks when its distance ``d`` from it exceeds ``BREAK_Z * sigma +
     BREAK_REL * |flow|`` (an angular tolerance of 30 degrees on top of the
     noise: flow errors grow with the displacement). Without translation the
-    nearest flow is zero's neighbourhood: only the perpendicular part counts.
+    nearest flow is zero: the whole derotated flow counts.
     """
     sigma = max(float(ego.sigma), MIN_SIGMA)
     perp, radial = ego.residual[:, 0], ego.residual[:, 1]
@@ -122,7 +122,7 @@ def breaking_cells(ego) -> np.ndarray:
         sign = 1.0 if ego.forward else -1.0
         d = np.hypot(perp, np.minimum(sign * radial, 0.0))
     else:
-        d = np.abs(perp)
+        d = np.hypot(perp, radial)
     return d > BREAK_Z * sigma + BREAK_REL * np.hypot(perp, radial)
 
 
