@@ -23,9 +23,13 @@ from .main import cli
 @click.option("--labels", "labels_file", type=click.Path(path_type=Path), default=None,
               help="CSV of frame,label to shade labelled spans in the timeline.")
 @click.option("--max-frames", type=int, default=None, help="Stop after this many frames.")
+@click.option("--threads", type=int, default=None, metavar="N",
+              help="Threads for the stream: 1 = every stage in turn on one core; 2 = decode and flow of the "
+                   "next frames overlap the analysis of this one; 3 = decoding in a thread of its own too. "
+                   "Results are identical whatever N [default: 2 on a machine with two or more cores, else 1].")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def detect_command(input, out_dir, camera, preset, flow, flow_params, method, predict_every, sets, masks,
-                   resize, fps, config_file, overlay, plots, labels_file, max_frames, quiet):
+                   resize, fps, config_file, overlay, plots, labels_file, max_frames, threads, quiet):
     """Score every frame of INPUT for motion anomalies.
 
     INPUT is a video file, a folder of frames (png/jpg/tif/bmp, sorted by
@@ -59,6 +63,8 @@ def detect_command(input, out_dir, camera, preset, flow, flow_params, method, pr
         resize = resize if resize is not None else doc.get("resize")
     if max_frames is not None and max_frames < 1:
         raise FlowPortraitError(f"--max-frames must be >= 1, got {max_frames}")
+    if threads is not None and threads < 1:
+        raise FlowPortraitError(f"--threads must be >= 1, got {threads}")
     if out_dir is None:
         name = f"camera{camera}" if camera is not None else Path(input).stem or "input"
         out_dir = Path("flowportrait-out") / name
@@ -85,7 +91,7 @@ def detect_command(input, out_dir, camera, preset, flow, flow_params, method, pr
         summary = run_detection(
             camera if camera is not None else input, out_dir, config=cfg, flow=flow_name, flow_params=fparams,
             masks=all_masks, resize=resize, camera=camera is not None, fps=fps, progress=not quiet,
-            on_frame=on_frame if hooks else None, max_frames=max_frames,
+            on_frame=on_frame if hooks else None, max_frames=max_frames, threads=threads,
         )
     finally:
         if overlay_writer is not None:

@@ -24,9 +24,16 @@ from .main import cli
               help="Flow-field cache folder [default: $FLOWPORTRAIT_CACHE or ~/.cache/flowportrait].")
 @click.option("--no-cache", is_flag=True, help="Neither read nor write the flow-field cache.")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures.")
+@click.option("--workers", type=int, default=None, metavar="N",
+              help="Run the sequences in N local processes side by side, each on one core; 1 runs them in "
+                   "turn in this process. Results are identical whatever N [default: one per core].")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Run the sequences on a Dask cluster: its scheduler address (tcp://host:8786), or 'local' "
+                   "for a LocalCluster of --workers processes (needs pip install 'flowportrait[dask]'). "
+                   "The workers must see ROOT and the cache at the same paths.")
 @click.option("--quiet", is_flag=True, help="No progress bars and no per-sequence lines.")
 def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, out_dir, sets, masks, resize,
-                     only, config_file, cache_dir, no_cache, plots, quiet):
+                     only, config_file, cache_dir, no_cache, plots, workers, scheduler, quiet):
     """Evaluate the detector on DATASET (umn, ucsd or csv) found at ROOT.
 
     Runs the detector over every sequence (UMN: the normal file then the onset
@@ -47,6 +54,8 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
 
     if dataset not in DATASETS:
         raise FlowPortraitError(f"unknown dataset {dataset!r}; choose one of: {', '.join(sorted(DATASETS))}")
+    if workers is not None and workers < 1:
+        raise FlowPortraitError(f"--workers must be >= 1, got {workers}")
     if no_cache and cache_dir is not None:
         raise FlowPortraitError("give either --cache DIR or --no-cache, not both")
     overrides = parse_assignments(sets, "--set")
@@ -63,7 +72,7 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
         dataset, root, config=cfg, flow=flow_name, flow_params=fparams, labels=labels, masks=all_masks,
         resize=resize, sequences=list(only) or None, out_dir=out_dir, cache_dir=cache_dir,
         use_cache=not no_cache, plots=plots, progress=not quiet,
-        echo=None if quiet else (lambda line: click.echo(line, err=True)),
+        echo=None if quiet else (lambda line: click.echo(line, err=True)), workers=workers, scheduler=scheduler,
     )
     click.echo(format_table(res))
     click.echo(f"results in {out_dir} (metrics.json, scores/, roc.png, timelines/, confusion_K*.png)")

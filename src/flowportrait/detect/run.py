@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import queue
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -15,7 +18,7 @@ from ..errors import InputError
 from .detector import STAGES, Detector, FrameResult
 from .output import ResultWriter, anomaly_events, write_json_atomic
 
-__all__ = ["RunSummary", "run_detection", "detect"]
+__all__ = ["RunSummary", "run_detection", "detect", "default_threads"]
 
 
 @dataclass(frozen=True)
@@ -59,6 +62,7 @@ def run_detection(
     windows: bool = True,
     on_frame=None,
     max_frames: int | None = None,
+    threads: int | None = None,
 ) -> RunSummary:
     """Run the detector over a video, a folder of frames or flows, or a camera.
 
@@ -83,6 +87,12 @@ def run_detection(
         Called for every result (e.g. an overlay writer).
     max_frames : int, optional
         Stop after this many input frames.
+    threads : int, optional
+        Threads for the stream (default :func:`default_threads`). 1 runs every
+        stage in turn on one core (OpenCV's own threads too); 2 decodes and
+        computes the flow of the next frames in a second thread while this
+        one analyses the current frame; 3 or more also decode in a thread of
+        their own. The results are identical whatever the number.
 
     Returns
     -------
@@ -96,6 +106,9 @@ def run_detection(
         config = get_preset(config or "default")
     if not isinstance(config, DetectorConfig):
         raise TypeError("config must be a DetectorConfig or a preset name")
+    n_threads = default_threads() if threads is None else int(threads)
+    if n_threads < 1:
+        raise InputError(f"threads must be >= 1, got {threads}")
     flow_name = flow or config.flow
     src, flow_name = _open(input, camera=camera, resize=resize, flow_name=flow_name, fps=fps)
     from_flows = src.kind == "flow"
@@ -112,6 +125,7 @@ def run_detection(
         "resize": list(src.size) if resize else None,
         "frame_size": list(src.size) if src.size else None,
         "fps": rate,
+        "threads": n_threads,
     }
     writer = None
     paths: dict[str, Path] = {}
@@ -137,9 +151,11 @@ def run_detection(
     status = "complete"
     error: str | None = None
     t_start = time.perf_counter()
+    cv_threads = _set_opencv_threads(max(1, n_threads - 1))
+    results = _results(det, src, from_flows, n_threads)
     try:
-        for res in det.run(src, from_flows=from_flows):
-            _emit(res, None if from_flows else det.last_frame, writer, scores, anomaly, bar, on_frame)
+        for res, frame in results:
+            _emit(res, frame, writer, scores, anomaly, bar, on_frame)
             if max_frames is not None and len(scores) >= max_frames:
                 break
     except KeyboardInterrupt:
@@ -150,6 +166,8 @@ def run_detection(
         raise
     finally:
         elapsed = time.perf_counter() - t_start
+        results.close()
+        _set_opencv_threads(cv_threads)
         if bar is not None:
             bar.close()
         src.close()
@@ -192,6 +210,154 @@ def run_detection(
         summary=summary,
         paths=paths,
     )
+
+
+def default_threads() -> int:
+    """Threads ``detect`` uses by default: 2 where the process may run on two or more cores, else 1."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return 2 if cores >= 2 else 1
+
+
+def _set_opencv_threads(n: int) -> int:
+    """Set OpenCV's own thread count; returns the previous one."""
+    import cv2
+
+    old = cv2.getNumThreads()
+    cv2.setNumThreads(int(n))
+    return old
+
+
+def _results(det: Detector, src, from_flows: bool, n_threads: int):
+    """``(FrameResult, frame or None)`` for every item of ``src``, in order.
+
+    With one thread this is :meth:`Detector.run`. With more, a background
+    thread reads the source and computes each flow with the detector's own
+    flow backend, in order (a third thread decodes when there are three),
+    while this thread analyses: the detector sees the same flows in the same
+    order, so its results are identical to the serial run.
+    """
+    if n_threads <= 1:
+        for res in det.run(src, from_flows=from_flows):
+            yield res, None if from_flows else det.last_frame
+        return
+    stages = [_in_thread(_decoded(src), "decode")] if n_threads >= 3 else []
+    stage = _in_thread(_with_flow(det, stages[0] if stages else _decoded(src), from_flows), "flow")
+    stages.insert(0, stage)
+    try:
+        if from_flows:
+            yield det.zero_frame(), None
+        for item, flow, t_decode, t_flow in stage:
+            det.timer.add("decode", t_decode)
+            if from_flows:
+                yield det.update_flow(item), None
+            elif flow is None:  # the first frame, or one the detector must judge (and reject) itself
+                yield det.update(item), item
+            else:
+                det.timer.add("flow", t_flow)
+                yield det.update_flow(flow), item
+    finally:  # stop the threads (outermost first) before the caller closes the source
+        for st in stages:
+            st.close()
+
+
+def _decoded(src):
+    """``(item, seconds to read it)`` for every item of ``src``."""
+    it = iter(src)
+    while True:
+        t0 = time.perf_counter()
+        try:
+            item = next(it)
+        except StopIteration:
+            return
+        yield item, time.perf_counter() - t0
+
+
+def _with_flow(det: Detector, decoded, from_flows: bool):
+    """``(item, flow or None, decode s, flow s)``: the flow from the previous frame to each frame.
+
+    The flow is computed only where :meth:`Detector.update` would compute it
+    (a uint8 grayscale frame of the stream's size after a first one); from
+    the first frame it would reject on, every item passes through unflowed,
+    so the detector raises the serial run's error at the same frame.
+    """
+    fm = None if from_flows else det.flow_method
+    prev = None
+    ok = True
+    for item, t_decode in decoded:
+        if from_flows or not ok:
+            yield item, None, t_decode, 0.0
+            continue
+        frame = np.asarray(item)
+        if frame.dtype != np.uint8 or frame.ndim != 2 or (prev is not None and frame.shape != prev.shape):
+            ok = False
+            yield item, None, t_decode, 0.0
+            continue
+        if prev is None:
+            prev = frame
+            yield frame, None, t_decode, 0.0
+            continue
+        t0 = time.perf_counter()
+        flow = fm(prev, frame)
+        t_flow = time.perf_counter() - t0
+        prev = frame
+        yield frame, flow, t_decode, t_flow
+
+
+_DONE = object()
+
+
+class _in_thread:
+    """Iterate ``gen`` in a daemon thread, a few items ahead of the consumer, in order.
+
+    An exception raised by ``gen`` is raised again in the consumer at the same
+    position; :meth:`close` stops the thread (and closes ``gen``) early.
+    """
+
+    def __init__(self, gen, name: str, depth: int = 4):
+        self._gen = gen
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._work, name=f"flowportrait-{name}", daemon=True)
+        self._thread.start()
+
+    def _put(self, item) -> bool:
+        while not self._stop.is_set():
+            try:
+                self._q.put(item, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def _work(self) -> None:
+        try:
+            for item in self._gen:
+                if not self._put((True, item)):
+                    break
+        except BaseException as exc:  # handed to the consumer
+            self._put((False, exc))
+            return
+        finally:
+            close = getattr(self._gen, "close", None)
+            if close is not None:
+                close()
+        self._put((True, _DONE))
+
+    def __iter__(self):
+        while True:
+            ok, item = self._q.get()
+            if not ok:
+                raise item
+            if item is _DONE:
+                return
+            yield item
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5.0)
 
 
 def _emit(res: FrameResult, frame, writer, scores, anomaly, bar, on_frame) -> None:

@@ -391,12 +391,12 @@ def _safe_name(name: str) -> str:
 
 
 class _Progress:
-    def __init__(self, enabled: bool, total: int, desc: str):
+    def __init__(self, enabled: bool, total: int, desc: str, unit: str = "frame"):
         self.bar = None
         if enabled:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, unit="frame", file=sys.stderr, dynamic_ncols=True,
+            self.bar = tqdm(total=total, unit=unit, file=sys.stderr, dynamic_ncols=True,
                             desc=desc, mininterval=0.5, leave=False)
 
     def update(self, n: int = 1) -> None:
@@ -406,6 +406,12 @@ class _Progress:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+def _sequence_job(seq: Sequence, cfg, run_kw: dict) -> tuple[SequenceResult, dict]:
+    """One sequence's result and its detector's parameters (a job for :func:`.parallel.map_jobs`)."""
+    r, det = _run_sequence(seq, cfg, **run_kw)
+    return r, det.parameters()
 
 
 def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize, cache, progress,
@@ -611,6 +617,8 @@ def evaluate(
     plots: bool = True,
     progress: bool = False,
     echo: Callable[[str], None] | None = None,
+    workers: int | None = 1,
+    scheduler: str | None = None,
 ) -> EvaluationResult:
     """Run the detector on every sequence of a labelled dataset and score it.
 
@@ -654,6 +662,15 @@ def evaluate(
         A progress bar per sequence on stderr.
     echo : callable(str), optional
         Called with one line per finished sequence.
+    workers : int or None
+        Sequences run side by side in this many local processes, each on one
+        core (1: in turn, in this process; None: one per core). The results
+        are the same whatever the number.
+    scheduler : str, optional
+        Run the sequences on a Dask cluster instead: its scheduler address, or
+        ``"local"`` to start a LocalCluster of ``workers`` processes (needs
+        ``pip install 'flowportrait[dask]'``). The workers must see the
+        dataset and the cache at the same paths.
 
     Returns
     -------
@@ -698,22 +715,32 @@ def evaluate(
     if out is not None:
         (out / "scores").mkdir(parents=True, exist_ok=True)
 
+    from .parallel import check_parallel, map_jobs
+
+    check_parallel(workers, scheduler)
     t_start = time.perf_counter()
-    results: list[SequenceResult] = []
-    det = None
-    for seq in seqs:
-        r, det = _run_sequence(seq, cfg, flow=flow_name, flow_params=fparams, extra_masks=extra_masks,
-                               resize=size, cache=cache, progress=progress, cache_blocks=cache_blocks)
-        results.append(r)
-        if out is not None:
-            p = out / "scores" / f"{_safe_name(r.name)}.csv"
-            write_scores_csv(p, r)
-            paths.setdefault("scores", {})[r.name] = p
-        if echo is not None:
-            echo(_sequence_line(r))
+    serial = scheduler is None and workers == 1
+    run_kw = dict(flow=flow_name, flow_params=fparams, extra_masks=extra_masks, resize=size, cache=cache,
+                  progress=progress and serial, cache_blocks=cache_blocks)
+    by_index: dict[int, tuple[SequenceResult, dict]] = {}
+    clips = _Progress(progress and not serial, len(seqs), "evaluate", unit="sequence")
+    try:
+        for k, (r, params) in map_jobs(_sequence_job, [(seq, cfg, run_kw) for seq in seqs], workers=workers,
+                                       scheduler=scheduler, sizes=[seq.n_frames for seq in seqs]):
+            by_index[k] = (r, params)
+            clips.update()
+            if out is not None:
+                p = out / "scores" / f"{_safe_name(r.name)}.csv"
+                write_scores_csv(p, r)
+                paths.setdefault("scores", {})[r.name] = p
+            if echo is not None:
+                echo(_sequence_line(r))
+    finally:
+        clips.close()
+    results: list[SequenceResult] = [by_index[k][0] for k in range(len(seqs))]
+    params = by_index[len(seqs) - 1][1]
     elapsed = time.perf_counter() - t_start
 
-    params = det.parameters()
     parameters = {
         "detector": params["detector"],
         "flow": params["flow"],
@@ -731,6 +758,8 @@ def evaluate(
         "analysis_ms_per_frame": round(
             1e3 * (stage_tot["field"] + stage_tot["fit"] + stage_tot["score"]) / max(n_frames, 1), 4),
         "cache_dir": str(cache.root) if cache is not None else None,
+        "workers": workers,
+        "scheduler": scheduler,
     }
     res = EvaluationResult(
         dataset=dataset,
