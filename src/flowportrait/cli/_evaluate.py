@@ -32,8 +32,9 @@ from .main import cli
                    "for a LocalCluster of --workers processes (needs pip install 'flowportrait[dask]'). "
                    "The workers must see ROOT and the cache at the same paths.")
 @click.option("--quiet", is_flag=True, help="No progress bars and no per-sequence lines.")
+@click.option("--no-report", is_flag=True, help="Do not write OUT/report.html (the run's HTML page).")
 def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, out_dir, sets, masks, resize,
-                     only, config_file, cache_dir, no_cache, plots, workers, scheduler, quiet):
+                     only, config_file, cache_dir, no_cache, plots, workers, scheduler, quiet, no_report):
     """Evaluate the detector on DATASET (umn, ucsd or csv) found at ROOT.
 
     Runs the detector over every sequence (UMN: the normal file then the onset
@@ -41,7 +42,7 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
     OUT/metrics.json (micro/macro AUC, EER, partial AUC, per-sequence AUCs, the
     thesis's confusion matrices for K = 10, 20, 30, the mean-magnitude
     baseline, every parameter), OUT/scores/<seq>.csv, OUT/roc.png,
-    OUT/timelines/<seq>.png and OUT/confusion_K*.png.
+    OUT/timelines/<seq>.png, OUT/confusion_K*.png and OUT/report.html.
 
     The masked orientation field of every frame is cached, so rerunning with
     other detector settings (same flow, block size and masks) computes no flow.
@@ -76,3 +77,7 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
     )
     click.echo(format_table(res))
     click.echo(f"results in {out_dir} (metrics.json, scores/, roc.png, timelines/, confusion_K*.png)")
+    if not no_report:
+        from ._report import write_run_report
+
+        write_run_report(out_dir)
