@@ -167,6 +167,48 @@ def test_matches_literal_reference_with_nans():
         assert np.isfinite(arr).all()
 
 
+@pytest.mark.parametrize("where", ["outside", "inside", "none"])
+def test_float32_masked_flow_matches_literal_reference(where):
+    """OpenCV's float32 flow with an ROI mask and invalid vectors: the mask and every
+    non-finite vector (NaN, inf, or too large to square) count as missing pixels."""
+    rng = np.random.default_rng(1)
+    flow = (rng.normal(size=(48, 40, 2)) + np.array([0.8, -0.4])).astype(np.float32)
+    mask = np.zeros((48, 40), bool)
+    mask[:10, :17] = True  # a caption: two whole blocks and parts of others
+    bad = np.zeros((48, 40), bool)
+    if where == "outside":
+        bad[rng.random((48, 40)) < 0.05] = True
+        bad[:10] &= False
+        flow[30, 30] = (3e38, 3e38)  # finite, but its square is not
+    elif where == "inside":
+        bad[:10, :17] = rng.random((10, 17)) < 0.5
+    flow[bad] = np.nan
+    flow[20, 5, 1] = np.inf if where == "outside" else flow[20, 5, 1]
+    literal = flow.astype(np.float64)
+    literal[mask] = np.nan
+    literal[30, 30] = np.nan if where == "outside" else literal[30, 30]
+    ref = _reference(literal, 8, 0.3)
+    for _ in range(2):  # the second call reuses the mask's per-block share
+        with np.errstate(over="ignore"):  # 3e38 + 3e38
+            f = dominant_orientation(flow, block=8, noise_threshold=0.3, mask=mask)
+        assert _angle_diff_mod(f.theta, ref["theta"], np.pi).max() < 1e-5
+        np.testing.assert_allclose(f.magnitude, ref["rho"], atol=1e-5)
+        np.testing.assert_allclose(f.coherence, ref["coh"], atol=1e-5)
+        np.testing.assert_array_equal(f.weights, ref["weight"])
+        assert f.valid[0, 0] is np.False_ and f.valid[0, 1] is np.False_ and f.valid[0, 2]
+
+
+def test_mask_changed_in_place_is_seen():
+    flow = np.ones((16, 16, 2), np.float32)
+    mask = np.zeros((16, 16), bool)
+    mask[:, :4] = True
+    assert dominant_orientation(flow, block=8, mask=mask).valid.all()  # half of each left block left
+    mask[:8, :8] = True  # the same array, now covering a whole block
+    assert dominant_orientation(flow, block=8, mask=mask).valid.tolist() == [[False, True], [True, True]]
+    np.testing.assert_array_equal(dominant_orientation(flow, block=8, mask=mask.copy()).valid,
+                                  dominant_orientation(flow, block=8, mask=mask).valid)
+
+
 # --------------------------------------------------------------------------- remainder, NaN, threshold
 
 
