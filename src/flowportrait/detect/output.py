@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -147,24 +148,36 @@ def _egomotion_cells(r: FrameResult, position) -> list[str]:
     return cells + ["" if not np.isfinite(f.global_fit) else f"{f.global_fit:.4f}"]
 
 
+def _nums(a) -> list:
+    """:func:`_num` over an array: Python floats rounded to 6 decimals, None where not finite."""
+    return [round(x, 6) if math.isfinite(x) else None for x in np.asarray(a, dtype=np.float64).ravel().tolist()]
+
+
 def window_records(r: FrameResult) -> dict[str, Any]:
     """The ``windows.jsonl`` line of one analysed frame."""
     f = r.features
-    changed = r.window_changed
+    changed = None if r.window_changed is None else np.asarray(r.window_changed, dtype=bool).tolist()
+    # whole columns to Python values at once, not one numpy scalar at a time
+    rects = np.asarray(f.window_rects).astype(np.int64).tolist()
+    cps = np.asarray(f.critical_point, dtype=np.float64)
+    has_cp = np.isfinite(cps).all(-1).tolist()
+    cpx, cpy = _nums(cps[:, 0]), _nums(cps[:, 1])
+    types = [PORTRAIT_TYPES[t] for t in np.asarray(f.type).astype(np.int64).tolist()]
+    status = [STATUS_NAMES[s] for s in np.asarray(f.status).astype(np.int64).tolist()]
+    fit, mag = _nums(f.fit), _nums(f.magnitude)
     wins = []
     for k in range(f.n_windows):
-        x, y, w, h = (int(v) for v in f.window_rects[k])
-        cp = f.critical_point[k]
+        x, y, w, h = rects[k]
         rec = {
             "x": x, "y": y, "width": w, "height": h,
-            "type": PORTRAIT_TYPES[int(f.type[k])],
-            "critical_point": None if not np.isfinite(cp).all() else [_num(cp[0]), _num(cp[1])],
-            "fit": _num(f.fit[k]),
-            "magnitude": _num(f.magnitude[k]),
-            "status": STATUS_NAMES[int(f.status[k])],
+            "type": types[k],
+            "critical_point": [cpx[k], cpy[k]] if has_cp[k] else None,
+            "fit": fit[k],
+            "magnitude": mag[k],
+            "status": status[k],
         }
         if changed is not None:
-            rec["changed"] = bool(changed[k])
+            rec["changed"] = changed[k]
         wins.append(rec)
     gcp = f.global_critical_point
     return {

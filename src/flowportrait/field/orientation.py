@@ -139,6 +139,20 @@ def _positions(shape, block) -> np.ndarray:
     return _positions_cached(tuple(int(s) for s in shape), int(block))
 
 
+_MASK_SHARE: list = [None]  # (mask, a copy of it, key, share): the last mask's valid share per block
+
+
+def _mask_share(mask, mk, bmean, key) -> np.ndarray:
+    """Share of unmasked pixels per block, kept for the stream's one mask (checked unchanged)."""
+    c = _MASK_SHARE[0]
+    if c is not None and c[0] is mask and c[2] == key and np.array_equal(c[1], mask):
+        return c[3]
+    share = bmean((~mk).astype(key[-1]))
+    share.flags.writeable = False
+    _MASK_SHARE[0] = (mask, mask.copy(), key, share)
+    return share
+
+
 def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mask=None) -> OrientationField:
     """Reduce a dense flow field to its dominant orientation field.
 
@@ -205,15 +219,6 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
     dt = np.float64 if flow.dtype == np.float64 else np.float32
     u = np.array(flow[: h * block, : w * block, 0], dtype=dt, order="C")
     v = np.array(flow[: h * block, : w * block, 1], dtype=dt, order="C")
-    bad = None
-    if not np.isfinite(u.sum() + v.sum()):
-        bad = ~np.isfinite(u + v)
-    if mask is not None:
-        mk = mask[: h * block, : w * block]
-        bad = mk if bad is None else (bad | mk)
-    if bad is not None:
-        u[bad] = 0.0
-        v[bad] = 0.0
 
     def bmean(a):
         # Block means. float32: OpenCV's INTER_AREA resize by an integer factor is
@@ -223,11 +228,28 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
             return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA).astype(np.float64)
         return a.reshape(h, block, w, block).sum(axis=(1, 3)) / (block * block)
 
-    uu = u * u
-    vv = v * v
-    c2 = bmean(uu - vv)          # mean G^2 cos 2theta
-    s2 = 2.0 * bmean(u * v)      # mean G^2 sin 2theta
-    mu, mv = bmean(u), bmean(v)  # mean vector
+    def moments():
+        uu, vv = u * u, v * v
+        # mean G^2 cos 2theta, mean G^2 sin 2theta, the mean vector
+        return uu, vv, bmean(uu - vv), 2.0 * bmean(u * v), bmean(u), bmean(v)
+
+    mk = None
+    if mask is not None:
+        mk = mask[: h * block, : w * block]
+        np.copyto(u, 0.0, where=mk)
+        np.copyto(v, 0.0, where=mk)
+    bad = mk
+    with np.errstate(over="ignore", invalid="ignore"):
+        uu, vv, c2, s2, mu, mv = moments()
+    # A non-finite vector (NaN, inf, or one whose square overflows) makes its
+    # block's sums non-finite: only then are the pixels to drop looked for.
+    if not (np.isfinite(c2).all() and np.isfinite(mu).all() and np.isfinite(mv).all()):
+        nonfinite = ~np.isfinite(u + v)
+        if nonfinite.any():
+            bad = nonfinite if mk is None else (nonfinite | mk)
+            np.copyto(u, 0.0, where=nonfinite)
+            np.copyto(v, 0.0, where=nonfinite)
+            uu, vv, c2, s2, mu, mv = moments()
     theta = 0.5 * np.arctan2(s2, c2)
     ct, st = np.cos(theta), np.sin(theta)
     CT = cv2.resize(ct.astype(dt), (w * block, h * block), interpolation=cv2.INTER_NEAREST)
@@ -240,7 +262,12 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
     np.sqrt(uu, out=uu)
     mean_g = bmean(uu)                         # mean G
     signed = ct * mu + st * mv                 # mean G cos(theta - theta_hat)
-    frac = np.ones((h, w)) if bad is None else bmean((~bad).astype(dt))
+    if bad is None:
+        frac = np.ones((h, w))
+    elif bad is mk:  # the mask alone: its share per block is the same every frame
+        frac = _mask_share(mask, mk, bmean, (h, w, block, dt))
+    else:
+        frac = bmean((~bad).astype(dt))
     valid = frac > 0
     rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
     coherence = np.where(mean_g > 0, mean_abs / np.where(mean_g > 0, mean_g, 1.0), 0.0)
