@@ -35,11 +35,15 @@ class FieldFit:
         """The JSON document of ``flowportrait fit --json``.
 
         All positions and systems are in input-field pixel coordinates
-        (x = column, y = row), ``v = A p + b`` in px / frame.
+        (x = column, y = row), ``v = A p + b`` in px / frame. ``type`` is
+        ``"undetermined"`` where the data cannot tell the type
+        (``determined`` false); ``best_type`` is then the best guess (else
+        ``type`` itself).
         """
         H, W = self.field.input_shape
         r, pt, d = self.result, self.portraits, self.windows
-        names, stab, rot = pt.names, pt.stability_names, pt.rotation_names
+        names, labels, stab, rot = pt.names, pt.labels, pt.stability_names, pt.rotation_names
+        det = np.ones(d.n_windows, bool) if pt.determined is None else pt.determined
         out = []
         for i in range(d.n_windows):
             cp = pt.critical_point[i]
@@ -49,7 +53,9 @@ class FieldFit:
                     "y": int(d.y[i]),
                     "width": int(d.width[i]),
                     "height": int(d.height[i]),
-                    "type": names[i],
+                    "type": labels[i],
+                    "determined": bool(det[i]),
+                    "best_type": names[i],
                     "stability": stab[i],
                     "rotation": rot[i],
                     "A": [[_num(v) for v in row] for row in r.A[i]],

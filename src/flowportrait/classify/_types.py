@@ -8,7 +8,7 @@ __all__ = [
     "IMPROPER_NODE", "CENTER", "SPIRAL",
     "STABILITY_NAMES", "ROTATION_NAMES", "UNKNOWN",
     "STABLE", "UNSTABLE", "NEUTRAL", "CW", "CCW",
-    "type_name", "type_code",
+    "type_name", "type_code", "UNDETERMINED_NAME",
 ]
 
 STILL = 0
@@ -26,6 +26,10 @@ PORTRAIT_TYPES = (
     "still", "uniform", "degenerate", "node", "saddle",
     "star_node", "improper_node", "center", "spiral",
 )
+
+#: Label of a window whose type the data cannot tell (``Portraits.labels``);
+#: not a type code: ``Portraits.type`` keeps the best guess there.
+UNDETERMINED_NAME = "undetermined"
 
 UNKNOWN = -1
 STABLE = 0

@@ -27,6 +27,7 @@ from ._types import (
     STAR_NODE,
     STILL,
     UNIFORM,
+    UNDETERMINED_NAME,
     UNKNOWN,
     UNSTABLE,
 )
@@ -59,6 +60,11 @@ class Tolerances:
         ``|Re l| <= center * |l|`` for complex ``l`` -> center.
     z : float
         Standard errors for the significance tests (2: about 95 %).
+    determined : float
+        Radius, in standard errors, of the stability check that decides
+        ``undetermined`` (see :func:`classify_matrices`): the type must not
+        change when ``A`` moves by this many standard errors along any
+        principal axis of its covariance.
     """
 
     degenerate: float = 0.02
@@ -66,6 +72,7 @@ class Tolerances:
     equal: float = 0.08
     center: float = 0.15
     z: float = 2.0
+    determined: float = 1.0
 
     def __post_init__(self):
         for f in fields(self):
@@ -90,6 +97,10 @@ class Portraits:
     critical_point : (n, 2) float64
         ``-A^-1 b``; NaN for still, uniform and degenerate windows.
     eigenvalues : (n, 2) complex128
+    determined : (n,) bool or None
+        False where the data cannot tell the type: moving ``A`` by one
+        standard error changes it (see :func:`classify_matrices`); ``type``
+        then holds the best guess. None: all determined (no check made).
     """
 
     type: np.ndarray
@@ -97,10 +108,19 @@ class Portraits:
     rotation: np.ndarray
     critical_point: np.ndarray
     eigenvalues: np.ndarray
+    determined: np.ndarray | None = None
 
     @property
     def names(self) -> list[str]:
+        """Type name of every window (the best guess where undetermined; see :attr:`labels`)."""
         return [PORTRAIT_TYPES[int(t)] for t in self.type]
+
+    @property
+    def labels(self) -> list[str]:
+        """Type names with ``"undetermined"`` where the data cannot tell the type."""
+        if self.determined is None:
+            return self.names
+        return [PORTRAIT_TYPES[int(t)] if k else UNDETERMINED_NAME for t, k in zip(self.type, self.determined)]
 
     @property
     def stability_names(self) -> list[str | None]:
@@ -136,77 +156,10 @@ def _se(g: np.ndarray, cov: np.ndarray | None) -> np.ndarray:
     return np.sqrt(v)
 
 
-def classify_matrices(
-    A,
-    b=None,
-    *,
-    cov=None,
-    uniform=None,
-    ok=None,
-    signed: bool = True,
-    tolerances: Tolerances | None = None,
-) -> Portraits:
-    """Classify stacked linear systems ``v = A p + b`` into phase portraits.
-
-    Parameters
-    ----------
-    A : (..., 2, 2) array_like
-    b : (..., 2) array_like, optional
-        Needed for the critical points (NaN without it).
-    cov : (..., 4, 4) array_like, optional
-        Covariance of ``A.ravel()``; enables the significance tests.
-    uniform : (...,) bool, optional
-        The fit's model-selection verdict that a translation suffices.
-    ok : (...,) bool, optional
-        Windows whose fit succeeded; the others are ``still``.
-    signed : bool
-        Whether the sign of ``A`` is known (stability, rotation).
-    tolerances : Tolerances, optional
-
-    Returns
-    -------
-    Portraits
-        Arrays of shape ``(...,)`` flattened to ``(n,)``.
-
-    Notes
-    -----
-    The rule, in order, with ``p = tr A``, ``q = det A``,
-    ``D = p^2 - 4q`` (Fig. 4.16-4.17) and "~ 0" meaning below the relative
-    tolerance or within ``z`` standard errors (see :class:`Tolerances`):
-
-    1. fit failed (too few cells, collinear cells) -> ``still``;
-    2. ``uniform`` (model selection in the fit) or ``A = 0`` -> ``uniform``;
-    3. ``|q| <= degenerate ||A||^2 / 2`` (relative tolerance only) ->
-       ``degenerate`` (a line of fixed points, a shear);
-    4. ``q < 0`` -> ``saddle``;
-    5. traceless part ``A - p/2 I ~ 0`` -> ``star_node``;
-    6. ``D ~ 0`` -> ``improper_node``;
-    7. ``D > 0`` -> ``node``;
-    8. ``D < 0``: ``p ~ 0`` -> ``center``, else ``spiral``.
-
-    Stability (signed fits only): ``p < 0`` stable (sink), ``p > 0``
-    unstable (source) for nodes and spirals, ``neutral`` for centers.
-    Rotation: ``A[1,0] - A[0,1] > 0`` is clockwise on screen (y points down).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> classify_matrices(np.array([[[0., 1.], [1., 0.]], [[-1., -2.], [2., -1.]]])).names
-    ['saddle', 'spiral']
-    """
-    tol = tolerances or Tolerances()
-    A = np.asarray(A, dtype=np.float64)
-    if A.shape[-2:] != (2, 2):
-        raise ValueError(f"A must have shape (..., 2, 2), got {A.shape}")
-    A = A.reshape(-1, 2, 2)
+def _rule(A: np.ndarray, cov, ok: np.ndarray, uni: np.ndarray, tol: "Tolerances"):
+    """Type codes of stacked ``A`` (n, 2, 2) by the rule of :func:`classify_matrices`; also ``p, q, D``."""
     n = A.shape[0]
     a, bb, c, d = A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1]
-    if cov is not None:
-        cov = np.asarray(cov, dtype=np.float64).reshape(n, 4, 4)
-    ok = np.ones(n, bool) if ok is None else np.asarray(ok, bool).reshape(n)
-    uni = np.zeros(n, bool) if uniform is None else np.asarray(uniform, bool).reshape(n)
-    ok = ok & np.isfinite(A).all(axis=(1, 2))
-
     p = a + d
     q = a * d - bb * c
     D = p * p - 4.0 * q
@@ -252,6 +205,112 @@ def classify_matrices(
     assign(p_zero, CENTER)
     assign(np.ones(n, bool), SPIRAL)
 
+    return typ, p, q, D
+
+
+def classify_matrices(
+    A,
+    b=None,
+    *,
+    cov=None,
+    uniform=None,
+    ok=None,
+    signed: bool = True,
+    tolerances: Tolerances | None = None,
+    undetermined: bool | None = None,
+) -> Portraits:
+    """Classify stacked linear systems ``v = A p + b`` into phase portraits.
+
+    Parameters
+    ----------
+    A : (..., 2, 2) array_like
+    b : (..., 2) array_like, optional
+        Needed for the critical points (NaN without it).
+    cov : (..., 4, 4) array_like, optional
+        Covariance of ``A.ravel()``; enables the significance tests.
+    uniform : (...,) bool, optional
+        The fit's model-selection verdict that a translation suffices.
+    ok : (...,) bool, optional
+        Windows whose fit succeeded; the others are ``still``.
+    signed : bool
+        Whether the sign of ``A`` is known (stability, rotation).
+    tolerances : Tolerances, optional
+    undetermined : bool or None
+        Check whether the data determine the type (needs ``cov``); default:
+        for unsigned (orientation-only) fits.
+
+    Returns
+    -------
+    Portraits
+        Arrays of shape ``(...,)`` flattened to ``(n,)``.
+
+    Notes
+    -----
+    The rule, in order, with ``p = tr A``, ``q = det A``,
+    ``D = p^2 - 4q`` (Fig. 4.16-4.17) and "~ 0" meaning below the relative
+    tolerance or within ``z`` standard errors (see :class:`Tolerances`):
+
+    1. fit failed (too few cells, collinear cells) -> ``still``;
+    2. ``uniform`` (model selection in the fit) or ``A = 0`` -> ``uniform``;
+    3. ``|q| <= degenerate ||A||^2 / 2`` (relative tolerance only) ->
+       ``degenerate`` (a line of fixed points, a shear);
+    4. ``q < 0`` -> ``saddle``;
+    5. traceless part ``A - p/2 I ~ 0`` -> ``star_node``;
+    6. ``D ~ 0`` -> ``improper_node``;
+    7. ``D > 0`` -> ``node``;
+    8. ``D < 0``: ``p ~ 0`` -> ``center``, else ``spiral``.
+
+    Stability (signed fits only): ``p < 0`` stable (sink), ``p > 0``
+    unstable (source) for nodes and spirals, ``neutral`` for centers.
+    Rotation: ``A[1,0] - A[0,1] > 0`` is clockwise on screen (y points down).
+
+    *Standard errors.* The fits' covariances account for spatially
+    correlated errors: they are the independent-cell covariances multiplied
+    by the variance inflation ``f = sum_h rho(h)`` of the residuals'
+    autocorrelation, i.e. computed with ``M_eff = M / f`` independent cells
+    (:mod:`flowportrait.fits._ncells`). Real flow methods smooth, so ``f``
+    is large (of the order of 100 for Farneback on a 64 x 64 px window) and
+    the exact-equality classes (star node, improper node, center) are kept
+    when the data are consistent with them; with independent-cell errors they
+    would be rejected by estimates a few percent off.
+
+    *Undetermined.* Where the data cannot tell the type, the best guess is
+    not reported as a fact. With ``Sigma = sum_k l_k e_k e_k^T`` the
+    eigen-decomposition of ``cov``, the rule is applied again at the eight
+    points ``A +- r sqrt(l_k) e_k`` (``r = tolerances.determined``, one
+    standard error): if any of them gets another type, the window is
+    ``undetermined`` (``Portraits.determined`` False, :attr:`Portraits.labels`
+    ``"undetermined"``). An orientation-only fit of a window far from its
+    critical point knows the component of ``A`` across the flow direction
+    (the orientation's first-order change) much better than the component
+    along it (second order), and this check is what turns its wrong types
+    into an honest ``undetermined``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> classify_matrices(np.array([[[0., 1.], [1., 0.]], [[-1., -2.], [2., -1.]]])).names
+    ['saddle', 'spiral']
+    """
+    tol = tolerances or Tolerances()
+    A = np.asarray(A, dtype=np.float64)
+    if A.shape[-2:] != (2, 2):
+        raise ValueError(f"A must have shape (..., 2, 2), got {A.shape}")
+    A = A.reshape(-1, 2, 2)
+    n = A.shape[0]
+    a, bb, c, d = A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1]
+    if cov is not None:
+        cov = np.asarray(cov, dtype=np.float64).reshape(n, 4, 4)
+    ok = np.ones(n, bool) if ok is None else np.asarray(ok, bool).reshape(n)
+    uni = np.zeros(n, bool) if uniform is None else np.asarray(uniform, bool).reshape(n)
+    ok = ok & np.isfinite(A).all(axis=(1, 2))
+
+    typ, p, q, D = _rule(A, cov, ok, uni, tol)
+    determined = np.ones(n, bool)
+    if undetermined is None:
+        undetermined = not signed
+    if undetermined and cov is not None:
+        determined = _stable(A, cov, ok, uni, tol, typ)
     stability = np.full(n, UNKNOWN, dtype=np.int8)
     rotation = np.full(n, UNKNOWN, dtype=np.int8)
     if signed:
@@ -270,16 +329,41 @@ def classify_matrices(
         cp = critical_points(A, np.asarray(b, dtype=np.float64).reshape(n, 2))
     cp[_NO_CRITICAL_POINT[typ]] = np.nan
     eig = np.stack([(p + np.sqrt(D + 0j)) / 2.0, (p - np.sqrt(D + 0j)) / 2.0], -1)
-    return Portraits(type=typ, stability=stability, rotation=rotation, critical_point=cp, eigenvalues=eig)
+    return Portraits(type=typ, stability=stability, rotation=rotation, critical_point=cp, eigenvalues=eig,
+                     determined=None if not (undetermined and cov is not None) else determined)
 
 
-def classify(result: FitResult, tolerances: Tolerances | None = None) -> Portraits:
+def _stable(A, cov, ok, uni, tol, typ) -> np.ndarray:
+    """True where the type does not change at ``A +- r sqrt(l_k) e_k`` (principal axes of ``cov``)."""
+    n = A.shape[0]
+    C = np.where(np.isfinite(cov), cov, 0.0)
+    C = (C + np.swapaxes(C, 1, 2)) / 2.0
+    lam, V = np.linalg.eigh(C)
+    step = tol.determined * np.sqrt(np.clip(lam, 0.0, None))  # (n, 4)
+    D4 = np.swapaxes(V * step[:, None, :], 1, 2)  # (n, 4, 4): row k = step_k e_k
+    out = np.ones(n, bool)
+    live = ok & ~uni & (step.max(1) > 0)
+    if not live.any():
+        return out
+    idx = np.flatnonzero(live)
+    a0 = A[idx].reshape(-1, 4)
+    k = idx.size
+    pts = np.concatenate([a0[:, None, :] + D4[idx], a0[:, None, :] - D4[idx]], 1).reshape(-1, 2, 2)  # (8k, 2, 2)
+    rep = np.repeat(np.arange(k), 8)
+    t8, _, _, _ = _rule(pts, C[idx][rep], np.ones(8 * k, bool), np.zeros(8 * k, bool), tol)
+    out[idx] = (t8.reshape(k, 8) == typ[idx, None]).all(1)
+    return out
+
+
+def classify(result: FitResult, tolerances: Tolerances | None = None, undetermined: bool | None = None) -> Portraits:
     """Classify every window of a :class:`~flowportrait.fits.FitResult`.
 
     Uses the fit's covariance (significance tests), its uniform verdict, its
     status (failed fits are ``still``) and whether it knows the sign of ``A``
     (orientation-only fits report stability and rotation as unknown). See
-    :func:`classify_matrices` for the rule.
+    :func:`classify_matrices` for the rule and for ``undetermined`` (by
+    default checked for orientation-only fits, whose types can be
+    undetermined when the critical point is far from the window).
     """
     return classify_matrices(
         result.A,
@@ -289,4 +373,5 @@ def classify(result: FitResult, tolerances: Tolerances | None = None) -> Portrai
         ok=result.status == STATUS_OK,
         signed=result.signed,
         tolerances=tolerances,
+        undetermined=undetermined,
     )

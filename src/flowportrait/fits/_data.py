@@ -245,6 +245,11 @@ class FitResult:
         mean ``|sin|`` orientation error for orientation fits).
     extras : dict
         Method-specific diagnostics (iterations, objective, ...).
+    n_effective : (n,) float64 or None
+        Effective number of independent cells ``M_eff = n_cells / f`` behind
+        ``cov`` and the uniform test, ``f`` the variance inflation of the
+        residuals' spatial autocorrelation (:mod:`flowportrait.fits._ncells`);
+        None where the method does not estimate it.
     """
 
     method: str
@@ -258,6 +263,7 @@ class FitResult:
     residual: np.ndarray
     cov: np.ndarray | None = None
     extras: dict[str, Any] = field(default_factory=dict)
+    n_effective: np.ndarray | None = None
 
     @property
     def n_windows(self) -> int:

@@ -32,6 +32,7 @@ from .._validate import check_rng as _rng
 from ..errors import FlowPortraitError
 from ._data import STATUS_OK, FitResult, WindowData
 from ._objective import orientation_result, prepare, to_pixels
+from ._objective import polish_best, translation_start
 from .interface import register
 
 __all__ = ["fit_linear", "kmeans_orientations", "elbow", "fit_lines", "lines_point", "solve_A_homogeneous"]
@@ -461,6 +462,7 @@ def fit_linear(
     n_bins: int | None = 36,
     use_vectors: bool = False,
     alpha: float = 0.01,
+    polish: int = 8,
 ) -> FitResult:
     """The thesis's linear algorithm (4.3, after Shu & Jain): isoclines -> critical point -> ``A``.
 
@@ -503,6 +505,16 @@ def fit_linear(
         homogeneous condition (default, as in the thesis; ``signed=False``).
     alpha : float
         Significance level of the uniform-vs-affine model selection.
+    polish : int
+        **(beyond the thesis)** With ``refine > 0`` and orientations only:
+        batched Levenberg-Marquardt steps on ``sum w sin^2(theta -
+        theta_pred)`` from the result and from the pure translation along the
+        mean orientation, keeping the lower (:func:`flowportrait.fits._objective.polish_best`),
+        so that the system is the orientation least-squares optimum. The
+        isocline lines fix the critical point poorly when it is far from the
+        window (the lines are nearly parallel); the orientation residuals
+        still carry the slow rotation of the field across the window, and the
+        steps use it. 0 turns it off.
 
     Returns
     -------
@@ -538,6 +550,7 @@ def fit_linear(
         k_fixed = _check_int("k", k, 1)
     k_max = _check_int("k_max", k_max, 1)
     refine = _check_int("refine", refine, 0)
+    polish = _check_int("polish", polish, 0)
     if n_bins is not None:
         n_bins = _check_int("n_bins", n_bins, 2)
     max_spread = _check_pos("max_spread", max_spread)
@@ -591,6 +604,10 @@ def fit_linear(
             joint_used = take
     if fallback.any():
         params[fallback] = np.linalg.eigh(M6[fallback])[1][..., 0]
+    if refine and polish and not use_vectors:
+        # from the pipeline's result and from the translation along the mean
+        # orientation (the start that suits a far critical point)
+        params = polish_best(prep, [params, translation_start(prep)], have | fallback, polish)
     if single.any():
         C2 = (w * np.cos(2 * th)).sum(1)
         S2 = (w * np.sin(2 * th)).sum(1)
@@ -674,4 +691,4 @@ def _signed_result(prep, params, have, single, fallback, alpha, extras):
     from ._objective import fit_quality
 
     fit = np.where(ok, fit_quality(prep.data, A, b), np.nan)
-    return replace(base, A=A, b=b, fit=fit, signed=True, residual=np.where(ok, rms, np.nan))
+    return replace(base, A=A, b=b, fit=fit, signed=True, residual=np.where(ok, rms, np.nan), cov=None, n_effective=None)

@@ -18,6 +18,7 @@ from ._data import (
     FitResult,
     WindowData,
 )
+from ._ncells import inflation
 from .interface import register
 
 __all__ = ["fit_lsq", "fit_irls"]
@@ -155,14 +156,16 @@ class _Solution:
         self.sw, self.m, self.status, self.rss_a, self.rss_t = sw, m, status, rss_a, rss_t
 
 
-def _fit_quality(data: WindowData, sol: "_Solution", w: np.ndarray) -> np.ndarray:
+def _fit_quality(data: WindowData, sol: "_Solution", w: np.ndarray, pred=None) -> np.ndarray:
     """Eq. 4.27 ``C = 1 - sum w |sin(theta_obs - theta_pred)| / sum w``, from the local model.
 
     The observed orientation is that of the cell's vector (the data the fit
     used), so ``|sin| = |v x pred| / (|v| |pred|)`` needs no trigonometry.
+    ``pred``: the per-cell predictions ``(px, py)`` when already computed
+    (overwritten).
     """
     M = sol.M
-    px, py = M.predict(sol.G, sol.e)
+    px, py = M.predict(sol.G, sol.e) if pred is None else pred
     u, v = M.u, M.v
     cross = u * py
     cross -= v * px
@@ -204,20 +207,28 @@ def _finish(name, data, w, sol, alpha, extras):
     rss_a_c, rss_t_c = rss_a * scale_w, rss_t * scale_w
     df2 = 2 * m - 6
     floor = (NOISE_FLOOR**2) * ms_v * np.maximum(m, 1)
+    exact = rss_a_c <= floor
     denom = np.maximum(rss_a_c, floor) / np.maximum(df2, 1)
     denom = np.where(denom > 0, denom, np.finfo(float).tiny)  # windows without motion
+    px, py = sol.M.predict(sol.G, sol.e)
+    # Spatially correlated errors: variance inflation f, M_eff = m / f cells.
+    used = (w > 0) & good[:, None]
+    res = np.stack([sol.M.u - px, sol.M.v - py], -1)
+    infl = np.where(good & ~exact, inflation(res, used, sol.M.L), 1.0)
+    m_eff = m / infl
+    df2_eff = np.maximum(np.floor(2 * m_eff - 6), 1).astype(np.int64)
     F = np.maximum(rss_t_c - rss_a_c, 0.0) / 4.0 / denom
-    fcrit = _f_critical(alpha, np.maximum(df2, 1))
-    uniform = good & (F < fcrit)
+    fcrit = _f_critical(alpha, df2_eff)
+    uniform = good & (F / infl < fcrit)
     sigma2 = denom  # RSS over 2m scalar observations / (2m - 6): per-component variance
     cov = np.zeros((len(status), 4, 4))
-    blk = (sigma2 / np.maximum(m, 1))[:, None, None] * sol.Sinv
+    blk = (sigma2 * infl / np.maximum(m, 1))[:, None, None] * sol.Sinv
     cov[:, 0:2, 0:2] = blk
     cov[:, 2:4, 2:4] = blk
     cov[~good] = np.nan
-    fit = np.where(good, _fit_quality(data, sol, data.weights), np.nan)
+    fit = np.where(good, _fit_quality(data, sol, data.weights, (px, py)), np.nan)
     residual = np.where(good, np.sqrt(rss_a / safe_sw), np.nan)
-    extras = dict(extras, F=F, rss_affine=rss_a, rss_translation=rss_t)
+    extras = dict(extras, F=F, rss_affine=rss_a, rss_translation=rss_t, inflation=infl)
     return FitResult(
         method=name,
         A=sol.A,
@@ -230,6 +241,7 @@ def _finish(name, data, w, sol, alpha, extras):
         residual=residual,
         cov=cov,
         extras=extras,
+        n_effective=np.where(good, m_eff, np.nan),
     )
 
 

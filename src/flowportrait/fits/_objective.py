@@ -57,6 +57,10 @@ __all__ = [
     "normalise_scale",
     "uniform_test",
     "orientation_result",
+    "orientation_covariance",
+    "polish",
+    "polish_best",
+    "translation_start",
     "COLLINEAR_RTOL",
     "ORIENTATION_NOISE_FLOOR",
 ]
@@ -276,7 +280,7 @@ def normalise_scale(params: np.ndarray, prep: Prepared) -> np.ndarray:
     return out * sign[:, None]
 
 
-def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01, inflation=None) -> tuple[np.ndarray, np.ndarray]:
     """Model selection: is a single orientation as good as the affine orientation model?
 
     Parameters
@@ -286,12 +290,16 @@ def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01) ->
         ``sin(theta_obs - theta_pred)`` (or its absolute value) of the affine fit.
     alpha : float
         Significance level.
+    inflation : (n,) float, optional
+        Variance inflation ``f`` of spatially correlated residuals
+        (:mod:`flowportrait.fits._ncells`): the test then uses ``F / f`` and
+        ``m_eff = m / f`` cells. Default 1 (independent cells).
 
     Returns
     -------
     uniform : (n,) bool
     F : (n,) float
-        The F statistic.
+        The F statistic (before the inflation correction).
 
     Notes
     -----
@@ -325,8 +333,10 @@ def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01) ->
     floor2 = ORIENTATION_NOISE_FLOOR**2
     denom = np.maximum(rss1, np.maximum(df2, 1) * floor2) / np.maximum(df2, 1)
     F = np.maximum(rss0 - rss1, 0.0) / 4.0 / denom
-    fcrit = stats.f.isf(alpha, 4, np.maximum(df2, 1))
-    uniform = np.where(df2 >= 1, F < fcrit, rss0 <= np.maximum(m, 1) * floor2)
+    f = np.ones_like(m) if inflation is None else np.asarray(inflation, dtype=np.float64)
+    df2_eff = np.where(df2 >= 1, np.maximum(m / f - 5, 1), 1)
+    fcrit = stats.f.isf(alpha, 4, df2_eff)
+    uniform = np.where(df2 >= 1, F / f < fcrit, rss0 <= np.maximum(m, 1) * floor2)
     return uniform & prep.good, F
 
 
@@ -359,7 +369,8 @@ def orientation_result(
     sw = prep.w.sum(1)
     resid = np.divide((prep.w * s).sum(1), sw, out=np.full_like(sw, np.nan), where=sw > 0)
     fit = 1.0 - resid
-    uni_test, F = uniform_test(prep, s, alpha)
+    cov, infl = orientation_covariance(prep, params, good)
+    uni_test, F = uniform_test(prep, s, alpha, infl)
     uniform = uni_test if uniform is None else (uniform | uni_test)
     A[~good] = np.nan
     b[~good] = np.nan
@@ -377,6 +388,151 @@ def orientation_result(
         uniform=np.asarray(uniform & good, dtype=bool),
         n_cells=prep.n_cells,
         residual=resid,
-        cov=None,
+        cov=cov,
         extras=extras,
+        n_effective=np.where(good, prep.n_cells / infl, np.nan),
     )
+
+
+def _sin_jacobian(params, pn, th):
+    """Residuals ``r = sin(theta - theta_pred)`` (n, M) and their Jacobian (n, M, 6) in the parameters."""
+    x, y = pn[..., 0], pn[..., 1]
+    P = params
+    vx = P[:, 0, None] * x + P[:, 1, None] * y + P[:, 4, None]
+    vy = P[:, 2, None] * x + P[:, 3, None] * y + P[:, 5, None]
+    c, sn = np.cos(th), np.sin(th)
+    nrm = np.sqrt(np.maximum(vx * vx + vy * vy, 1e-300))
+    r = (vx * sn - vy * c) / nrm
+    gx = (sn - r * vx / nrm) / nrm
+    gy = (-c - r * vy / nrm) / nrm
+    return r, np.stack([gx * x, gx * y, gy * x, gy * y, gx, gy], -1)
+
+
+def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int = 8) -> np.ndarray:
+    """Batched Levenberg-Marquardt steps on ``sum w sin^2(theta - theta_pred)`` from ``params``.
+
+    The orientation least-squares optimum near a given solution, for all
+    windows at once: each step solves the 6 x 6 damped normal equations on the
+    unit sphere's tangent space (the scale is not a parameter) and is kept
+    only where it lowers the objective (else the damping grows). Returns
+    unit-norm parameters; windows not ``good`` are returned unchanged.
+    """
+    pn, th, w = prep.pn, prep.theta, prep.w
+    x = np.array(params, dtype=np.float64, copy=True)
+    nrm = np.linalg.norm(x, axis=1)
+    x /= np.where(nrm > 0, nrm, 1.0)[:, None]
+    live = good & (nrm > 0)
+    lam = np.full(x.shape[0], 1e-3)
+    r, J = _sin_jacobian(x, pn, th)
+    f = (w * r * r).sum(1)
+    eye = np.eye(6)
+    for _ in range(iterations):
+        if not live.any():
+            break
+        H = np.einsum("nm,nmi,nmj->nij", w, J, J)
+        g = np.einsum("nm,nmi,nm->ni", w, J, r)
+        uu = x[:, :, None] * x[:, None, :]
+        scale = np.trace(H, axis1=1, axis2=2) / 6.0 + 1e-300
+        Hd = H + (lam * scale)[:, None, None] * eye + uu * scale[:, None, None]
+        with np.errstate(all="ignore"):
+            step = -np.linalg.solve(np.where(live[:, None, None], Hd, eye), g[..., None])[..., 0]
+        step -= (step * x).sum(1)[:, None] * x
+        xn = x + step
+        xn /= np.maximum(np.linalg.norm(xn, axis=1), 1e-300)[:, None]
+        rn, Jn = _sin_jacobian(xn, pn, th)
+        fn = (w * rn * rn).sum(1)
+        better = live & np.isfinite(fn) & (fn < f)
+        x = np.where(better[:, None], xn, x)
+        r = np.where(better[:, None], rn, r)
+        J = np.where(better[:, None, None], Jn, J)
+        f = np.where(better, fn, f)
+        lam = np.where(better, lam / 10.0, lam * 10.0)
+        live &= lam < 1e8
+    return x
+
+
+def translation_start(prep: Prepared) -> np.ndarray:
+    """(n, 6) unit parameters of the pure translation along each window's mean orientation.
+
+    The start that suits a far critical point: there the field is nearly a
+    translation and the first Gauss-Newton step from it solves the
+    first-order problem ``theta - theta_c ~ n_c . A p`` directly.
+    """
+    w, th = prep.w, prep.theta
+    thc = 0.5 * np.arctan2((w * np.sin(2 * th)).sum(1), (w * np.cos(2 * th)).sum(1))
+    x = np.zeros((w.shape[0], 6))
+    x[:, 4], x[:, 5] = np.cos(thc), np.sin(thc)
+    return x
+
+
+def polish_best(prep: Prepared, starts, good: np.ndarray, iterations: int = 8) -> np.ndarray:
+    """:func:`polish` from every start in ``starts`` ((n, 6) each); the lowest ``sum w sin^2`` per window."""
+    best, best_f = None, None
+    for x0 in starts:
+        x = polish(prep, x0, good, iterations)
+        r, _ = _sin_jacobian(x, prep.pn, prep.theta)
+        f = (prep.w * r * r).sum(1)
+        if best is None:
+            best, best_f = x, f
+        else:
+            take = f < best_f
+            best = np.where(take[:, None], x, best)
+            best_f = np.where(take, f, best_f)
+    return best
+
+
+def orientation_covariance(prep: Prepared, params: np.ndarray, good: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Covariance of ``A`` (pixels, up to the fit's scale) of orientation-only fits.
+
+    Parameters
+    ----------
+    prep : Prepared
+    params : (n, 6) float
+        Unit-norm ``(a, b, c, d, e, f)`` in normalised coordinates.
+    good : (n,) bool
+
+    Returns
+    -------
+    cov : (n, 4, 4) float64
+        Covariance of ``A.ravel()`` in input pixels, NaN where not ``good``.
+    inflation : (n,) float64
+        Variance inflation ``f`` of the orientation residuals.
+
+    Notes
+    -----
+    Gauss-Newton on the residuals ``r_i = sin(theta_i - theta_pred_i)`` at the
+    solution: with the Jacobian ``J`` (``m x 6``) of ``r`` and ``sigma^2 =
+    sum w r^2 / (m - 5)`` (weights as counts; 5 free parameters, the scale is
+    not one), ``Cov = f sigma^2 (J^T W J)^+``. ``r`` does not change along
+    ``params`` itself (the scale), so ``J^T W J`` is singular in that
+    direction and the pseudo-inverse is the inverse on the unit sphere's
+    tangent space, ``(H + u u^T)^-1 - u u^T``. ``f`` is the variance
+    inflation of the residuals' spatial autocorrelation
+    (:mod:`flowportrait.fits._ncells`). ``A = A_n / s`` gives the pixel
+    covariance ``Cov(A_n) / s^2``. A window that the system fits exactly (mean
+    ``|sin|`` below ``ORIENTATION_NOISE_FLOOR``) gets a zero covariance.
+    """
+    from ._lsq import _layout
+    from ._ncells import inflation
+
+    pn, th, w = prep.pn, prep.theta, prep.w
+    P = params
+    r, J = _sin_jacobian(P, pn, th)
+    m = prep.n_cells.astype(np.float64)
+    sw = w.sum(1)
+    scale = np.divide(m, sw, out=np.zeros_like(sw), where=sw > 0)
+    ws = w * scale[:, None]
+    H = np.einsum("nm,nmi,nmj->nij", ws, J, J)
+    rss = (ws * r * r).sum(1)
+    used = (w > 0) & good[:, None]
+    exact = rss <= np.maximum(m, 1) * ORIENTATION_NOISE_FLOOR**2
+    _, layout = _layout(prep.data)
+    infl = np.where(good & ~exact, inflation(r[..., None], used, layout), 1.0)
+    sigma2 = np.where(exact, 0.0, rss / np.maximum(m - 5, 1))
+    uu = P[:, :, None] * P[:, None, :]
+    with np.errstate(all="ignore"):
+        Hi = np.linalg.inv(np.where(good[:, None, None], H + uu, np.eye(6))) - uu
+    cov6 = (sigma2 * infl)[:, None, None] * Hi
+    cov = cov6[:, :4, :4] / (prep.s**2)[:, None, None]
+    cov[~good] = np.nan
+    return cov, infl

@@ -1,0 +1,141 @@
+"""Fits and classification on real flow: real textures warped by known linear motions.
+
+The truth comes from outside the code under test: scikit-image textures moved
+by a known ``v = A p + b`` through ``cv2.remap`` with the exact inverse map; the
+flow is estimated by OpenCV (Farneback, DIS) and the type compared with that of
+``A``. The effective-cell estimator is checked on noise of known correlation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+cv2 = pytest.importorskip("cv2")
+pytest.importorskip("skimage")
+
+from flowportrait.classify import classify  # noqa: E402
+from flowportrait.fits import WindowData, get_method  # noqa: E402
+from flowportrait.fits._ncells import inflation  # noqa: E402
+from flowportrait.flow import get_method as flow_method  # noqa: E402
+from flowportrait.pipeline import fit_field  # noqa: E402
+from flowportrait.synthetic.warps import random_warp, warp_image  # noqa: E402
+
+KINDS = ("node", "saddle", "star_node", "improper_node", "center", "spiral")
+
+
+def _grid(n):
+    y, x = np.mgrid[0:n, 0:n].astype(np.float64)
+    return np.stack([x.ravel(), y.ravel()], -1)
+
+
+def test_warp_moves_every_pixel_by_the_known_flow():
+    rng = np.random.default_rng(0)
+    img = cv2.GaussianBlur(rng.uniform(0, 255, (64, 64)).astype(np.float32), (0, 0), 2.0)
+    A = np.array([[0.02, -0.01], [0.015, -0.01]])
+    b = np.array([0.7, -0.4])
+    out = warp_image(img, A, b)
+    # out(p + A p + b) must be img(p): sample out there with an independent bilinear lookup
+    p = _grid(64)[(_grid(64) >= 8).all(1) & (_grid(64) <= 55).all(1)]
+    q = p + p @ A.T + b
+    got = cv2.remap(out, q[:, 0].astype(np.float32).reshape(1, -1), q[:, 1].astype(np.float32).reshape(1, -1),
+                    cv2.INTER_LINEAR)[0]
+    want = img[p[:, 1].astype(int), p[:, 0].astype(int)]
+    assert np.median(np.abs(got - want)) < 0.02 * img.std()
+
+
+def test_inflation_is_one_for_independent_errors_and_the_correlation_sum_for_smooth_ones():
+    rng = np.random.default_rng(1)
+    n, side = 24, 48
+    L = _grid(side)
+    white = rng.normal(size=(n, side * side, 2))
+    mask = np.ones((n, side * side), bool)
+    f_white = inflation(white, mask, L)
+    assert np.median(f_white) < 1.3
+    # white noise smoothed by a Gaussian of sigma s has a Gaussian autocorrelation
+    # of variance 2 s^2, whose sum over the lattice is about 4 pi s^2
+    s = 2.0
+    sm = np.stack([np.stack([cv2.GaussianBlur(rng.normal(size=(side, side)), (0, 0), s) for _ in range(2)], -1)
+                   for _ in range(n)]).reshape(n, -1, 2)
+    f_smooth = inflation(sm, mask, L)
+    assert 0.6 * 4 * np.pi * s * s < np.median(f_smooth) < 1.4 * 4 * np.pi * s * s
+    # not a grid: no correction
+    assert np.all(inflation(sm, mask, None) == 1.0)
+
+
+def _cases(critical_point, reps, seed):
+    rng = np.random.default_rng(seed)
+    return [random_warp(k, rng, size=64, critical_point=critical_point) for k in KINDS for _ in range(reps)]
+
+
+@pytest.fixture(scope="module")
+def inside_flows():
+    cases = _cases("inside", 3, 11)
+    return cases, {name: [flow_method(name)(c.frames[0], c.frames[1]) for c in cases] for name in ("farneback", "dis")}
+
+
+@pytest.mark.parametrize("flow", ["farneback", "dis"])
+def test_lsq_types_on_real_flow_with_the_critical_point_inside(inside_flows, flow):
+    cases, flows = inside_flows
+    got = [fit_field(f).portraits.labels[0] for f in flows[flow]]
+    right = np.array([g == c.kind for g, c in zip(got, cases)])
+    assert right.mean() >= 0.85, list(zip([c.kind for c in cases], got))
+    for k in ("star_node", "improper_node"):  # the boundary classes are kept
+        assert sum(r for r, c in zip(right, cases) if c.kind == k) >= 2
+
+
+def test_lsq_standard_errors_on_real_flow_account_for_correlation(inside_flows):
+    cases, flows = inside_flows
+    res = [fit_field(f).result for f in flows["farneback"]]
+    assert np.median([r.n_effective[0] for r in res]) < 0.2 * 64 * 64
+    z2 = []
+    for r, c in zip(res, cases):
+        s = np.sum(r.A[0] * c.A) / np.sum(c.A * c.A)  # the flow method's overall shrinkage
+        z2.append(((r.A[0] - s * c.A).ravel() ** 2 / np.diag(r.cov[0])).mean())
+    assert np.median(z2) < 4.0  # errors of A within their standard errors, typically
+
+
+@pytest.mark.parametrize("method", ["linear", "cmaes"])
+def test_orientation_fits_on_real_flow_with_the_critical_point_inside(inside_flows, method):
+    cases, flows = inside_flows
+    # 64 x 64 px in blocks of 4: one window of 16 x 16 cells
+    got = [fit_field(f, method=method, block=4, rng=0).portraits.labels[0] for f in flows["farneback"]]
+    right = np.mean([g == c.kind for g, c in zip(got, cases)])
+    wrong = np.mean([g not in (c.kind, "undetermined") for g, c in zip(got, cases)])
+    assert right >= 0.8 and wrong <= 0.15, list(zip([c.kind for c in cases], got))
+
+
+@pytest.mark.parametrize("critical_point", ["edge", "outside"])
+def test_real_flow_edge_and_far_critical_points_are_mostly_right_or_undetermined(critical_point):
+    cases = _cases(critical_point, 2, 21)
+    flows = [flow_method("farneback")(c.frames[0], c.frames[1]) for c in cases]
+    for method in ("lsq", "linear"):
+        got = [fit_field(f, method=method, rng=0).portraits.labels[0] for f in flows]
+        right = np.mean([g == c.kind for g, c in zip(got, cases)])
+        wrong = np.mean([g not in (c.kind, "undetermined") for g, c in zip(got, cases)])
+        if critical_point == "edge":
+            assert right >= 0.75, (method, list(zip([c.kind for c in cases], got)))
+        else:
+            assert wrong <= 0.5, (method, list(zip([c.kind for c in cases], got)))
+
+
+def test_orientation_fit_far_from_the_critical_point_says_undetermined_rather_than_wrong():
+    from flowportrait.synthetic.fields import random_portrait_field
+
+    rng = np.random.default_rng(4)
+    fields = [random_portrait_field(k, rng, size=16, critical_point="outside", noise=0.05) for k in KINDS for _ in range(6)]
+    v = np.stack([f.flow.reshape(-1, 2) for f in fields])
+    data = WindowData.from_points(_grid(16), v)
+    for method in ("linear", "cmaes"):
+        pt = classify(get_method(method)(data, rng=0))
+        got = np.array(pt.labels)
+        truth = np.array([f.kind for f in fields])
+        und = np.mean(got == "undetermined")
+        wrong = np.mean((got != truth) & (got != "undetermined"))
+        assert wrong < und, (method, wrong, und)
+        # undetermined windows still carry their best guess
+        assert set(np.array(pt.names)[got == "undetermined"]) <= set(KINDS)
+    # noise-free: every type is determined and right
+    clean = [random_portrait_field(k, rng, size=16, critical_point="outside") for k in KINDS]
+    d = WindowData.from_points(_grid(16), np.stack([f.flow.reshape(-1, 2) for f in clean]))
+    assert classify(get_method("linear")(d, rng=0)).labels == list(KINDS)
