@@ -15,6 +15,12 @@ Writes ``docs/results/fits.md`` (and prints it)::
 (c) Accuracy grid: six types x critical point inside / edge / 3N outside x noise
     0, 5, 10, 20 % x N in {4, 8, 10, 16}: type accuracy and critical-point error per
     method, ``lsq`` as reference.
+(d) Per type and critical-point distance (N in {10, 16}, noise <= 5 %): the share
+    of windows right, ``undetermined`` and wrong, every method.
+(e) Real textures (scikit-image) warped by known linear motions
+    (:mod:`flowportrait.synthetic.warps`), flow by OpenCV Farneback and DIS, one
+    64 x 64 px window per image: right / undetermined / wrong per type and
+    critical-point distance, every method.
 """
 
 from __future__ import annotations
@@ -233,9 +239,137 @@ def accuracy_grid(lines, rng, reps):
               + ", ".join(f"{k} {v:.2f} px" for k, v in inside_err.items()), ""]
 
 
+def _tally(labels, truth):
+    labels, truth = np.asarray(labels), np.asarray(truth)
+    right = labels == truth
+    und = labels == "undetermined"
+    return right, und, ~right & ~und
+
+
+def _rows(lines, counts, meths, dists):
+    """Table rows: method x distance, per type right/undetermined/wrong, and the pooled share."""
+    head = "| method | critical point | " + " | ".join(k.replace("_", " ") for k in KINDS) + " | all: right / und. / wrong |"
+    lines += [head, "|---|---|" + "---|" * (len(KINDS) + 1)]
+    for label in meths:
+        for cp in dists:
+            cells = []
+            R = U = W = n = 0
+            for k in KINDS:
+                r, u, w = counts[label, cp, k]
+                cells.append(f"{r}/{u}/{w}")
+                R, U, W, n = R + r, U + u, W + w, n + r + u + w
+            lines.append(f"| {label} | {cp} | " + " | ".join(cells) + f" | {R / n:.1%} / {U / n:.1%} / {W / n:.1%} |")
+    lines.append("")
+
+
+def per_type(lines, rng, reps):
+    meths = [v for v in variants() if v[0] in METHODS]
+    dists = ("inside", "edge", "outside")
+    counts = {}
+    for cp in dists:
+        for N in (10, 16):
+            for nz in (0.0, 0.05):
+                fields = [random_portrait_field(k, rng, size=N, critical_point=cp, noise=nz) for k in KINDS for _ in range(reps)]
+                d = windows([f.flow for f in fields])
+                truth = np.array([f.kind for f in fields])
+                for label, name, opts in meths:
+                    res = get_method(name)(d, rng=0, **opts)
+                    r, u, w = _tally(classify(res).labels, truth)
+                    for k in KINDS:
+                        sel = truth == k
+                        c = counts.setdefault((label, cp, k), [0, 0, 0])
+                        c[0] += int(r[sel].sum())
+                        c[1] += int(u[sel].sum())
+                        c[2] += int(w[sel].sum())
+    lines += [
+        f"## (d) Per type and critical-point distance, analytic fields (N = 10 and 16, noise 0 and 5 %, {reps} per type and cell)",
+        "",
+        "Each cell: windows right / `undetermined` / wrong (of "
+        f"{4 * reps}). `undetermined` (orientation-only fits): moving `A` by one standard error changes the type.",
+        "",
+    ]
+    _rows(lines, counts, [m[0] for m in meths], dists)
+    return counts
+
+
+def real_textures(lines, reps, seed=2025):
+    from flowportrait.flow import get_method as flow_method
+    from flowportrait.pipeline import fit_field
+    from flowportrait.synthetic.warps import TEXTURES, random_warp
+
+    rng = np.random.default_rng(seed)
+    dists = ("inside", "edge", "outside")
+    cases = {cp: [random_warp(k, rng, size=64, critical_point=cp) for k in KINDS for _ in range(reps)] for cp in dists}
+    meths = list(METHODS)
+    lines += [
+        f"## (e) Real textures warped by known linear motions ({reps} per type and distance)",
+        "",
+        f"Textures: {', '.join(TEXTURES)} (scikit-image), a random crop of 192 px reduced to 64 x 64 px; the second"
+        " frame is the first moved by `v = A p + b` through `cv2.remap` with the exact inverse map, the largest"
+        " displacement 2 px. The flow of the pair is estimated, and the whole 64 x 64 field is one window"
+        " (`flowportrait fit FIELD --method M`). Each cell: right / `undetermined` / wrong (of "
+        f"{reps}).",
+        "",
+    ]
+    summary = {}
+    for flow_name in ("farneback", "dis"):
+        fm = flow_method(flow_name)
+        flows = {cp: [fm(c.frames[0], c.frames[1]) for c in cases[cp]] for cp in dists}
+        epe = {cp: float(np.median([np.median(np.linalg.norm(f - c.flow, axis=-1)) for f, c in zip(flows[cp], cases[cp])]))
+               for cp in dists}
+        counts = {}
+        tsum = {m: 0.0 for m in meths}
+        for m in meths:
+            for cp in dists:
+                t = time.perf_counter()
+                labels = [fit_field(f, method=m, rng=0).portraits.labels[0] for f in flows[cp]]
+                tsum[m] += time.perf_counter() - t
+                truth = np.array([c.kind for c in cases[cp]])
+                r, u, w = _tally(labels, truth)
+                for k in KINDS:
+                    sel = truth == k
+                    counts[m, cp, k] = [int(r[sel].sum()), int(u[sel].sum()), int(w[sel].sum())]
+        lines += [f"### flow: {flow_name} (median endpoint error: "
+                  + ", ".join(f"{cp} {epe[cp]:.2f} px" for cp in dists) + ")", ""]
+        _rows(lines, counts, meths, dists)
+        lines += ["Time per 64 x 64 window: " + ", ".join(f"{m} {tsum[m] / (3 * len(cases['inside'])) * 1e3:.1f} ms" for m in meths), ""]
+        summary[flow_name] = counts
+    return summary
+
+
+def targets(lines, analytic, real):
+    def share(counts, label, dists, kinds=KINDS):
+        r = u = w = 0
+        for cp in dists:
+            for k in kinds:
+                a = counts[label, cp, k]
+                r, u, w = r + a[0], u + a[1], w + a[2]
+        n = max(r + u + w, 1)
+        return r / n, u / n, w / n
+
+    lines += ["## Targets", ""]
+    fb = real["farneback"]
+    for m in METHODS:
+        r, u, w = share(fb, m, ("inside",))
+        rs, _, _ = share(fb, m, ("inside",), ("star_node",))
+        ri, _, _ = share(fb, m, ("inside",), ("improper_node",))
+        ok = r >= 0.95 and rs >= 0.9 and ri >= 0.9
+        lines.append(f"- real-texture warps, Farneback, critical point inside, {m}: {r:.1%} right (target >= 95 %),"
+                     f" star node {rs:.0%}, improper node {ri:.0%} (>= 90 % each): {'met' if ok else 'NOT met'}")
+    for m in ("linear", "cmaes"):
+        r, u, w = share(analytic, m, ("outside",))
+        lines.append(f"- analytic, critical point 3N outside, noise <= 5 %, {m}: {r:.1%} right, {u:.1%} undetermined,"
+                     f" {w:.1%} wrong (target >= 90 % right, the rest undetermined): {'met' if r >= 0.9 and w == 0 else 'NOT met'}"
+                     f"; wrong rarer than undetermined: {'yes' if w < u else 'no'}")
+    r, u, w = share(analytic, "lsq", ("inside", "edge", "outside"))
+    lines.append(f"- analytic, lsq (inside, edge, outside; noise <= 5 %): {r:.1%} right (target >= 99.5 %): {'met' if r >= 0.995 else 'NOT met'}")
+    lines.append("")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="5 fields per type and grid cell instead of 20")
+    ap.add_argument("--only-new", action="store_true", help="sections (d), (e) and the targets only")
     ap.add_argument("--out", default=str(Path(__file__).resolve().parents[1] / "docs" / "results" / "fits.md"))
     args = ap.parse_args(argv)
     rng = np.random.default_rng(2024)
@@ -256,10 +390,44 @@ def main(argv=None):
         " is the thesis's CMA-ES alone. `linear (refine=0)` is the thesis's linear algorithm with no"
         " refinement of the critical point.",
         "",
+        "## How the classification is calibrated",
+        "",
+        "**Effective number of independent cells.** A window's fit `beta = (X^T X)^-1 X^T v` with cell errors of"
+        " covariance `sigma^2 R` (`R` their correlation) has `Var(beta) = sigma^2 (X^T X)^-1 X^T R X (X^T X)^-1`,"
+        " which for regressors that vary slowly against the correlation length (the affine `1, x, y`) is the"
+        " independent-cell `sigma^2 (X^T X)^-1` times the variance inflation `f = sum_h rho(h)`, the sum of the"
+        " error autocorrelation over all lags `h` (`rho(0) = 1`): the window holds `M_eff = M / f` independent"
+        " cells. `f` is estimated per window from the fit's own residuals on its cell grid (both components, FFT"
+        " autocorrelation normalised by the number of cell pairs at each lag), summed over rings of lag length"
+        " `r = 1, 2, ...` up to the first ring with a non-positive mean (Geyer's initial positive sequence) and at"
+        " most half the window side; `M_eff >= 7`. Independent noise gives `f ~ 1`; Farneback on a 64 x 64 px"
+        " window gives `f ~ 100` (measured: the mean squared z-score of the errors of `A` against the"
+        " independent-cell standard errors is 80-130, the estimated `f` 100-125). Every significance test uses it:"
+        " the covariance of `A` (star node: chi^2(3) on the traceless part; improper node: `D`; center: `tr A`)"
+        " is multiplied by `f`, and the uniform-vs-affine F-test uses `F / f` against `F(4, 2 M_eff - 6)`. The"
+        " orientation-only fits get the same from their orientation residuals `sin(theta - theta_pred)`, with the"
+        " Gauss-Newton covariance `f sigma^2 (J^T W J)^+` of their unit-norm parameters (`J` the Jacobian of the"
+        " residuals, the pseudo-inverse on the unit sphere's tangent space).",
+        "",
+        "**Undetermined.** Where the data cannot tell the type, the orientation-only fits (and any fit with"
+        " `classify(result, undetermined=True)`) say `undetermined` instead of a best guess: the rule is applied"
+        " again at `A +- sqrt(l_k) e_k` along the four principal axes of the covariance of `A`; if any of the"
+        " eight points gets another type, the window is `undetermined` (`Portraits.determined` false; the best"
+        " guess stays in `Portraits.type`). Far from the critical point the orientation `theta(q) ~ theta_0 +"
+        " n_0 . A q / |v_0| - (n_0 . A q)(u_0 . A q) / |v_0|^2` (`u_0, n_0` along and across the flow at the"
+        " window centre) carries the row `n_0^T A` at first order but `u_0^T A` only at second order, through"
+        " its product with the first: with the critical point 3N away and 5 % noise that row is known to about"
+        " 40 % (N = 16), and the type is undetermined for most windows; an orientation fit cannot do better"
+        " there, a vector fit (`lsq`) can.",
+        "",
     ]
-    tables_41_42(lines)
-    timing(lines, rng)
-    accuracy_grid(lines, rng, reps)
+    if not args.only_new:
+        tables_41_42(lines)
+        timing(lines, rng)
+        accuracy_grid(lines, rng, reps)
+    analytic = per_type(lines, rng, 3 if args.quick else 10)
+    real = real_textures(lines, 3 if args.quick else 10)
+    targets(lines, analytic, real)
     lines.append(f"Total benchmark time: {time.perf_counter() - t0:.0f} s.")
     text = "\n".join(lines) + "\n"
     out = Path(args.out)
