@@ -94,7 +94,7 @@ class VehicleScorer:
                 w, h = features.frame_size
                 shift = float(np.hypot(*(ego.foe - ref)) / np.hypot(w, h)) / cfg.cp_shift
             self._foes.append(np.asarray(ego.foe, float))
-        frac = window_break_fractions(features.window_rects, ego, features.frame_size)
+        frac = window_break_fractions(features.window_rects, ego, features.frame_size, cfg.block)
         if self._breaks and self._breaks[-1].shape != frac.shape:
             self._breaks.clear()
         self._breaks.append(np.nan_to_num(frac, nan=0.0))
@@ -138,16 +138,17 @@ def judged_cells(ego, frame_size, margin: float) -> np.ndarray:
             & (end[:, 1] <= H - 1 - margin))
 
 
-def window_break_fractions(rects, ego, frame_size) -> np.ndarray:
+def window_break_fractions(rects, ego, frame_size, margin: float) -> np.ndarray:
     """Per window ``(x, y, w, h)`` the fraction of its judged cells that break the camera's portrait.
 
-    NaN where a window has fewer than ``MIN_WINDOW_CELLS`` judged cells.
+    Cells whose flow ends within ``margin`` px of the frame's edges are not
+    judged (:func:`judged_cells`); NaN where a window has fewer than
+    ``MIN_WINDOW_CELLS`` judged cells.
     """
     rects = np.asarray(rects, float).reshape(-1, 4)
     if ego.positions.shape[0] == 0:
         return np.full(rects.shape[0], np.nan)
-    cell = float(np.min(np.diff(np.unique(ego.positions[:, 0])))) if np.unique(ego.positions[:, 0]).size > 1 else 8.0
-    keep = judged_cells(ego, frame_size, cell)
+    keep = judged_cells(ego, frame_size, margin)
     bad = breaking_cells(ego)[keep]
     px, py = ego.positions[keep, 0], ego.positions[keep, 1]
     inside = ((px[None] >= rects[:, :1]) & (px[None] < rects[:, :1] + rects[:, 2:3])
