@@ -274,7 +274,7 @@ def test_evaluate_report(evaluate_run):
         assert f"<h3>{name}</h3>" in page  # one timeline per sequence
     assert f"flowportrait (AUC {roc_auc_score(ys, ss):.3f})" in page
     for k in (10, 20, 30):
-        assert f"one prediction every {k} frames" in page
+        assert f"one prediction every {k} frames (" in page
     assert doc["rerun"].replace("'", "&#39;") in page
 
 
@@ -355,23 +355,28 @@ def _not_blank(png: Path) -> float:
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (apt-get install chromium)")
-def test_report_renders_in_headless_chromium(detect_run, tmp_path):
+@pytest.mark.parametrize("which", ["detect_run", "evaluate_run"])
+def test_report_renders_in_headless_chromium(which, request, tmp_path):
+    run = request.getfixturevalue(which)
     # the report as written, plus a checker that decodes every embedded picture and logs the result:
     # any console line but the checker's is an error of the page itself
     checked = tmp_path / "checked.html"
-    checked.write_text((detect_run / "report.html").read_text().replace("</body>", _CHECK_IMAGES))
+    checked.write_text((run / "report.html").read_text().replace("</body>", _CHECK_IMAGES))
     shot = tmp_path / "shot.png"
     lines = _chromium(checked, shot)
     assert any("image-check-done" in ln for ln in lines), lines
     assert not [ln for ln in lines if "image-check-done" not in ln], lines
     assert _not_blank(shot) > 0.2
-    # the same checks catch a broken page
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (apt-get install chromium)")
+def test_the_browser_checks_catch_a_broken_page(tmp_path):
     bad = tmp_path / "bad.html"
     bad.write_text('<html><body><img src="data:image/png;base64,AAAA"><script>undefinedFn();</script>'
                    + _CHECK_IMAGES)
-    lines = _chromium(bad, tmp_path / "shot3.png", height=600)
+    lines = _chromium(bad, tmp_path / "shot.png", height=600)
     assert any("broken image" in ln for ln in lines) and any("undefinedFn" in ln for ln in lines), lines
-    assert _not_blank(tmp_path / "shot3.png") < 0.01  # a white page with a broken image is blank
+    assert _not_blank(tmp_path / "shot.png") < 0.01  # a white page with a broken image is blank
 
 
 def test_blank_check(tmp_path):
@@ -382,3 +387,62 @@ def test_blank_check(tmp_path):
     img[50:150, 20:280] = (30, 90, 200)  # 100 x 260 of 200 x 300 pixels
     cv2.imwrite(str(p), img)
     assert _not_blank(p) == pytest.approx(100 * 260 / (200 * 300))
+
+
+@pytest.mark.parametrize("kind", ["frames", "flow"])
+def test_still_is_the_peak_frame_of_a_frame_or_flow_folder(tmp_path, kind):
+    from flowportrait.io import write_flow
+    from flowportrait.viz.colorwheel import flow_to_color
+
+    n, W, H = 40, 64, 48
+    src = tmp_path / "input"
+    src.mkdir()
+    truth = {}
+    for i in range(n if kind == "frames" else n - 1):
+        if kind == "frames":  # a distinct grey level per frame
+            img = np.full((H, W), 5 * i + 20, np.uint8)
+            cv2.imwrite(str(src / f"f{i}.png"), img)
+            truth[i] = cv2.cvtColor(img, cv2.COLOR_GRAY2BGR)
+        else:  # flow i (frames i -> i + 1) a translation in a distinct direction
+            a = 2 * np.pi * i / n
+            flow = np.zeros((H, W, 2), np.float32)
+            flow[..., 0], flow[..., 1] = 2 * np.cos(a), 2 * np.sin(a)
+            flow[0, 0] = (4 * np.cos(a), 4 * np.sin(a))  # so the colour is not at full saturation
+            write_flow(src / f"flow{i:02d}.npy", flow)
+            truth[i + 1] = flow_to_color(flow)[..., ::-1]  # frame i + 1 is scored from flow i
+    score = np.zeros(n)
+    score[30] = 5.0
+    run = _write_run(tmp_path / "run", score, [{"start": 28, "end": 33}], size=(W, H), input_path=str(src))
+    doc = json.loads((run / "summary.json").read_text())
+    doc["input_kind"] = kind
+    (run / "summary.json").write_text(json.dumps(doc))
+    page = render_report(run)
+    (still,) = _images(page)
+    err = {i: float(np.abs(still.astype(float) - t.astype(float)).mean()) for i, t in truth.items()}
+    assert min(err, key=err.get) == 30, err
+    assert err[30] < 4.0
+    assert ("colour-wheel" in page) == (kind == "flow")
+
+
+def test_missing_jinja2_costs_only_the_page(detect_run, tmp_path, monkeypatch):
+    import sys
+
+    from flowportrait.cli._report import write_run_report
+
+    run = tmp_path / "run"
+    shutil.copytree(detect_run, run)
+    (run / "report.html").unlink()
+    monkeypatch.setitem(sys.modules, "jinja2", None)
+    r = CliRunner().invoke(cli, ["report", str(run)])
+    assert r.exit_code == 2 and "error: the report needs Jinja2" in r.output
+    assert write_run_report(run, echo=lambda *_: None) is None
+    assert not (run / "report.html").exists()
+
+
+def test_clock_ticks_of_a_long_timeline():
+    from flowportrait.report._charts import Chart
+
+    labels = [lab for _, lab in Chart((0.0, 600.0), (0.0, 1.0), clock=True).x_ticks]
+    assert labels == [f"{m}:00" for m in range(11)]
+    labels = [lab for _, lab in Chart((0.0, 7200.0), (0.0, 1.0), clock=True).x_ticks]
+    assert labels[:3] == ["0:00", "15:00", "30:00"] and labels[-1] == "2:00:00"

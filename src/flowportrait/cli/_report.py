@@ -12,10 +12,20 @@ __all__ = ["report_command", "write_run_report"]
 
 
 def write_run_report(run_dir, *, echo=click.echo):
-    """Write ``run_dir/report.html`` at the end of a run and say where it is; returns its path."""
+    """Write ``run_dir/report.html`` at the end of a run and say where it is; returns its path or None.
+
+    The run's own files are already written: an installation without Jinja2
+    (a broken one: it is a dependency) loses only the page, with a warning.
+    """
     from ..report import write_report
 
-    path = write_report(run_dir)
+    try:
+        path = write_report(run_dir)
+    except ModuleNotFoundError as exc:
+        if exc.name != "jinja2":
+            raise
+        click.echo("warning: report.html not written: the report needs Jinja2 (pip install jinja2)", err=True)
+        return None
     echo(f"  {'report':<9} {path}")
     return path
 
@@ -35,7 +45,13 @@ def report_command(run_dir, out_file):
     confusion matrices and a timeline per sequence; and the command that
     reruns the run. detect, demo and evaluate write it by default.
     """
+    from ..errors import FlowPortraitError
     from ..report import write_report
 
-    path = write_report(run_dir, out_file)
+    try:
+        path = write_report(run_dir, out_file)
+    except ModuleNotFoundError as exc:
+        if exc.name != "jinja2":
+            raise
+        raise FlowPortraitError("the report needs Jinja2: pip install jinja2") from None
     click.echo(f"report written to {path} ({path.stat().st_size / 1e6:.2f} MB)")

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Chart", "nice_ticks", "envelope", "runs"]
+__all__ = ["Chart", "nice_ticks", "envelope", "runs", "clock"]
 
 #: Most points a polyline gets per pixel of plot width (min and max per column).
 _POINTS_PER_PX = 2
@@ -43,6 +43,17 @@ def _fmt_tick(v: float) -> str:
     if abs(v) >= 1000 or float(v).is_integer():
         return f"{v:.0f}"
     return f"{v:.3g}"
+
+
+_CLOCK_STEPS = (10, 15, 30, 60, 120, 300, 600, 900, 1800, 3600, 7200, 14400, 28800)
+
+
+def clock(t: float) -> str:
+    """Seconds as ``m:ss`` (``h:mm:ss`` from an hour)."""
+    t = int(round(t))
+    h, rem = divmod(t, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}:{m:02d}:{s:02d}" if h else f"{m}:{s:02d}"
 
 
 def envelope(x: np.ndarray, y: np.ndarray, columns: int) -> tuple[np.ndarray, np.ndarray]:
@@ -105,6 +116,7 @@ class Chart:
     hlines: list[dict[str, Any]] = field(default_factory=list)
     markers: list[dict[str, Any]] = field(default_factory=list)
     legend: list[dict[str, Any]] = field(default_factory=list)
+    clock: bool = False  # x in seconds, ticked on whole minutes and labelled m:ss
 
     def __post_init__(self):
         x0, x1 = (float(v) for v in self.x_range)
@@ -135,6 +147,11 @@ class Chart:
 
     @property
     def x_ticks(self) -> list[tuple[float, str]]:
+        if self.clock:
+            x0, x1 = self.x_range
+            step = next((s for s in _CLOCK_STEPS if (x1 - x0) / s <= 10), _CLOCK_STEPS[-1])
+            ticks = np.arange(math.ceil(x0 / step) * step, x1 + 1e-9, step)
+            return [(round(float(self.px(t)), 1), clock(t)) for t in ticks]
         return [(round(float(self.px(t)), 1), _fmt_tick(t)) for t in nice_ticks(*self.x_range, n=8)]
 
     @property

@@ -321,7 +321,8 @@ def detect_context(run: Path) -> dict[str, Any]:
     if n:
         ymax = float(np.nanmax(score)) if np.isfinite(score).any() else 1.0
         timeline = Chart((0.0, float(t[-1]) if n > 1 else 1.0), (0.0, max(1.25, 1.05 * ymax)),
-                         xlabel=f"time ({tunit})" if fps else "frame", ylabel="score", width=1100, height=260)
+                         xlabel=("time (m:ss)" if n / (fps or 1) > 120 else f"time ({tunit})") if fps else "frame",
+                         ylabel="score", width=1100, height=260, clock=bool(fps) and n / fps > 120)
         if labels is not None and labels.any():
             for a, b in runs(labels > 0):
                 timeline.add_span(t[a], t[b], color=LABEL_COLOR, opacity=0.22,

@@ -268,7 +268,7 @@ def evaluate_context(run: Path) -> dict[str, Any]:
     drawn |= {f"timelines/{_safe_name(t['name'])}.png" for t in timelines}
     return {
         "kind": "evaluate",
-        "title": f"evaluate {dataset}",
+        "title": f"{dataset}, {doc.get('labels', '?')} labels",
         "facts": facts,
         "metrics": _metric_rows(doc),
         "published": PUBLISHED.get(dataset),
