@@ -58,7 +58,7 @@ def run_kind(run_dir) -> str:
 
 def _figures(run: Path, shown: set[str]) -> tuple[list[dict[str, Any]], list[str]]:
     """Other PNG figures of the folder (top level and one level down) as data URIs, within the budget."""
-    from ._images import png_file_uri
+    from ._images import figure_uri
 
     files = sorted(run.glob("*.png")) + sorted(run.glob("*/*.png"))
     out, skipped, used = [], [], 0
@@ -66,12 +66,15 @@ def _figures(run: Path, shown: set[str]) -> tuple[list[dict[str, Any]], list[str
         rel = p.relative_to(run).as_posix()
         if rel in shown:
             continue
-        size = p.stat().st_size
-        if used + size > FIGURE_BUDGET or len(out) >= _MAX_FIGURES:
+        if len(out) >= _MAX_FIGURES:
             skipped.append(rel)
             continue
-        used += size
-        out.append({"name": rel, "uri": png_file_uri(p)})
+        uri = figure_uri(p)
+        if used + len(uri) > FIGURE_BUDGET:
+            skipped.append(rel)
+            continue
+        used += len(uri)
+        out.append({"name": rel, "uri": uri})
     return out, skipped
 
 

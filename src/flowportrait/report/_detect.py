@@ -137,6 +137,14 @@ def _flat(d: dict, prefix: str = "") -> list[tuple[str, str]]:
     return out
 
 
+def _input_kind(summary: dict) -> str:
+    kind = str(summary.get("input_kind", "-"))
+    if kind == "frames":  # the reader's kind: a video file or a folder of images
+        p = Path(str(summary.get("input", "")))
+        return "video file" if p.is_file() else "folder of frames" if p.is_dir() else "frames"
+    return {"flow": "folder of flows"}.get(kind, kind)
+
+
 def _fmt_time(t: float) -> str:
     if not math.isfinite(t):
         return "-"
@@ -352,7 +360,7 @@ def detect_context(run: Path) -> dict[str, Any]:
     anomalous = int(summary.get("anomalous_frames", int(np.nansum(cols["anomaly"])) if "anomaly" in cols else 0))
     facts = [
         ("input", str(summary.get("input", "-"))),
-        ("input kind", str(summary.get("input_kind", "-"))),
+        ("input kind", _input_kind(summary)),
         ("status", str(summary.get("status", "-")) + (f": {summary['error']}" if summary.get("error") else "")),
         ("frames", f"{summary.get('frames', n)}" + (f" ({_fmt_time(n / fps)} at {fps:g} fps)" if fps and n else "")),
         ("frame size", "x".join(str(v) for v in size) if size else "-"),

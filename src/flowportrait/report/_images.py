@@ -14,7 +14,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["FrameReader", "data_uri", "png_file_uri"]
+__all__ = ["FrameReader", "data_uri", "figure_uri"]
 
 #: Longest side of an embedded still, in pixels (larger frames are shrunk).
 MAX_STILL_SIDE = 480
@@ -31,9 +31,20 @@ def data_uri(img: np.ndarray, *, fmt: str = ".jpg") -> str:
     return f"data:{mime};base64,{base64.b64encode(buf.tobytes()).decode('ascii')}"
 
 
-def png_file_uri(path: Path) -> str:
-    """A PNG file's bytes as a ``data:image/png`` URI."""
-    return "data:image/png;base64," + base64.b64encode(Path(path).read_bytes()).decode("ascii")
+#: PNG figures larger than this are embedded as JPEG when that is smaller.
+_RECODE_BYTES = 250_000
+
+
+def figure_uri(path: Path) -> str:
+    """A PNG figure as a data URI: as it is, or as a JPEG when the PNG is large (photos, overlays)."""
+    raw = Path(path).read_bytes()
+    if len(raw) > _RECODE_BYTES:
+        img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_COLOR)
+        if img is not None:
+            ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 88])
+            if ok and buf.size < len(raw):
+                return "data:image/jpeg;base64," + base64.b64encode(buf.tobytes()).decode("ascii")
+    return "data:image/png;base64," + base64.b64encode(raw).decode("ascii")
 
 
 def shrink(img: np.ndarray, max_side: int = MAX_STILL_SIDE) -> np.ndarray:
