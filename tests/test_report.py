@@ -446,3 +446,33 @@ def test_clock_ticks_of_a_long_timeline():
     assert labels == [f"{m}:00" for m in range(11)]
     labels = [lab for _, lab in Chart((0.0, 7200.0), (0.0, 1.0), clock=True).x_ticks]
     assert labels[:3] == ["0:00", "15:00", "30:00"] and labels[-1] == "2:00:00"
+
+
+def test_single_stream_evaluation_with_baseline_records(tmp_path):
+    """An evaluation of one stream (KITTI's layout): frames.csv, truth.csv, records of baselines."""
+    n = 120
+    score = np.full(n, 0.3)
+    score[60:80] = 2.0
+    run = _write_run(tmp_path / "run", score, [{"start": 62, "end": 79}], fps=10.0)
+    (run / "summary.json").unlink()
+    (run / "windows.jsonl").unlink()
+    with open(run / "truth.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["frame", "yaw_rate", "turn"])
+        w.writerows([i, 0.01, int(58 <= i <= 81)] for i in range(n))
+    doc = {"dataset": "kitti", "root": "/data/seq", "fps": 10.0, "frames": n, "foe_median_px": 13.625,
+           "baselines": {"lsq_critical_point": {"foe_median_px": 74.75, "foe_coverage": 1.0},
+                         "median_horizontal_flow": {"turn_auc": 0.996}},
+           "definitions": {"turn": "|yaw rate| >= 1 deg/frame"},
+           "parameters": {"detector": {"name": "vehicle", "scorer": "vehicle", "method": "lsq"}},
+           "timings": {"seconds": 30.0, "ms_per_frame": {"flow": 40.0, "detector": 10.0}}}
+    (run / "metrics.json").write_text(json.dumps(doc))
+    page = render_report(run)
+    assert external_references(page) == []
+    assert "flowportrait evaluate: kitti</h1>" in page and "13.62" in page
+    assert "<th>foe median px</th>" in page and "<td>74.750</td>" in page and "<td>0.996</td>" in page
+    assert "|yaw rate| &gt;= 1 deg/frame" in page
+    assert "marked turn in truth.csv" in page and "turn (truth.csv): frames 58-81" in page
+    assert "detector alarm 62-79" in page
+    assert 'width: 80.0%"></span>80 %' in page  # the flow's share of the time: 40 of 50 ms a frame
+    assert "flowportrait evaluate kitti /data/seq --config" in page

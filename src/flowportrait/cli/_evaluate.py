@@ -57,8 +57,13 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
     from ._config import build_run_config, parse_assignments
 
     if dataset == "kitti":
-        return _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize, config_file, out_dir,
-                               plots, quiet)
+        out_dir = _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize, config_file, out_dir,
+                                  plots, quiet)
+        if not no_report:
+            from ._report import write_run_report
+
+            write_run_report(out_dir)
+        return
     if dataset not in DATASETS:
         raise FlowPortraitError(f"unknown dataset {dataset!r}; choose one of: {', '.join(sorted(DATASETS))}")
     if no_cache and cache_dir is not None:
@@ -107,3 +112,4 @@ def _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize
                          masks=all_masks, out_dir=out_dir, plots=plots, overlay=plots, progress=not quiet)
     click.echo(format_kitti(res.metrics))
     click.echo(f"results in {out_dir} (frames.csv, truth.csv, metrics.json, foe_track.png, yaw_rate.png, overlay.mp4)")
+    return out_dir

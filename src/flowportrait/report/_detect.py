@@ -343,7 +343,8 @@ def detect_context(run: Path) -> dict[str, Any]:
                               title=f"event {r['index']}: frames {r['start']}-{r['end']}")
         if ev_rows:
             timeline.add_legend("detected event", EVENT_COLOR)
-        timeline.add_hline(1.0, label="1: criterion threshold")
+        if scorer in SCORE_CRITERIA:
+            timeline.add_hline(1.0, label="1: criterion threshold")
         timeline.add_line(t, score, color=SCORE_COLOR, label="score")
         for c in cards:
             timeline.add_marker(t[c["peak"]], c["peak_score"], label=str(c["index"]), color=EVENT_COLOR,

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from ._charts import Chart, runs
-from ._detect import EVENT_COLOR, LABEL_COLOR, SCORE_COLOR, _flat, _float, load_json
+from ._detect import EVENT_COLOR, LABEL_COLOR, SCORE_COLOR, SCORE_CRITERIA, _flat, _float, load_json
 
 __all__ = ["evaluate_context", "PUBLISHED"]
 
@@ -105,14 +105,65 @@ def _metric_rows(doc: dict) -> list[dict[str, str]]:
         if isinstance(v, (int, float)) and not isinstance(v, bool):
             rows.append({"key": key, "label": key.replace("_", " "), "value": _fmt(float(v), "{:.4g}")
                          if isinstance(v, float) else str(v)})
-        elif isinstance(v, dict) and key not in ("per_sequence", "confusion", "parameters", "timings",
-                                                  "dataset_masks"):
+        elif isinstance(v, dict) and key not in _STRUCTURED:
             name = v.get("name")
             for k2, v2 in v.items():
                 if isinstance(v2, (int, float)) and not isinstance(v2, bool):
                     label = f"{key} ({name}): {k2.replace('_', ' ')}" if name else f"{key}: {k2.replace('_', ' ')}"
                     rows.append({"key": f"{key}.{k2}", "label": label, "value": _fmt(float(v2))})
     return rows
+
+
+_STRUCTURED = ("per_sequence", "confusion", "parameters", "timings", "dataset_masks")
+
+
+def _sub_tables(doc: dict) -> list[dict[str, Any]]:
+    """Each top-level entry that maps names to records of figures (KITTI's ``baselines``) as a table."""
+    out = []
+    for key, v in doc.items():
+        if key in _STRUCTURED or not isinstance(v, dict) or not v:
+            continue
+        if not all(isinstance(r, dict) for r in v.values()):
+            continue
+        cols: list[str] = []
+        for r in v.values():
+            cols += [k for k, x in r.items() if k not in cols and (x is None or isinstance(x, (int, float, str)))]
+        rows = [{"name": name, "cells": [_fmt(r.get(c)) for c in cols]} for name, r in v.items()]
+        out.append({"title": key.replace("_", " "), "columns": cols, "rows": rows})
+    return out
+
+
+def _definitions(doc: dict) -> list[tuple[str, str]]:
+    """Entries that map figure names to their meaning (dicts of strings)."""
+    out = []
+    for key, v in doc.items():
+        if isinstance(v, dict) and v and key not in _STRUCTURED and all(isinstance(x, str) for x in v.values()):
+            out += [(k, x) for k, x in v.items()]
+    return out
+
+
+def _frames_timeline(run: Path, fps: float | None, threshold: bool) -> dict[str, Any] | None:
+    """The score timeline of a single-stream evaluation (``frames.csv``), shaded by ``truth.csv``'s binary columns."""
+    from ._detect import read_frames_csv
+
+    if not (run / "frames.csv").is_file():
+        return None
+    c = read_frames_csv(run / "frames.csv")
+    if not len(c["score"]):
+        return None
+    truth = read_scores_csv(run / "truth.csv") if (run / "truth.csv").is_file() else {}
+    n = len(c["score"])
+    ch = _sequence_chart("run", {"score": c["score"], "anomaly": c.get("anomaly", np.zeros(n))}, fps, height=220,
+                         threshold=threshold)
+    shaded = []
+    for col in ("label", "turn", "abnormal"):
+        y = truth.get(col)
+        if y is not None and len(y) and np.isin(y[np.isfinite(y)], (0, 1)).all() and np.nansum(y) > 0:
+            t = np.arange(len(y)) / fps if fps else np.arange(len(y), dtype=float)
+            for a, b in runs(np.nan_to_num(y[:n]) > 0):
+                ch.add_span(t[a], t[b], color=LABEL_COLOR, opacity=0.22, title=f"{col} (truth.csv): frames {a}-{b}")
+            shaded.append(col)
+    return {"chart": ch, "shaded": shaded}
 
 
 def read_scores_csv(path: Path) -> dict[str, np.ndarray]:
@@ -147,12 +198,13 @@ def _roc_chart(curves) -> Chart | None:
     return ch if drawn else None
 
 
-def _sequence_chart(name: str, c: dict[str, np.ndarray], fps: float | None) -> Chart:
+def _sequence_chart(name: str, c: dict[str, np.ndarray], fps: float | None, *, height: int = 150,
+                    threshold: bool = True) -> Chart:
     s = c.get("score")
     n = len(s)
     t = np.arange(n) / fps if fps else np.arange(n, dtype=float)
     ymax = float(np.nanmax(s)) if np.isfinite(s).any() else 1.0
-    ch = Chart((0.0, float(t[-1]) if n > 1 else 1.0), (0.0, max(1.25, 1.05 * ymax)), width=1100, height=150,
+    ch = Chart((0.0, float(t[-1]) if n > 1 else 1.0), (0.0, max(1.25, 1.05 * ymax)), width=1100, height=height,
                xlabel="time (s)" if fps else "frame", ylabel="score", top=12, bottom=34)
     if "label" in c:
         for a, b in runs(c["label"] > 0):
@@ -161,7 +213,8 @@ def _sequence_chart(name: str, c: dict[str, np.ndarray], fps: float | None) -> C
         for a, b in runs(c["anomaly"] > 0):
             ch.add_span(t[a], t[b], color=EVENT_COLOR, opacity=0.85, band=(0.9, 1.0),
                         title=f"{name}: detector alarm {a}-{b}")
-    ch.add_hline(1.0)
+    if threshold:
+        ch.add_hline(1.0)
     ch.add_line(t, s, color=SCORE_COLOR)
     return ch
 
@@ -210,7 +263,7 @@ def evaluate_context(run: Path) -> dict[str, Any]:
     seq_names = list(per) or sorted(p.stem for p in (run / "scores").glob("*.csv"))
     fps = None
     det = ((doc.get("parameters") or {}).get("detector") or {})
-    rate = (doc.get("parameters") or {}).get("fps") or det.get("fps")
+    rate = doc.get("fps") or (doc.get("parameters") or {}).get("fps") or det.get("fps")
     if isinstance(rate, (int, float)) and rate > 0:
         fps = float(rate)
 
@@ -243,21 +296,31 @@ def evaluate_context(run: Path) -> dict[str, Any]:
             curves.append((f"baseline: {base}", y, np.concatenate([c["baseline"] for c in scores.values()]),
                            BASELINE_COLOR))
         roc = _roc_chart(curves)
-    timelines = [{"name": s, "chart": _sequence_chart(s, c, fps)} for s, c in list(scores.items())[:MAX_TIMELINES]]
+    threshold = det.get("scorer") in SCORE_CRITERIA  # the scorers whose criteria fire at 1
+    timelines = [{"name": s, "chart": _sequence_chart(s, c, fps, threshold=threshold)}
+                 for s, c in list(scores.items())[:MAX_TIMELINES]]
     if len(scores) > MAX_TIMELINES:
         notes.append(f"Timelines of the first {MAX_TIMELINES} of {len(scores)} sequences are drawn.")
 
     timings = doc.get("timings") or {}
     stages = timings.get("stages_s") or {}
-    total = sum(float(v or 0.0) for v in stages.values()) or 1.0
-    stage_rows = [{"name": k, "seconds": float(v or 0.0), "calls": None, "ms": None,
-                   "share": 100.0 * float(v or 0.0) / total} for k, v in stages.items()]
+    per_frame = timings.get("ms_per_frame") or {}
+    stage_rows = []
+    if isinstance(stages, dict) and stages:
+        total = sum(float(v or 0.0) for v in stages.values()) or 1.0
+        stage_rows = [{"name": k, "seconds": float(v or 0.0), "calls": None, "ms": None,
+                       "share": 100.0 * float(v or 0.0) / total} for k, v in stages.items()]
+    elif isinstance(per_frame, dict) and per_frame:  # only per-frame costs (KITTI)
+        total = sum(float(v or 0.0) for v in per_frame.values()) or 1.0
+        steps = max(int(doc.get("frames") or 1) - 1, 1)
+        stage_rows = [{"name": k, "seconds": float(v or 0.0) * steps / 1e3, "calls": steps, "ms": float(v or 0.0),
+                       "share": 100.0 * float(v or 0.0) / total} for k, v in per_frame.items()]
     n_frames = doc.get("frames")
     facts = [
         ("dataset", dataset),
         ("root", str(doc.get("root", "-"))),
-        ("labels", str(doc.get("labels", "-"))),
-        ("sequences", str(len(seq_names))),
+        *([("labels", str(doc["labels"]))] if doc.get("labels") else []),
+        *([("sequences", str(len(seq_names)))] if seq_names else []),
         ("frames", str(n_frames if n_frames is not None else "-")),
         ("preset / fit", f"{det.get('name', '-')} / {det.get('method', '-')}"),
         ("flow", str(((doc.get("parameters") or {}).get("flow") or {}).get("name", det.get("flow", "-")))),
@@ -268,9 +331,12 @@ def evaluate_context(run: Path) -> dict[str, Any]:
     drawn |= {f"timelines/{_safe_name(t['name'])}.png" for t in timelines}
     return {
         "kind": "evaluate",
-        "title": f"{dataset}, {doc.get('labels', '?')} labels",
+        "title": f"{dataset}, {doc['labels']} labels" if doc.get("labels") else dataset,
         "facts": facts,
         "metrics": _metric_rows(doc),
+        "sub_tables": _sub_tables(doc),
+        "definitions": _definitions(doc),
+        "run_timeline": _frames_timeline(run, fps, threshold),
         "published": PUBLISHED.get(dataset),
         "roc": roc,
         "columns": columns,
@@ -281,7 +347,7 @@ def evaluate_context(run: Path) -> dict[str, Any]:
         "parameters": _flat(doc.get("parameters") or {}),
         "stages": stage_rows,
         "fps": timings.get("fps"),
-        "elapsed_s": timings.get("total_s"),
+        "elapsed_s": timings.get("total_s", timings.get("seconds")),
         "analysis_ms": timings.get("analysis_ms_per_frame"),
         "rerun": _rerun(run, doc),
         "notes": notes,
