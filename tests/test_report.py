@@ -255,7 +255,7 @@ def evaluate_run(scene_video, tmp_path_factory):
         w.writerows(rows)
     out = root / "out"
     r = invoke("evaluate", "csv", root / "labels.csv", "--out", out, "--cache", root / "cache", "--quiet",
-               "--flow", "dis")
+               "--flow", "dis", "--workers", "1")
     assert r.exit_code == 0, r.output
     return out
 
@@ -349,9 +349,10 @@ def _chromium(page: Path, shot: Path, height: int = 2400) -> list[str]:
 
 
 def _not_blank(png: Path) -> float:
-    img = cv2.imread(str(png), cv2.IMREAD_COLOR)
-    vals, counts = np.unique(img.reshape(-1, 3), axis=0, return_counts=True)
-    return 1.0 - counts.max() / counts.sum()  # share of pixels not of the commonest colour
+    img = cv2.imread(str(png), cv2.IMREAD_COLOR).astype(np.int64)
+    packed = (img[..., 0] << 16 | img[..., 1] << 8 | img[..., 2]).ravel()
+    counts = np.bincount(packed)
+    return 1.0 - counts.max() / packed.size  # share of pixels not of the commonest colour
 
 
 @pytest.mark.skipif(CHROMIUM is None, reason="chromium is not installed (apt-get install chromium)")

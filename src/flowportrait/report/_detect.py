@@ -385,6 +385,7 @@ def detect_context(run: Path) -> dict[str, Any]:
         "n_events": len(ev_rows),
         "max_event_rows": MAX_EVENT_ROWS,
         "cards": cards,
+        "card_ids": {c["index"] for c in cards},
         "n_cards_left": max(0, len(ev_rows) - len(cards)),
         "still_note": still_note,
         "stages": stage_rows,
