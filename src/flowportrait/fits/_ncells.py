@@ -18,14 +18,23 @@ independent-cell one multiplied by the *variance inflation* ``f``, and the
 window holds ``M_eff = M / f`` independent cells: the number that belongs in
 the degrees of freedom of the F-tests and in the standard errors.
 
-``f`` is estimated from the fit's own residuals on the window's cell grid:
-their autocorrelation ``rho(h)`` (both components pooled, normalised by the
-number of cell pairs at each lag, computed with FFTs for all windows at once),
-summed over rings of lag length ``r = 1, 2, ...`` up to the first ring whose
-mean correlation is not positive (Geyer's initial positive sequence, which
-stops the sum where the estimate is noise) and at most half the window side.
-For independent errors the first ring's mean is about zero and ``f = 1``.
-Windows whose cells do not lie on one regular grid get ``f = 1``.
+``f`` is estimated from the fit's own residuals on the window's cell grid,
+in a few passes: the correlations at lags 1 and 2 along rows and columns
+(both residual components, rows and columns pooled: an isotropic
+correlation), through which a stretched exponential
+``rho(r) = exp(-a r^kappa)`` is passed (``kappa = log2(ln rho(2) / ln rho(1))``
+clipped to ``[1, 2]``: exponential to Gaussian, the shapes of the flow
+methods' smoothing), summed over the rings of lag length ``r = 1 ..
+min(R, C) / 2`` (``2 pi r`` lags each)::
+
+    f = 1 + sum_r 2 pi r rho(r)
+
+For independent errors ``rho(1) ~ 0`` and ``f = 1``; for errors smoothed by a
+Gaussian of width ``s`` (correlation ``exp(-r^2 / 4 s^2)``) ``f ~ 4 pi s^2``.
+On Farneback and DIS flow of real textures the estimate is conservative:
+about 1.5-2 times the inflation of the errors of ``A`` measured against the
+truth (80-130 on a 64 x 64 px window). Windows whose cells do not lie on one
+regular grid get ``f = 1``.
 """
 
 from __future__ import annotations
@@ -56,26 +65,46 @@ def _grid(m: int, layout_bytes: bytes):
     flat = row * C + col
     if np.unique(flat).size != m:
         return None
-    # ring of every lag of the (2R, 2C) FFT grid, -1 outside rings 1..rmax
-    ly = np.fft.fftfreq(2 * R, 1.0 / (2 * R))
-    rmax = max(1, min(R, C) // 2)
-    hy, hx = np.meshgrid(ly, np.fft.fftfreq(2 * C, 1.0 / (2 * C)), indexing="ij")
-    ring = np.rint(np.sqrt(hx * hx + hy * hy)).astype(np.int64)
-    ring[(ring < 1) | (ring > rmax)] = 0
-    onehot = np.zeros((ring.size, rmax))
-    sel = ring.ravel() > 0
-    onehot[np.flatnonzero(sel), ring.ravel()[sel] - 1] = 1.0
     flat.flags.writeable = False
-    onehot.flags.writeable = False
-    return R, C, flat, onehot
+    return R, C, flat
 
 
 def grid_of(layout: np.ndarray | None):
-    """``(R, C, flat_index, ring_onehot)`` when the shared layout is a regular grid, else None."""
+    """``(R, C, flat_index)`` when the shared layout is a regular grid, else None."""
     if layout is None:
         return None
     L = np.ascontiguousarray(layout, dtype=np.float64)
     return _grid(L.shape[0], L.tobytes())
+
+
+def _radial_sum(r1: np.ndarray, r2: np.ndarray, rmax: int) -> np.ndarray:
+    """``1 + sum_{r=1}^{rmax} 2 pi r rho(r)`` for ``rho(r) = exp(-a r^kappa)`` through ``rho(1) = r1, rho(2) = r2``.
+
+    ``kappa = log2(ln r2 / ln r1)`` clipped to ``[1, 2]`` (exponential to
+    Gaussian); the ring of lag length ``r`` holds about ``2 pi r`` lags. 1
+    where ``r1 <= 0``.
+    """
+    pos = r1 > 0
+    r1 = np.clip(r1, 1e-12, 1.0 - 1e-9)
+    r2 = np.clip(r2, 1e-300, r1)
+    l1 = np.log(r1)
+    kappa = np.clip(np.log2(np.log(r2) / l1), 1.0, 2.0)
+    r = np.arange(1, rmax + 1, dtype=np.float64)[None, :]
+    terms = 2.0 * np.pi * r * np.exp(l1[:, None] * r ** kappa[:, None])
+    return np.where(pos, 1.0 + terms.sum(1), 1.0)
+
+
+def _lag(E, M, axis, h, full):
+    """Mean lag-``h`` product along ``axis`` (1 = rows, 2 = columns) of (n, R, C, k) ``E``, and the pair count."""
+    a = [slice(None)] * 4
+    b = [slice(None)] * 4
+    a[axis], b[axis] = slice(h, None), slice(None, -h)
+    s = np.einsum("nrck,nrck->n", E[tuple(a)], E[tuple(b)])
+    if full:
+        shape = list(E.shape[1:3])
+        shape[axis - 1] -= h
+        return s, float(shape[0] * shape[1])
+    return s, np.einsum("nrc,nrc->n", M[tuple(a[:3])], M[tuple(b[:3])])
 
 
 def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None) -> np.ndarray:
@@ -99,30 +128,30 @@ def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None)
     g = grid_of(layout)
     if g is None or n == 0:
         return np.ones(n)
-    R, C, flat, onehot = g
+    R, C, flat = g
     k = residual.shape[-1]
-    E = np.zeros((n, k, R * C))
-    msk = np.zeros((n, R * C))
-    mk = mask.astype(np.float64)
-    E[:, :, flat] = np.moveaxis(np.where(mask[..., None], residual, 0.0), -1, 1)
-    msk[:, flat] = mk
-    E = E.reshape(n, k, R, C)
-    msk = msk.reshape(n, R, C)
-    s = (2 * R, 2 * C)
-    P = np.fft.rfft2(E, s=s)
-    acov = np.fft.irfft2((P.real**2 + P.imag**2).sum(1), s=s)
-    Pm = np.fft.rfft2(msk, s=s)
-    cnt = np.fft.irfft2(Pm.real**2 + Pm.imag**2, s=s)
-    valid = cnt > 0.5
-    gam = np.where(valid, acov / np.where(valid, cnt, 1.0), 0.0)
-    g0 = gam[:, 0, 0]
+    E = np.where(mask[..., None], residual, 0.0)
+    if not np.array_equal(flat, np.arange(m)):
+        order = np.argsort(flat)
+        E = E[:, order]
+        mask = mask[:, order]
+    E = E.reshape(n, R, C, k)
+    full = bool(mask.all())
+    M = None if full else mask.reshape(n, R, C).astype(np.float64)
+    g0 = np.einsum("nrck,nrck->n", E, E)
+    cnt0 = float(m) if full else M.sum((1, 2))
     ok = g0 > 0
-    rho = gam.reshape(n, -1) / np.where(ok, g0, 1.0)[:, None]
-    ring_sum = rho @ onehot
-    ring_cnt = valid.reshape(n, -1).astype(np.float64) @ onehot
-    mean = np.divide(ring_sum, ring_cnt, out=np.zeros_like(ring_sum), where=ring_cnt > 0)
-    keep = np.cumprod(mean > 0, axis=1)
-    f = 1.0 + (ring_sum * keep).sum(1)
+    gam0 = np.where(ok, g0 / np.maximum(cnt0, 1.0), 1.0)
+
+    def rho(axis, h):
+        s, c = _lag(E, M, axis, h, full)
+        c = np.broadcast_to(np.asarray(c, dtype=np.float64), s.shape)
+        return np.divide(s, c, out=np.zeros(n), where=c > 0) / gam0
+
+    # rows and columns pooled: an isotropic correlation
+    f = _radial_sum((rho(2, 1) + rho(1, 1)) / 2.0, (rho(2, 2) + rho(1, 2)) / 2.0, max(1, min(R, C) // 2))
     m_used = mask.sum(1).astype(np.float64)
     cap = np.maximum(m_used / MIN_EFFECTIVE_CELLS, 1.0)
     return np.where(ok, np.clip(f, 1.0, cap), 1.0)
+
+

@@ -1,0 +1,122 @@
+"""Time the batched window fits on the issue's field: 320 x 320 px, 400 windows of 16 x 16.
+
+Each window holds a noise-free linear field of a random type (node, saddle, star
+node, improper node, center, spiral) with its critical point inside; the field is
+fitted with ``fit_field(flow, method=M, window=16)`` (the work of ``flowportrait
+fit FIELD --method M --window 16``), and the time per window is the fit alone
+(best of ``--repeat``). Printed beside each: the ratio to a baseline measured in
+the same process (``lsq`` on the same windows, and for ``lsq`` itself a plain
+per-window ``np.linalg.lstsq`` loop), and the share of types right.
+
+Also times ``lsq`` on 10 x 10 windows (a 240 x 320 flow with ``B = 8``: 40 x 30
+cells, windows of 10 x 10 cells at stride 1, 651 windows).
+
+Targets: cmaes <= 5 ms, linear <= 0.1 ms per 16 x 16 window; lsq <= 1 us per
+10 x 10 window.
+
+    python benchmarks/bench_fits.py [--repeat 3] [--threads 1] [--methods lsq,linear,cmaes]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+
+def _parse():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--methods", default="lsq,linear,cmaes")
+    return ap.parse_args()
+
+
+ARGS = _parse() if __name__ == "__main__" else None
+if ARGS is not None:
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[var] = str(ARGS.threads)
+
+import numpy as np  # noqa: E402
+
+from flowportrait.classify import classify  # noqa: E402
+from flowportrait.field import dominant_orientation, make_windows  # noqa: E402
+from flowportrait.fits import get_method  # noqa: E402
+from flowportrait.synthetic.fields import affine_field, random_portrait_field  # noqa: E402
+
+KINDS = ("node", "saddle", "star_node", "improper_node", "center", "spiral")
+TARGET_MS = {"cmaes": 5.0, "linear": 0.1}
+LSQ_TARGET_US = 1.0
+
+
+def portrait_mosaic(rng, n=20, N=16):
+    """(n N, n N, 2) flow: n x n windows of N x N px, each a random type with its critical point inside."""
+    flow = np.zeros((n * N, n * N, 2))
+    kinds = []
+    for i in range(n):
+        for j in range(n):
+            k = KINDS[int(rng.integers(len(KINDS)))]
+            f = random_portrait_field(k, rng, size=N, critical_point="inside")
+            flow[i * N:(i + 1) * N, j * N:(j + 1) * N] = f.flow
+            kinds.append(k)
+    return flow.astype(np.float32), kinds
+
+
+def best(fn, repeat):
+    out, t = None, np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        out = fn()
+        t = min(t, time.perf_counter() - t0)
+    return out, t
+
+
+def lstsq_loop(data):
+    out = np.empty((data.n_windows, 3, 2))
+    for i in range(data.n_windows):
+        p, v, w = data.positions[i], data.vectors[i], data.weights[i]
+        sw = np.sqrt(w)[:, None]
+        X = np.column_stack([p, np.ones(len(p))]) * sw
+        out[i] = np.linalg.lstsq(X, v * sw, rcond=None)[0]
+    return out
+
+
+def main():
+    args = ARGS
+    rng = np.random.default_rng(12)
+    flow, kinds = portrait_mosaic(rng)
+    data = make_windows(dominant_orientation(flow, block=1), 16, 16)
+    truth = np.array(kinds)
+    n = data.n_windows
+    print(f"field {flow.shape[1]}x{flow.shape[0]} px, {n} windows of 16x16, noise-free, critical points inside;"
+          f" {args.threads} thread(s), best of {args.repeat}")
+    _, t_lsq = best(lambda: get_method("lsq")(data), max(args.repeat, 5))
+    print(f"  {'method':<8} {'ms/window':>10} {'vs lsq':>8} {'right':>7}  target")
+    results = {}
+    for m in args.methods.split(","):
+        res, t = best(lambda m=m: get_method(m)(data, rng=0), args.repeat if m != "lsq" else max(args.repeat, 5))
+        labels = np.array(classify(res).labels)
+        ms = t / n * 1e3
+        results[m] = ms
+        tgt = TARGET_MS.get(m)
+        verdict = "" if tgt is None else f"<= {tgt:g} ms: {'met' if ms <= tgt else 'NOT met'}"
+        print(f"  {m:<8} {ms:10.4f} {t / t_lsq:7.1f}x {np.mean(labels == truth):7.1%}  {verdict}")
+    # lsq on 10 x 10 windows
+    ys, xs = np.mgrid[0:240, 0:320].astype(np.float64)
+    A = np.array([[0.01, -0.03], [0.03, 0.01]])
+    f2 = affine_field(A, -A @ np.array([160.0, 120.0]), (240, 320))
+    f2 = (f2 + 0.05 * np.abs(f2).mean() * rng.normal(size=f2.shape)).astype(np.float32)
+    d10 = make_windows(dominant_orientation(f2, block=8), 10, 1)
+    lsq = get_method("lsq")
+    lsq(d10)
+    _, t10 = best(lambda: lsq(d10), 20)
+    sub = d10.subset(np.arange(min(200, d10.n_windows)))
+    _, t_loop = best(lambda: lstsq_loop(sub), 3)
+    us = t10 / d10.n_windows * 1e6
+    loop_us = t_loop / sub.n_windows * 1e6
+    print(f"  lsq on {d10.n_windows} windows of 10x10 cells: {us:.2f} us/window; np.linalg.lstsq loop {loop_us:.1f} us/window"
+          f" ({loop_us / us:.0f}x); <= {LSQ_TARGET_US:g} us: {'met' if us <= LSQ_TARGET_US else 'NOT met'}")
+
+
+if __name__ == "__main__":
+    main()
