@@ -23,7 +23,7 @@ from .._validate import check_positive_float as _check_pos
 from .._validate import check_rng as _rng
 from ..errors import FlowPortraitError
 from ._data import STATUS_NOT_CONVERGED, STATUS_OK, FitResult, WindowData
-from ._objective import area_sum, orientation_result, prepare
+from ._objective import area_sum, orientation_result, polish_best, prepare, translation_start
 from .interface import register
 
 __all__ = ["fit_cmaes", "fit_lm", "cmaes_batch", "cma_defaults"]
@@ -289,7 +289,7 @@ def fit_cmaes(
     restarts: int = 2,
     sigma0: float = 0.3,
     maxiter: int = 1500,
-    tolfun: float = 1e-9,
+    tolfun: float = 5e-7,
     tolfun_rel: float = 1e-6,
     tolx: float = 1e-9,
     popsize: int | None = None,
@@ -314,13 +314,21 @@ def fit_cmaes(
     maxiter, tolfun, tolfun_rel, tolx, popsize
         Stopping rules and population size of :func:`cmaes_batch`
         (``tolfun_rel``: a window also stops when its objective has stalled to
-        this fraction of its own value).
+        this fraction of its own value). ``tolfun = 5e-7``: an area sum below
+        ``tolfun * sum(w)`` is a mean ``|sin|`` below
+        :data:`~flowportrait.fits._objective.ORIENTATION_NOISE_FLOOR`, the
+        package's exact fit (float32 flow of an exact linear field fits to
+        about 1e-8).
     x0 : "algebraic" or "random"
         Initial mean of the first run: the algebraic solution of the
         orientation condition ``n_perp . (A p + b) = 0`` (the smallest
         eigenvector of its 6x6 normal matrix, closed form, as in ``linear``'s
-        fallback), or a random unit vector. The other runs always start at
-        random unit vectors from ``rng``.
+        fallback) and the translation along the mean orientation, each
+        polished by batched Gauss-Newton steps on ``sum w sin^2``
+        (:func:`~flowportrait.fits._objective.polish_best`), the better kept;
+        or a random unit vector. A start that already fits exactly is the
+        answer (0 generations). The other runs always start at random unit
+        vectors from ``rng``.
     alpha : float
         Significance level of the uniform-vs-affine model selection
         (:func:`flowportrait.fits._objective.uniform_test`).
@@ -380,7 +388,11 @@ def fit_cmaes(
         if x0 == "algebraic":
             from ._linear import algebraic_solution
 
-            first = algebraic_solution(prep.pn[good], prep.theta[good], prep.w[good])
+            alg = np.zeros((n, N_PARAMS))
+            alg[good] = algebraic_solution(prep.pn[good], prep.theta[good], prep.w[good])
+            # Gauss-Newton polish of the algebraic solution and of the translation
+            # along the mean orientation (far critical points), the better kept
+            first = polish_best(prep, [alg, translation_start(prep)], prep.good)[good]
         else:
             first = _random_unit(gen, (good.size, N_PARAMS))
         kw = dict(sigma0=sigma0, maxiter=maxiter, tolfun=tolfun, tolx=tolx, popsize=popsize, tolfun_rel=tolfun_rel)

@@ -394,18 +394,47 @@ def orientation_result(
     )
 
 
-def _sin_jacobian(params, pn, th):
-    """Residuals ``r = sin(theta - theta_pred)`` (n, M) and their Jacobian (n, M, 6) in the parameters."""
+def _sin_grad(params, pn, c, sn):
+    """Residuals ``r = sin(theta - theta_pred)`` and ``dr/dv`` (``gx, gy``), each (n, M).
+
+    The Jacobian in the parameters is ``(gx x, gx y, gy x, gy y, gx, gy)``;
+    it is never formed (see :func:`_normal_equations`).
+    """
     x, y = pn[..., 0], pn[..., 1]
     P = params
     vx = P[:, 0, None] * x + P[:, 1, None] * y + P[:, 4, None]
     vy = P[:, 2, None] * x + P[:, 3, None] * y + P[:, 5, None]
-    c, sn = np.cos(th), np.sin(th)
     nrm = np.sqrt(np.maximum(vx * vx + vy * vy, 1e-300))
     r = (vx * sn - vy * c) / nrm
     gx = (sn - r * vx / nrm) / nrm
     gy = (-c - r * vy / nrm) / nrm
-    return r, np.stack([gx * x, gx * y, gy * x, gy * y, gx, gy], -1)
+    return r, gx, gy
+
+
+# (row of J, monomial of (x, y, 1)) of the six parameters; monomials (1, x, y, x^2, xy, y^2)
+_COMP = np.array([0, 0, 1, 1, 0, 1])  # gx or gy
+_MONO = np.array([1, 2, 1, 2, 0, 0])  # x, y or 1 (index into (1, x, y))
+_PROD = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])  # monomial index of (1, x, y)_i (1, x, y)_j
+
+
+def _monomials(pn):
+    x, y = pn[..., 0], pn[..., 1]
+    return np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], -1)
+
+
+def _normal_equations(w, r, gx, gy, Q):
+    """``J^T W J`` (n, 6, 6) and ``J^T W r`` (n, 6) from weighted moments, without the (n, M, 6) Jacobian."""
+    wgx, wgy = w * gx, w * gy
+    S = np.stack([np.einsum("nm,nmk->nk", wgx * gx, Q), np.einsum("nm,nmk->nk", wgx * gy, Q),
+                  np.einsum("nm,nmk->nk", wgy * gy, Q)], 1)  # (n, 3, 6): xx, xy, yy
+    pair = np.array([[0, 1], [1, 2]])  # (comp_i, comp_j) -> S row
+    H = S[:, pair[_COMP[:, None], _COMP[None, :]], _PROD[_MONO[:, None], _MONO[None, :]]]
+    wr = w * r
+    Gx = np.einsum("nm,nmk->nk", wr * gx, Q[..., :3])
+    Gy = np.einsum("nm,nmk->nk", wr * gy, Q[..., :3])
+    G = np.stack([Gx, Gy], 1)  # (n, 2, 3)
+    g = G[:, _COMP, _MONO]
+    return H, g
 
 
 def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int = 8) -> np.ndarray:
@@ -414,39 +443,44 @@ def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int
     The orientation least-squares optimum near a given solution, for all
     windows at once: each step solves the 6 x 6 damped normal equations on the
     unit sphere's tangent space (the scale is not a parameter) and is kept
-    only where it lowers the objective (else the damping grows). Returns
+    only where it lowers the objective (else the damping grows); a window
+    stops when its objective is at the noise floor or no longer falls. Returns
     unit-norm parameters; windows not ``good`` are returned unchanged.
     """
-    pn, th, w = prep.pn, prep.theta, prep.w
+    pn, w = prep.pn, prep.w
+    c, sn = np.cos(prep.theta), np.sin(prep.theta)
+    Q = _monomials(pn)
     x = np.array(params, dtype=np.float64, copy=True)
     nrm = np.linalg.norm(x, axis=1)
     x /= np.where(nrm > 0, nrm, 1.0)[:, None]
-    live = good & (nrm > 0)
-    lam = np.full(x.shape[0], 1e-3)
-    r, J = _sin_jacobian(x, pn, th)
+    r, gx, gy = _sin_grad(x, pn, c, sn)
     f = (w * r * r).sum(1)
+    floor = prep.n_cells * ORIENTATION_NOISE_FLOOR**2
+    live = good & (nrm > 0) & (f > floor)
+    lam = np.full(x.shape[0], 1e-3)
     eye = np.eye(6)
     for _ in range(iterations):
-        if not live.any():
+        idx = np.flatnonzero(live)
+        if idx.size == 0:
             break
-        H = np.einsum("nm,nmi,nmj->nij", w, J, J)
-        g = np.einsum("nm,nmi,nm->ni", w, J, r)
-        uu = x[:, :, None] * x[:, None, :]
+        xi = x[idx]
+        H, g = _normal_equations(w[idx], r[idx], gx[idx], gy[idx], Q[idx])
+        uu = xi[:, :, None] * xi[:, None, :]
         scale = np.trace(H, axis1=1, axis2=2) / 6.0 + 1e-300
-        Hd = H + (lam * scale)[:, None, None] * eye + uu * scale[:, None, None]
+        Hd = H + (lam[idx] * scale)[:, None, None] * eye + uu * scale[:, None, None]
         with np.errstate(all="ignore"):
-            step = -np.linalg.solve(np.where(live[:, None, None], Hd, eye), g[..., None])[..., 0]
-        step -= (step * x).sum(1)[:, None] * x
-        xn = x + step
+            step = -np.linalg.solve(Hd, g[..., None])[..., 0]
+        step -= (step * xi).sum(1)[:, None] * xi
+        xn = xi + step
         xn /= np.maximum(np.linalg.norm(xn, axis=1), 1e-300)[:, None]
-        rn, Jn = _sin_jacobian(xn, pn, th)
-        fn = (w * rn * rn).sum(1)
-        better = live & np.isfinite(fn) & (fn < f)
-        x = np.where(better[:, None], xn, x)
-        r = np.where(better[:, None], rn, r)
-        J = np.where(better[:, None, None], Jn, J)
-        f = np.where(better, fn, f)
-        lam = np.where(better, lam / 10.0, lam * 10.0)
+        rn, gxn, gyn = _sin_grad(xn, pn[idx], c[idx], sn[idx])
+        fn = (w[idx] * rn * rn).sum(1)
+        better = np.isfinite(fn) & (fn < f[idx])
+        b = idx[better]
+        gain = (f[b] - fn[better]) / np.maximum(f[b], 1e-300)
+        x[b], r[b], gx[b], gy[b], f[b] = xn[better], rn[better], gxn[better], gyn[better], fn[better]
+        lam[idx] = np.where(better, lam[idx] / 10.0, lam[idx] * 10.0)
+        live[b[(gain < 1e-9) | (fn[better] <= floor[b])]] = False
         live &= lam < 1e8
     return x
 
@@ -466,18 +500,26 @@ def translation_start(prep: Prepared) -> np.ndarray:
 
 
 def polish_best(prep: Prepared, starts, good: np.ndarray, iterations: int = 8) -> np.ndarray:
-    """:func:`polish` from every start in ``starts`` ((n, 6) each); the lowest ``sum w sin^2`` per window."""
+    """:func:`polish` from every start in ``starts`` ((n, 6) each); the lowest ``sum w sin^2`` per window.
+
+    A window that a start already fits exactly (at the noise floor) is not
+    polished from the later starts.
+    """
+    c, sn = np.cos(prep.theta), np.sin(prep.theta)
+    floor = prep.n_cells * ORIENTATION_NOISE_FLOOR**2
     best, best_f = None, None
+    todo = good.copy()
     for x0 in starts:
-        x = polish(prep, x0, good, iterations)
-        r, _ = _sin_jacobian(x, prep.pn, prep.theta)
+        x = polish(prep, x0, todo, iterations)
+        r, _, _ = _sin_grad(x, prep.pn, c, sn)
         f = (prep.w * r * r).sum(1)
         if best is None:
             best, best_f = x, f
         else:
-            take = f < best_f
+            take = todo & (f < best_f)
             best = np.where(take[:, None], x, best)
             best_f = np.where(take, f, best_f)
+        todo = todo & (best_f > floor)
     return best
 
 
@@ -517,12 +559,12 @@ def orientation_covariance(prep: Prepared, params: np.ndarray, good: np.ndarray)
 
     pn, th, w = prep.pn, prep.theta, prep.w
     P = params
-    r, J = _sin_jacobian(P, pn, th)
+    r, gx, gy = _sin_grad(P, pn, np.cos(th), np.sin(th))
     m = prep.n_cells.astype(np.float64)
     sw = w.sum(1)
     scale = np.divide(m, sw, out=np.zeros_like(sw), where=sw > 0)
     ws = w * scale[:, None]
-    H = np.einsum("nm,nmi,nmj->nij", ws, J, J)
+    H, _ = _normal_equations(ws, r, gx, gy, _monomials(pn))
     rss = (ws * r * r).sum(1)
     used = (w > 0) & good[:, None]
     exact = rss <= np.maximum(m, 1) * ORIENTATION_NOISE_FLOOR**2
