@@ -94,7 +94,7 @@ class VehicleScorer:
                 w, h = features.frame_size
                 shift = float(np.hypot(*(ego.foe - ref)) / np.hypot(w, h)) / cfg.cp_shift
             self._foes.append(np.asarray(ego.foe, float))
-        frac = window_break_fractions(features.window_rects, ego, features.frame_size)
+        frac = window_break_fractions(features.window_rects, ego, features.frame_size, cfg.block)
         if self._breaks and self._breaks[-1].shape != frac.shape:
             self._breaks.clear()
         self._breaks.append(np.nan_to_num(frac, nan=0.0))
@@ -114,7 +114,7 @@ def breaking_cells(ego) -> np.ndarray:
     breaks when its distance ``d`` from it exceeds ``BREAK_Z * sigma +
     BREAK_REL * |flow|`` (an angular tolerance of 30 degrees on top of the
     noise: flow errors grow with the displacement). Without translation the
-    nearest flow is zero's neighbourhood: only the perpendicular part counts.
+    nearest flow is zero: the whole derotated flow counts.
     """
     sigma = max(float(ego.sigma), MIN_SIGMA)
     perp, radial = ego.residual[:, 0], ego.residual[:, 1]
@@ -122,7 +122,7 @@ def breaking_cells(ego) -> np.ndarray:
         sign = 1.0 if ego.forward else -1.0
         d = np.hypot(perp, np.minimum(sign * radial, 0.0))
     else:
-        d = np.abs(perp)
+        d = np.hypot(perp, radial)
     return d > BREAK_Z * sigma + BREAK_REL * np.hypot(perp, radial)
 
 
@@ -138,16 +138,17 @@ def judged_cells(ego, frame_size, margin: float) -> np.ndarray:
             & (end[:, 1] <= H - 1 - margin))
 
 
-def window_break_fractions(rects, ego, frame_size) -> np.ndarray:
+def window_break_fractions(rects, ego, frame_size, margin: float) -> np.ndarray:
     """Per window ``(x, y, w, h)`` the fraction of its judged cells that break the camera's portrait.
 
-    NaN where a window has fewer than ``MIN_WINDOW_CELLS`` judged cells.
+    Cells whose flow ends within ``margin`` px of the frame's edges are not
+    judged (:func:`judged_cells`); NaN where a window has fewer than
+    ``MIN_WINDOW_CELLS`` judged cells.
     """
     rects = np.asarray(rects, float).reshape(-1, 4)
     if ego.positions.shape[0] == 0:
         return np.full(rects.shape[0], np.nan)
-    cell = float(np.min(np.diff(np.unique(ego.positions[:, 0])))) if np.unique(ego.positions[:, 0]).size > 1 else 8.0
-    keep = judged_cells(ego, frame_size, cell)
+    keep = judged_cells(ego, frame_size, margin)
     bad = breaking_cells(ego)[keep]
     px, py = ego.positions[keep, 0], ego.positions[keep, 1]
     inside = ((px[None] >= rects[:, :1]) & (px[None] < rects[:, :1] + rects[:, 2:3])

@@ -57,6 +57,10 @@ __all__ = [
     "normalise_scale",
     "uniform_test",
     "orientation_result",
+    "orientation_covariance",
+    "polish",
+    "polish_best",
+    "translation_start",
     "COLLINEAR_RTOL",
     "ORIENTATION_NOISE_FLOOR",
 ]
@@ -276,7 +280,7 @@ def normalise_scale(params: np.ndarray, prep: Prepared) -> np.ndarray:
     return out * sign[:, None]
 
 
-def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01) -> tuple[np.ndarray, np.ndarray]:
+def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01, inflation=None) -> tuple[np.ndarray, np.ndarray]:
     """Model selection: is a single orientation as good as the affine orientation model?
 
     Parameters
@@ -286,12 +290,16 @@ def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01) ->
         ``sin(theta_obs - theta_pred)`` (or its absolute value) of the affine fit.
     alpha : float
         Significance level.
+    inflation : (n,) float, optional
+        Variance inflation ``f`` of spatially correlated residuals
+        (:mod:`flowportrait.fits._ncells`): the test then uses ``F / f`` and
+        ``m_eff = m / f`` cells. Default 1 (independent cells).
 
     Returns
     -------
     uniform : (n,) bool
     F : (n,) float
-        The F statistic.
+        The F statistic (before the inflation correction).
 
     Notes
     -----
@@ -325,8 +333,10 @@ def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01) ->
     floor2 = ORIENTATION_NOISE_FLOOR**2
     denom = np.maximum(rss1, np.maximum(df2, 1) * floor2) / np.maximum(df2, 1)
     F = np.maximum(rss0 - rss1, 0.0) / 4.0 / denom
-    fcrit = stats.f.isf(alpha, 4, np.maximum(df2, 1))
-    uniform = np.where(df2 >= 1, F < fcrit, rss0 <= np.maximum(m, 1) * floor2)
+    f = np.ones_like(m) if inflation is None else np.asarray(inflation, dtype=np.float64)
+    df2_eff = np.where(df2 >= 1, np.maximum(m / f - 5, 1), 1)
+    fcrit = stats.f.isf(alpha, 4, df2_eff)
+    uniform = np.where(df2 >= 1, F / f < fcrit, rss0 <= np.maximum(m, 1) * floor2)
     return uniform & prep.good, F
 
 
@@ -359,7 +369,8 @@ def orientation_result(
     sw = prep.w.sum(1)
     resid = np.divide((prep.w * s).sum(1), sw, out=np.full_like(sw, np.nan), where=sw > 0)
     fit = 1.0 - resid
-    uni_test, F = uniform_test(prep, s, alpha)
+    cov, infl = orientation_covariance(prep, params, good)
+    uni_test, F = uniform_test(prep, s, alpha, infl)
     uniform = uni_test if uniform is None else (uniform | uni_test)
     A[~good] = np.nan
     b[~good] = np.nan
@@ -377,6 +388,193 @@ def orientation_result(
         uniform=np.asarray(uniform & good, dtype=bool),
         n_cells=prep.n_cells,
         residual=resid,
-        cov=None,
+        cov=cov,
         extras=extras,
+        n_effective=np.where(good, prep.n_cells / infl, np.nan),
     )
+
+
+def _sin_grad(params, pn, c, sn):
+    """Residuals ``r = sin(theta - theta_pred)`` and ``dr/dv`` (``gx, gy``), each (n, M).
+
+    The Jacobian in the parameters is ``(gx x, gx y, gy x, gy y, gx, gy)``;
+    it is never formed (see :func:`_normal_equations`).
+    """
+    x, y = pn[..., 0], pn[..., 1]
+    P = params
+    vx = P[:, 0, None] * x + P[:, 1, None] * y + P[:, 4, None]
+    vy = P[:, 2, None] * x + P[:, 3, None] * y + P[:, 5, None]
+    nrm = np.sqrt(np.maximum(vx * vx + vy * vy, 1e-300))
+    r = (vx * sn - vy * c) / nrm
+    gx = (sn - r * vx / nrm) / nrm
+    gy = (-c - r * vy / nrm) / nrm
+    return r, gx, gy
+
+
+# (row of J, monomial of (x, y, 1)) of the six parameters; monomials (1, x, y, x^2, xy, y^2)
+_COMP = np.array([0, 0, 1, 1, 0, 1])  # gx or gy
+_MONO = np.array([1, 2, 1, 2, 0, 0])  # x, y or 1 (index into (1, x, y))
+_PROD = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])  # monomial index of (1, x, y)_i (1, x, y)_j
+
+
+def _monomials(pn):
+    x, y = pn[..., 0], pn[..., 1]
+    return np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], -1)
+
+
+def _normal_equations(w, r, gx, gy, Q):
+    """``J^T W J`` (n, 6, 6) and ``J^T W r`` (n, 6) from weighted moments, without the (n, M, 6) Jacobian."""
+    wgx, wgy = w * gx, w * gy
+    S = np.stack([np.einsum("nm,nmk->nk", wgx * gx, Q), np.einsum("nm,nmk->nk", wgx * gy, Q),
+                  np.einsum("nm,nmk->nk", wgy * gy, Q)], 1)  # (n, 3, 6): xx, xy, yy
+    pair = np.array([[0, 1], [1, 2]])  # (comp_i, comp_j) -> S row
+    H = S[:, pair[_COMP[:, None], _COMP[None, :]], _PROD[_MONO[:, None], _MONO[None, :]]]
+    wr = w * r
+    Gx = np.einsum("nm,nmk->nk", wr * gx, Q[..., :3])
+    Gy = np.einsum("nm,nmk->nk", wr * gy, Q[..., :3])
+    G = np.stack([Gx, Gy], 1)  # (n, 2, 3)
+    g = G[:, _COMP, _MONO]
+    return H, g
+
+
+def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int = 8) -> np.ndarray:
+    """Batched Levenberg-Marquardt steps on ``sum w sin^2(theta - theta_pred)`` from ``params``.
+
+    The orientation least-squares optimum near a given solution, for all
+    windows at once: each step solves the 6 x 6 damped normal equations on the
+    unit sphere's tangent space (the scale is not a parameter) and is kept
+    only where it lowers the objective (else the damping grows); a window
+    stops when its objective is at the noise floor or no longer falls. Returns
+    unit-norm parameters; windows not ``good`` are returned unchanged.
+    """
+    pn, w = prep.pn, prep.w
+    c, sn = np.cos(prep.theta), np.sin(prep.theta)
+    Q = _monomials(pn)
+    x = np.array(params, dtype=np.float64, copy=True)
+    nrm = np.linalg.norm(x, axis=1)
+    x /= np.where(nrm > 0, nrm, 1.0)[:, None]
+    r, gx, gy = _sin_grad(x, pn, c, sn)
+    f = (w * r * r).sum(1)
+    floor = prep.n_cells * ORIENTATION_NOISE_FLOOR**2
+    live = good & (nrm > 0) & (f > floor)
+    lam = np.full(x.shape[0], 1e-3)
+    eye = np.eye(6)
+    for _ in range(iterations):
+        idx = np.flatnonzero(live)
+        if idx.size == 0:
+            break
+        xi = x[idx]
+        H, g = _normal_equations(w[idx], r[idx], gx[idx], gy[idx], Q[idx])
+        uu = xi[:, :, None] * xi[:, None, :]
+        scale = np.trace(H, axis1=1, axis2=2) / 6.0 + 1e-300
+        Hd = H + (lam[idx] * scale)[:, None, None] * eye + uu * scale[:, None, None]
+        with np.errstate(all="ignore"):
+            step = -np.linalg.solve(Hd, g[..., None])[..., 0]
+        step -= (step * xi).sum(1)[:, None] * xi
+        xn = xi + step
+        xn /= np.maximum(np.linalg.norm(xn, axis=1), 1e-300)[:, None]
+        rn, gxn, gyn = _sin_grad(xn, pn[idx], c[idx], sn[idx])
+        fn = (w[idx] * rn * rn).sum(1)
+        better = np.isfinite(fn) & (fn < f[idx])
+        b = idx[better]
+        gain = (f[b] - fn[better]) / np.maximum(f[b], 1e-300)
+        x[b], r[b], gx[b], gy[b], f[b] = xn[better], rn[better], gxn[better], gyn[better], fn[better]
+        lam[idx] = np.where(better, lam[idx] / 10.0, lam[idx] * 10.0)
+        live[b[(gain < 1e-9) | (fn[better] <= floor[b])]] = False
+        live &= lam < 1e8
+    return x
+
+
+def translation_start(prep: Prepared) -> np.ndarray:
+    """(n, 6) unit parameters of the pure translation along each window's mean orientation.
+
+    The start that suits a far critical point: there the field is nearly a
+    translation and the first Gauss-Newton step from it solves the
+    first-order problem ``theta - theta_c ~ n_c . A p`` directly.
+    """
+    w, th = prep.w, prep.theta
+    thc = 0.5 * np.arctan2((w * np.sin(2 * th)).sum(1), (w * np.cos(2 * th)).sum(1))
+    x = np.zeros((w.shape[0], 6))
+    x[:, 4], x[:, 5] = np.cos(thc), np.sin(thc)
+    return x
+
+
+def polish_best(prep: Prepared, starts, good: np.ndarray, iterations: int = 8) -> np.ndarray:
+    """:func:`polish` from every start in ``starts`` ((n, 6) each); the lowest ``sum w sin^2`` per window.
+
+    A window that a start already fits exactly (at the noise floor) is not
+    polished from the later starts.
+    """
+    c, sn = np.cos(prep.theta), np.sin(prep.theta)
+    floor = prep.n_cells * ORIENTATION_NOISE_FLOOR**2
+    best, best_f = None, None
+    todo = good.copy()
+    for x0 in starts:
+        x = polish(prep, x0, todo, iterations)
+        r, _, _ = _sin_grad(x, prep.pn, c, sn)
+        f = (prep.w * r * r).sum(1)
+        if best is None:
+            best, best_f = x, f
+        else:
+            take = todo & (f < best_f)
+            best = np.where(take[:, None], x, best)
+            best_f = np.where(take, f, best_f)
+        todo = todo & (best_f > floor)
+    return best
+
+
+def orientation_covariance(prep: Prepared, params: np.ndarray, good: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Covariance of ``A`` (pixels, up to the fit's scale) of orientation-only fits.
+
+    Parameters
+    ----------
+    prep : Prepared
+    params : (n, 6) float
+        Unit-norm ``(a, b, c, d, e, f)`` in normalised coordinates.
+    good : (n,) bool
+
+    Returns
+    -------
+    cov : (n, 4, 4) float64
+        Covariance of ``A.ravel()`` in input pixels, NaN where not ``good``.
+    inflation : (n,) float64
+        Variance inflation ``f`` of the orientation residuals.
+
+    Notes
+    -----
+    Gauss-Newton on the residuals ``r_i = sin(theta_i - theta_pred_i)`` at the
+    solution: with the Jacobian ``J`` (``m x 6``) of ``r`` and ``sigma^2 =
+    sum w r^2 / (m - 5)`` (weights as counts; 5 free parameters, the scale is
+    not one), ``Cov = f sigma^2 (J^T W J)^+``. ``r`` does not change along
+    ``params`` itself (the scale), so ``J^T W J`` is singular in that
+    direction and the pseudo-inverse is the inverse on the unit sphere's
+    tangent space, ``(H + u u^T)^-1 - u u^T``. ``f`` is the variance
+    inflation of the residuals' spatial autocorrelation
+    (:mod:`flowportrait.fits._ncells`). ``A = A_n / s`` gives the pixel
+    covariance ``Cov(A_n) / s^2``. A window that the system fits exactly (mean
+    ``|sin|`` below ``ORIENTATION_NOISE_FLOOR``) gets a zero covariance.
+    """
+    from ._lsq import _layout
+    from ._ncells import inflation
+
+    pn, th, w = prep.pn, prep.theta, prep.w
+    P = params
+    r, gx, gy = _sin_grad(P, pn, np.cos(th), np.sin(th))
+    m = prep.n_cells.astype(np.float64)
+    sw = w.sum(1)
+    scale = np.divide(m, sw, out=np.zeros_like(sw), where=sw > 0)
+    ws = w * scale[:, None]
+    H, _ = _normal_equations(ws, r, gx, gy, _monomials(pn))
+    rss = (ws * r * r).sum(1)
+    used = (w > 0) & good[:, None]
+    exact = rss <= np.maximum(m, 1) * ORIENTATION_NOISE_FLOOR**2
+    _, layout = _layout(prep.data)
+    infl = np.where(good & ~exact, inflation(r[..., None], used, layout), 1.0)
+    sigma2 = np.where(exact, 0.0, rss / np.maximum(m - 5, 1))
+    uu = P[:, :, None] * P[:, None, :]
+    with np.errstate(all="ignore"):
+        Hi = np.linalg.inv(np.where(good[:, None, None], H + uu, np.eye(6))) - uu
+    cov6 = (sigma2 * infl)[:, None, None] * Hi
+    cov = cov6[:, :4, :4] / (prep.s**2)[:, None, None]
+    cov[~good] = np.nan
+    return cov, infl

@@ -1,0 +1,157 @@
+"""The effective number of independent cells of a window, from its residuals' autocorrelation.
+
+The significance tests of the fits and of the classifier treat the cells of a
+window as independent observations. Real flow is not like that: every flow
+method averages over a neighbourhood (Farneback's polynomial expansion and
+averaging window, DIS's patches and variational smoothing), so neighbouring
+cells carry nearly the same error and ``M`` cells hold the information of far
+fewer. For a least-squares estimate ``beta = (X^T X)^-1 X^T v`` with errors of
+covariance ``sigma^2 R`` (``R`` the correlation between cells)::
+
+    Var(beta) = sigma^2 (X^T X)^-1 X^T R X (X^T X)^-1
+              ~ sigma^2 (X^T X)^-1 * f,   f = sum_h rho(h)
+
+for regressors that vary slowly compared with the correlation length (the
+affine regressors ``1, x, y`` do), with ``rho(h)`` the error autocorrelation
+at lag ``h`` in cells (``rho(0) = 1``). So the covariance of an estimate is the
+independent-cell one multiplied by the *variance inflation* ``f``, and the
+window holds ``M_eff = M / f`` independent cells: the number that belongs in
+the degrees of freedom of the F-tests and in the standard errors.
+
+``f`` is estimated from the fit's own residuals on the window's cell grid,
+in a few passes: the correlations at lags 1 and 2 along rows and columns
+(both residual components, rows and columns pooled: an isotropic
+correlation), through which a stretched exponential
+``rho(r) = exp(-a r^kappa)`` is passed (``kappa = log2(ln rho(2) / ln rho(1))``
+clipped to ``[1, 2]``: exponential to Gaussian, the shapes of the flow
+methods' smoothing), summed over the rings of lag length ``r = 1 ..
+min(R, C) / 2`` (``2 pi r`` lags each)::
+
+    f = 1 + sum_r 2 pi r rho(r)
+
+For independent errors ``rho(1) ~ 0`` and ``f = 1``; for errors smoothed by a
+Gaussian of width ``s`` (correlation ``exp(-r^2 / 4 s^2)``) ``f ~ 4 pi s^2``.
+On Farneback and DIS flow of real textures the estimate is conservative:
+about 1.5-2 times the inflation of the errors of ``A`` measured against the
+truth (80-130 on a 64 x 64 px window). Windows whose cells do not lie on one
+regular grid get ``f = 1``.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+__all__ = ["grid_of", "inflation", "MIN_EFFECTIVE_CELLS"]
+
+#: ``M_eff`` is never taken below this (the F-tests need ``2 M_eff > 6``).
+MIN_EFFECTIVE_CELLS = 7.0
+
+
+@lru_cache(maxsize=64)
+def _grid(m: int, layout_bytes: bytes):
+    L = np.frombuffer(layout_bytes, dtype=np.float64).reshape(m, 2)
+    xs = np.unique(L[:, 0])
+    ys = np.unique(L[:, 1])
+    C, R = xs.size, ys.size
+    if R * C != m or R < 3 or C < 3:
+        return None
+    dx, dy = np.diff(xs), np.diff(ys)
+    if not (np.allclose(dx, dx[0], rtol=1e-9, atol=0) and np.allclose(dy, dy[0], rtol=1e-9, atol=0)):
+        return None
+    col = np.rint((L[:, 0] - xs[0]) / dx[0]).astype(np.int64)
+    row = np.rint((L[:, 1] - ys[0]) / dy[0]).astype(np.int64)
+    flat = row * C + col
+    if np.unique(flat).size != m:
+        return None
+    flat.flags.writeable = False
+    return R, C, flat
+
+
+def grid_of(layout: np.ndarray | None):
+    """``(R, C, flat_index)`` when the shared layout is a regular grid, else None."""
+    if layout is None:
+        return None
+    L = np.ascontiguousarray(layout, dtype=np.float64)
+    return _grid(L.shape[0], L.tobytes())
+
+
+def _radial_sum(r1: np.ndarray, r2: np.ndarray, rmax: int) -> np.ndarray:
+    """``1 + sum_{r=1}^{rmax} 2 pi r rho(r)`` for ``rho(r) = exp(-a r^kappa)`` through ``rho(1) = r1, rho(2) = r2``.
+
+    ``kappa = log2(ln r2 / ln r1)`` clipped to ``[1, 2]`` (exponential to
+    Gaussian); the ring of lag length ``r`` holds about ``2 pi r`` lags. 1
+    where ``r1 <= 0``.
+    """
+    pos = r1 > 0
+    r1 = np.clip(r1, 1e-12, 1.0 - 1e-9)
+    r2 = np.clip(r2, 1e-300, r1)
+    l1 = np.log(r1)
+    kappa = np.clip(np.log2(np.log(r2) / l1), 1.0, 2.0)
+    r = np.arange(1, rmax + 1, dtype=np.float64)[None, :]
+    terms = 2.0 * np.pi * r * np.exp(l1[:, None] * r ** kappa[:, None])
+    return np.where(pos, 1.0 + terms.sum(1), 1.0)
+
+
+def _lag(E, M, axis, h, full):
+    """Mean lag-``h`` product along ``axis`` (1 = rows, 2 = columns) of (n, R, C, k) ``E``, and the pair count."""
+    a = [slice(None)] * 4
+    b = [slice(None)] * 4
+    a[axis], b[axis] = slice(h, None), slice(None, -h)
+    s = np.einsum("nrck,nrck->n", E[tuple(a)], E[tuple(b)])
+    if full:
+        shape = list(E.shape[1:3])
+        shape[axis - 1] -= h
+        return s, float(shape[0] * shape[1])
+    return s, np.einsum("nrc,nrc->n", M[tuple(a[:3])], M[tuple(b[:3])])
+
+
+def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None) -> np.ndarray:
+    """Variance inflation ``f >= 1`` of every window from its residuals (see the module notes).
+
+    Parameters
+    ----------
+    residual : (n, M, k) float
+        Residuals of the fit at each cell (``k`` components, pooled).
+    mask : (n, M) bool
+        Cells the fit used.
+    layout : (M, 2) float or None
+        The windows' shared cell layout; ``f = 1`` when it is not a grid.
+
+    Returns
+    -------
+    (n,) float64
+        ``f``, capped so that ``M_eff = m / f >= MIN_EFFECTIVE_CELLS``.
+    """
+    n, m = mask.shape
+    g = grid_of(layout)
+    if g is None or n == 0:
+        return np.ones(n)
+    R, C, flat = g
+    k = residual.shape[-1]
+    E = np.where(mask[..., None], residual, 0.0)
+    if not np.array_equal(flat, np.arange(m)):
+        order = np.argsort(flat)
+        E = E[:, order]
+        mask = mask[:, order]
+    E = E.reshape(n, R, C, k)
+    full = bool(mask.all())
+    M = None if full else mask.reshape(n, R, C).astype(np.float64)
+    g0 = np.einsum("nrck,nrck->n", E, E)
+    cnt0 = float(m) if full else M.sum((1, 2))
+    ok = g0 > 0
+    gam0 = np.where(ok, g0 / np.maximum(cnt0, 1.0), 1.0)
+
+    def rho(axis, h):
+        s, c = _lag(E, M, axis, h, full)
+        c = np.broadcast_to(np.asarray(c, dtype=np.float64), s.shape)
+        return np.divide(s, c, out=np.zeros(n), where=c > 0) / gam0
+
+    # rows and columns pooled: an isotropic correlation
+    f = _radial_sum((rho(2, 1) + rho(1, 1)) / 2.0, (rho(2, 2) + rho(1, 2)) / 2.0, max(1, min(R, C) // 2))
+    m_used = mask.sum(1).astype(np.float64)
+    cap = np.maximum(m_used / MIN_EFFECTIVE_CELLS, 1.0)
+    return np.where(ok, np.clip(f, 1.0, cap), 1.0)
+
+
