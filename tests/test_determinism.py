@@ -68,9 +68,12 @@ def test_detect_twice_gives_identical_files(scene, tmp_path, options, n):
         a, b = ((o / name).read_bytes() for o in outs)
         assert len(a) > 0 and a == b, name
     rows = list(csv.DictReader(open(outs[0] / "frames.csv", newline="")))
-    # a real run, not an empty one: fitted portraits that move from frame to frame
-    assert len(rows) == n and len({r["cp_x"] for r in rows}) > n // 6 + 1
-    assert (outs[0] / "windows.jsonl").read_bytes().count(b"\n") >= n - 1
+    # a real run, not an empty one: every frame analysed, window fits that change from frame to frame
+    assert len(rows) == n
+    docs = [json.loads(ln) for ln in (outs[0] / "windows.jsonl").read_text().splitlines()]
+    assert len(docs) >= n - 1
+    fits = [(w["fit"], w["magnitude"]) for d in docs for w in d["windows"]]
+    assert len(set(fits)) > len(fits) // 2
     s0, s1 = (json.loads((o / "summary.json").read_text()) for o in outs)
     assert s0["events"] == s1["events"] and s0["parameters"] == s1["parameters"]
 
