@@ -12,8 +12,8 @@ and are looked up by name with :func:`get_dataset`:
 - ``umn``: the UMN unusual-crowd-activity layout (``clips.csv``,
   ``labels_burned_in_per_frame.csv``, the ``train*/test*`` AVI files), label
   conventions ``onset`` (default), ``burned``, ``thirdparty``;
-- ``ucsd``: the UCSD Anomaly Dataset layout (``TestNNN/`` frame folders and a
-  ``UCSDped1.m``-style ground-truth file), convention ``gt``;
+- ``ucsd``: the UCSD Anomaly Dataset layout (``TestNNN/`` frame folders and the
+  official ``UCSDped1.m`` / ``UCSDped2.m`` ground-truth file), convention ``gt``;
 - ``csv``: any videos plus a ``video,frame,label`` table, convention ``csv``.
 """
 
@@ -372,11 +372,13 @@ def _read_umn_burned(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
-# --------------------------------------------------------------------------- UCSD
 _TEST_DIR = re.compile(r"^Test(\d+)$")
-_GT_INDEXED = re.compile(r"gt\s*\{\s*(\d+)\s*\}\s*=\s*\[([^\]]*)\]")
-_GT_PLAIN = re.compile(r"^\s*[A-Za-z_][\w.]*\s*=\s*\[([^\]]*)\]", re.M)
 _RANGE = re.compile(r"^(\d+)(?::(\d+))?(?::(\d+))?$")
+#: ``NAME``, ``NAME.field``, ``NAME{index}.field``, ``NAME.gt{index}`` ... = right-hand side.
+_ASSIGN = re.compile(r"^([A-Za-z_]\w*(?:\s*\{[^{}]*\}|\s*\.\s*[A-Za-z_]\w*)*)\s*=\s*(.*?)\s*$", re.S)
+_BRACES = re.compile(r"\{\s*([^{}]*?)\s*\}")
+_INIT = re.compile(r"^(?:\{\s*\}|(?:struct|cell)\s*\(.*\))$", re.S)
+_GT_FORMS = "'TestVideoFile{end+1}.gt_frame = [61:180];' or 'TestDataset.gt{1} = [60:152];'"
 
 
 def _count_images(folder: Path) -> int:
@@ -387,15 +389,16 @@ def _count_images(folder: Path) -> int:
     )
 
 
-def _parse_ranges(body: str, path: Path, entry: str) -> list[tuple[int, int]]:
-    """``"1:100, 120:150"`` -> 1-based inclusive (start, stop) pairs; ``a:s:b`` expands."""
+def _parse_ranges(body: str, where: str, entry: str) -> list[tuple[int, int]]:
+    """``"1:100, 120:150"`` -> 1-based inclusive (start, stop) pairs; ``a:s:b`` expands; ``""`` -> none."""
     spans = []
-    for tok in re.split(r"[\s,;]+", body.strip()):
+    body = re.sub(r"\s*:\s*", ":", body.strip())
+    for tok in re.split(r"[\s,;]+", body):
         if not tok:
             continue
         m = _RANGE.match(tok)
         if not m:
-            raise InputError(f"{str(path)!r}: {entry}: cannot read the frame range {tok!r}")
+            raise InputError(f"{where}: {entry}: cannot read the frame range {tok!r}")
         a, b, c = (int(g) if g is not None else None for g in m.groups())
         if b is None:
             spans.append((a, a))
@@ -403,31 +406,113 @@ def _parse_ranges(body: str, path: Path, entry: str) -> list[tuple[int, int]]:
             spans.append((a, b))
         else:  # MATLAB a:step:stop
             if b < 1:
-                raise InputError(f"{str(path)!r}: {entry}: step must be >= 1 in {tok!r}")
+                raise InputError(f"{where}: {entry}: step must be >= 1 in {tok!r}")
             spans.extend((k, k) for k in range(a, c + 1, b))
+    for a, b in spans:
+        if a < 1 or b < a:
+            raise InputError(f"{where}: {entry}: frame range {a}:{b} must satisfy 1 <= start <= end")
     return spans
 
 
-def _parse_ucsd_gt(path: Path) -> dict[int, list[tuple[int, int]]]:
+def _statements(text: str):
+    """``(line, statement)`` of a MATLAB script: comments dropped, ``...`` continuations joined,
+    split at ``;`` / ``,`` / newlines outside brackets and braces. Unbalanced brackets raise ValueError."""
+    out = []
+    buf: list[str] = []
+    depth = 0
+    start = None
+    for lineno, raw in enumerate(text.splitlines(), start=1):
+        line = raw.split("%", 1)[0]
+        cont = line.rstrip().endswith("...")
+        if cont:
+            line = line.rstrip()[:-3]
+        for ch in line:
+            if ch in "[{(":
+                depth += 1
+            elif ch in "]})":
+                depth -= 1
+                if depth < 0:
+                    raise ValueError(lineno)
+            if depth == 0 and ch in ";,":
+                stmt = "".join(buf).strip()
+                if stmt:
+                    out.append((start, stmt))
+                buf, start = [], None
+                continue
+            if start is None and not ch.isspace():
+                start = lineno
+            buf.append(ch)
+        if cont or depth > 0:
+            buf.append(" ")
+            continue
+        stmt = "".join(buf).strip()
+        if stmt:
+            out.append((start, stmt))
+        buf, start = [], None
+    if depth != 0 or "".join(buf).strip():
+        raise ValueError(start)
+    return out
+
+
+def _parse_ucsd_gt(path: Path) -> dict[int, tuple[list[tuple[int, int]], int]]:
+    """Read the frame-level ground truth of a UCSD ``.m`` file: entry (1-based) -> (spans, line).
+
+    Statements understood: ``X = {};`` / ``X = struct(...);`` / ``X = cell(...);``
+    (initialisation, ignored), and assignments of a bracketed frame list,
+    ``[a:b, c:d]``, ``[a:s:b]``, ``[k]`` or ``[]``, to ``X{end+1}.field`` (a new entry,
+    the official ``UCSDped1.m`` / ``UCSDped2.m`` form), ``X{end}.field`` (the last entry),
+    ``X{k}.field`` or ``X.gt{k}`` (entry ``k``), or an unindexed ``name`` (entries in
+    order). Anything else raises an InputError naming the file and line.
+    """
     try:
         text = path.read_text(encoding="utf-8", errors="replace")
     except OSError as exc:
         raise InputError(f"cannot read {str(path)!r}: {exc.strerror or exc}") from None
-    text = re.sub(r"%[^\n]*", "", text)  # MATLAB comments
-    gt: dict[int, list[tuple[int, int]]] = {}
-    indexed = _GT_INDEXED.findall(text)
-    if indexed:
-        for idx, body in indexed:
-            i = int(idx)
-            if i in gt:
-                raise InputError(f"{str(path)!r}: gt{{{i}}} is given twice")
-            gt[i] = _parse_ranges(body, path, f"gt{{{i}}}")
-    else:  # unindexed assignments (e.g. ``gt_frame = [a:b];``), numbered in order
-        for i, body in enumerate(_GT_PLAIN.findall(text), start=1):
-            gt[i] = _parse_ranges(body, path, f"entry {i}")
+    try:
+        stmts = _statements(text)
+    except ValueError as exc:
+        raise InputError(f"{str(path)!r} line {exc.args[0]}: unbalanced brackets") from None
+    gt: dict[int, tuple[list[tuple[int, int]], int]] = {}
+    unread: list[tuple[int, str]] = []
+    for lineno, stmt in stmts:
+        where = f"{str(path)!r} line {lineno}"
+        m = _ASSIGN.match(stmt)
+        rhs = m.group(2) if m else ""
+        if m and _INIT.match(rhs):
+            continue
+        if not m or not (rhs.startswith("[") and rhs.rstrip("'").endswith("]")):
+            unread.append((lineno, stmt))
+            continue
+        body = rhs.rstrip("'")[1:-1]
+        indices = _BRACES.findall(m.group(1))
+        last = max(gt, default=0)
+        if not indices:
+            idx = last + 1  # unindexed lines, numbered in order
+        elif len(indices) > 1:
+            raise InputError(f"{where}: cannot read the entry {m.group(1)!r} (more than one index)")
+        else:
+            ix = re.sub(r"\s+", "", indices[0])
+            if ix == "end+1":
+                idx = last + 1
+            elif ix == "end":
+                if not gt:
+                    raise InputError(f"{where}: {m.group(1)!r} refers to the last entry before any")
+                idx = last
+            elif ix.isdigit() and int(ix) >= 1:
+                idx = int(ix)
+                if idx in gt:
+                    raise InputError(f"{where}: entry {idx} is given twice")
+            else:
+                raise InputError(f"{where}: cannot read the index {{{indices[0]}}} of {m.group(1)!r}")
+        gt[idx] = (_parse_ranges(body, where, f"gt{{{idx}}}"), lineno)
     if not gt:
+        hint = f"; line {unread[0][0]} reads {unread[0][1][:60]!r}" if unread else ""
+        raise InputError(f"{str(path)!r} holds no ground truth of the form {_GT_FORMS}{hint}")
+    if unread:
+        lineno, stmt = unread[0]
         raise InputError(
-            f"{str(path)!r} holds no ground truth of the form 'TestDataset.gt{{1}} = [60:152];'"
+            f"{str(path)!r} line {lineno}: cannot read {stmt[:60]!r} "
+            f"(expected a frame list such as {_GT_FORMS})"
         )
     return gt
 
@@ -437,11 +522,15 @@ def load_ucsd(root, labels: str | None = "gt", *, gt_file=None) -> list[Sequence
 
     Each ``TestNNN`` folder (``TestNNN_gt`` pixel-mask folders are skipped) is one
     sequence whose single source is the folder; its frame count is the number of
-    image files in it (no image is decoded). Its labels come from the entry
-    ``gt{NNN}`` of the ground-truth file, lines such as
-    ``TestDataset.gt{1} = [60:152];`` or ``TestDataset.gt{18} = [1:68, 87:200];``
-    (1-based inclusive frame ranges, single frames and ``a:step:b`` allowed);
-    a file with unindexed lines (``gt_frame = [a:b];``) is read in order.
+    image files in it (no image is decoded). Its labels come from entry ``NNN``
+    of the ground-truth file, in the official form of ``UCSDped1.m`` /
+    ``UCSDped2.m``, one line per clip in clip order,
+    ``TestVideoFile{end+1}.gt_frame = [61:180];``, or with explicit indices,
+    ``TestDataset.gt{18} = [1:68, 87:200];``; a file with unindexed lines
+    (``gt_frame = [a:b];``) is read in order. Frame lists are 1-based inclusive
+    ranges; several ranges, single frames, ``a:step:b`` and ``[]`` (no abnormal
+    frame) are allowed. A line that is none of these (and not an initialisation
+    such as ``TestVideoFile = {};``) is an error naming the file and the line.
 
     Parameters
     ----------
@@ -512,10 +601,11 @@ def load_ucsd(root, labels: str | None = "gt", *, gt_file=None) -> list[Sequence
         if num not in gt:
             raise InputError(f"{str(gt_path)!r} has no entry gt{{{num}}} for {folder.name}")
         lab = np.zeros(n, np.int8)
-        for a, b in gt[num]:
+        spans, lineno = gt[num]
+        for a, b in spans:
             if not 1 <= a <= b <= n:
                 raise InputError(
-                    f"{str(gt_path)!r}: gt{{{num}}} range {a}:{b} must satisfy "
+                    f"{str(gt_path)!r} line {lineno}: gt{{{num}}} range {a}:{b} must satisfy "
                     f"1 <= start <= end <= {n} (the frames in {folder.name})"
                 )
             lab[a - 1 : b] = 1
