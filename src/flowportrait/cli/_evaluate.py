@@ -25,16 +25,25 @@ from .main import cli
 @click.option("--no-cache", is_flag=True, help="Neither read nor write the flow-field cache.")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures.")
 @click.option("--quiet", is_flag=True, help="No progress bars and no per-sequence lines.")
+@click.option("--continuous", is_flag=True,
+              help="Run the sequences of one scene in order as one stream (one detector, its reference "
+                   "carried across them, as one camera sees them) instead of each on its own.")
 def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, out_dir, sets, masks, resize,
-                     only, config_file, cache_dir, no_cache, plots, quiet):
+                     only, config_file, cache_dir, no_cache, plots, quiet, continuous):
     """Evaluate the detector on DATASET (umn, ucsd or csv) found at ROOT.
 
     Runs the detector over every sequence (UMN: the normal file then the onset
     file as one stream), prints a per-sequence and overall table and writes
     OUT/metrics.json (micro/macro AUC, EER, partial AUC, per-sequence AUCs, the
-    thesis's confusion matrices for K = 10, 20, 30, the mean-magnitude
-    baseline, every parameter), OUT/scores/<seq>.csv, OUT/roc.png,
-    OUT/timelines/<seq>.png and OUT/confusion_K*.png.
+    thesis's confusion matrices for K = 10, 20, 30, the baselines (mean flow
+    magnitude; mean magnitude of the fastest 24x24 window), the protocol, every
+    parameter), OUT/scores/<seq>.csv, OUT/roc.png, OUT/timelines/<seq>.png and
+    OUT/confusion_K*.png.
+
+    Protocols: by default every sequence is its own stream (per-clip);
+    --continuous runs the sequences of one scene (UCSD: the whole test set;
+    UMN and csv: the scene column) back to back with one detector, the flow
+    still computed within each sequence, so both share the cache.
 
     The masked orientation field of every frame is cached, so rerunning with
     other detector settings (same flow, block size and masks) computes no flow.
@@ -63,7 +72,7 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
         dataset, root, config=cfg, flow=flow_name, flow_params=fparams, labels=labels, masks=all_masks,
         resize=resize, sequences=list(only) or None, out_dir=out_dir, cache_dir=cache_dir,
         use_cache=not no_cache, plots=plots, progress=not quiet,
-        echo=None if quiet else (lambda line: click.echo(line, err=True)),
+        echo=None if quiet else (lambda line: click.echo(line, err=True)), continuous=continuous,
     )
     click.echo(format_table(res))
     click.echo(f"results in {out_dir} (metrics.json, scores/, roc.png, timelines/, confusion_K*.png)")

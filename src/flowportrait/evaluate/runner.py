@@ -51,6 +51,7 @@ import numpy as np
 from .._numeric import norm2
 from .. import __version__
 from ..errors import FlowPortraitError, InputError
+from .baselines import baseline_scores
 from .cache import FieldCache, FieldRecorder, cache_key
 from .datasets import Sequence, get_dataset, LABEL_CONVENTIONS
 from .metrics import auc, block_predictions, confusion_matrix, eer, macro_auc, micro_auc, partial_auc
@@ -71,6 +72,14 @@ CONFUSION_EVERY = (10, 20, 30)
 PARTIAL_AUC_MAX_FPR = 0.1
 #: Name of the plain baseline score.
 BASELINE_NAME = "mean flow magnitude"
+#: How the sequences of a dataset are run: name -> what a number measured that way means.
+PROTOCOLS = {
+    "per-clip": "every sequence is its own stream: a fresh detector per sequence, its reference "
+                "built from that sequence alone",
+    "continuous": "the sequences of one scene run in order as one stream: one detector per scene, "
+                  "its reference carried across sequences; no flow across the cut between two "
+                  "sequences (the first frame of each scores 0)",
+}
 
 
 # --------------------------------------------------------------------------- results
@@ -101,6 +110,8 @@ class SequenceResult:
         Wall time of this sequence.
     stages : dict of str to float
         Seconds per stage (decode, flow, field, fit, score, cache).
+    baselines : dict of str to (n,) float64
+        The training-free reference scores per frame (:mod:`.baselines`).
     """
 
     name: str
@@ -115,6 +126,7 @@ class SequenceResult:
     flow_frames: int
     seconds: float
     stages: dict[str, float] = field(default_factory=dict)
+    baselines: dict[str, np.ndarray] = field(default_factory=dict)
 
     @property
     def n_frames(self) -> int:
@@ -132,6 +144,10 @@ class SequenceResult:
     @property
     def baseline_auc(self) -> float:
         return _auc_or_nan(self.labels, self.baseline)
+
+    def baseline_aucs(self) -> dict[str, float]:
+        """The sequence's AUC of every baseline score (NaN when it holds a single class)."""
+        return {k: _auc_or_nan(self.labels, v) for k, v in self.baselines.items()}
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,6 +171,8 @@ class EvaluationResult:
     out_dir : Path or None
     paths : dict of str to Path
         Files written.
+    protocol : {"per-clip", "continuous"}
+        How the sequences were run (:data:`PROTOCOLS`).
     """
 
     dataset: str
@@ -166,6 +184,7 @@ class EvaluationResult:
     timings: dict[str, Any]
     out_dir: Path | None = None
     paths: dict[str, Any] = field(default_factory=dict)
+    protocol: str = "per-clip"
 
     @property
     def micro_auc(self) -> float | None:
@@ -214,6 +233,8 @@ class EvaluationResult:
             "dataset": self.dataset,
             "root": self.root,
             "labels": self.labels,
+            "protocol": self.protocol,
+            "protocol_description": PROTOCOLS[self.protocol],
             "micro_auc": m["micro_auc"],
             "macro_auc": m["macro_auc"],
             "eer": m["eer"],
@@ -226,6 +247,7 @@ class EvaluationResult:
             "confusion": m["confusion"],
             "confusion_rule": m["confusion_rule"],
             "baseline": m["baseline"],
+            "baselines": m.get("baselines", {}),
             "parameters": self.parameters,
             "dataset_masks": {r.name: [list(mk) for mk in r.masks] for r in self.sequences},
             "timings": self.timings,
@@ -357,8 +379,31 @@ def compute_metrics(
             "micro_auc": _try(micro_auc, labs, base),
             "macro_auc": bmac,
         },
+        "baselines": _baseline_metrics(sequences),
         "sequences": names,
     }
+
+
+def _baseline_metrics(sequences: Seq[SequenceResult]) -> dict[str, Any]:
+    """Micro/macro AUC of every baseline score the sequences carry (same frames as the detector)."""
+    from .baselines import BASELINES
+
+    out: dict[str, Any] = {}
+    names = [k for k in BASELINES if all(k in r.baselines for r in sequences)]
+    for k in names:
+        labs = {r.name: r.labels for r in sequences}
+        sc = {r.name: r.baselines[k] for r in sequences}
+        try:
+            mac = macro_auc(labs, sc).value
+        except FlowPortraitError:
+            mac = None
+        out[k] = {
+            "description": BASELINES[k],
+            "micro_auc": _try(micro_auc, labs, sc),
+            "macro_auc": mac,
+            "per_sequence": {r.name: _auc_or_nan(r.labels, r.baselines[k]) for r in sequences},
+        }
+    return out
 
 
 # --------------------------------------------------------------------------- running
@@ -409,7 +454,7 @@ class _Progress:
 
 
 def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize, cache, progress,
-                  cache_blocks=()):
+                  cache_blocks=(), det=None):
     from ..detect.detector import Detector
     from ..flow import get_method
     from ..io.video import open_source
@@ -436,7 +481,9 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
     else:
         with open_source(seq.sources[0], resize=resize, kind="frames") as probe:
             fps = probe.fps
-    det = Detector(cfg, flow=fm, masks=list(masks), fps=fps)
+    if det is None:  # per-clip protocol: a fresh detector; continuous: the scene's, carried on
+        det = Detector(cfg, flow=fm, masks=list(masks), fps=fps)
+    timer0 = dict(det.timer.totals)
     bar = _Progress(progress, n, seq.name)
 
     def record(res, i):
@@ -450,6 +497,7 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
             for i in range(1, n):
                 record(det.update_field(cached.field(i)), i)
             baseline = cached.flow_mean.astype(np.float64)
+            baselines = baseline_scores(cached)
             flow_source, flow_frames = "cache", 0
         else:
             extra = {}
@@ -462,6 +510,7 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
             fields, flow_frames, extra_fields = _compute_stream(
                 seq, det, fm, masks, resize, stages, record, fps, {b: v[2] for b, v in extra.items()})
             baseline = fields.flow_mean.astype(np.float64)
+            baselines = baseline_scores(fields)
             flow_source = "computed"
             if cache is not None:
                 t0 = time.perf_counter()
@@ -472,7 +521,7 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
     finally:
         bar.close()
     for s in ("field", "fit", "score"):
-        stages[s] = det.timer.totals.get(s, 0.0)
+        stages[s] = det.timer.totals.get(s, 0.0) - timer0.get(s, 0.0)
     return SequenceResult(
         name=seq.name,
         scene=seq.scene,
@@ -486,6 +535,7 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
         flow_frames=flow_frames,
         seconds=time.perf_counter() - t_start,
         stages={k: round(v, 4) for k, v in stages.items()},
+        baselines=baselines,
     ), det
 
 
@@ -611,6 +661,7 @@ def evaluate(
     plots: bool = True,
     progress: bool = False,
     echo: Callable[[str], None] | None = None,
+    continuous: bool = False,
 ) -> EvaluationResult:
     """Run the detector on every sequence of a labelled dataset and score it.
 
@@ -654,6 +705,14 @@ def evaluate(
         A progress bar per sequence on stderr.
     echo : callable(str), optional
         Called with one line per finished sequence.
+    continuous : bool
+        False (default, the ``per-clip`` protocol): a fresh detector per
+        sequence. True (``continuous``): the sequences of one scene (their
+        ``scene``; sequences without one form a single scene) run in order as
+        one stream, one detector per scene whose reference is carried across
+        them, the way one camera sees them; the flow is still computed within
+        each sequence (none across the cut, whose first frame scores 0), so
+        both protocols share the field cache. Results carry ``protocol``.
 
     Returns
     -------
@@ -701,9 +760,14 @@ def evaluate(
     t_start = time.perf_counter()
     results: list[SequenceResult] = []
     det = None
-    for seq in seqs:
+    scene_det: dict[Any, Any] = {}
+    for seq in _stream_order(seqs) if continuous else seqs:
+        shared = scene_det.get(seq.scene) if continuous else None
         r, det = _run_sequence(seq, cfg, flow=flow_name, flow_params=fparams, extra_masks=extra_masks,
-                               resize=size, cache=cache, progress=progress, cache_blocks=cache_blocks)
+                               resize=size, cache=cache, progress=progress, cache_blocks=cache_blocks,
+                               det=shared)
+        if continuous:
+            scene_det[seq.scene] = det
         results.append(r)
         if out is not None:
             p = out / "scores" / f"{_safe_name(r.name)}.csv"
@@ -742,6 +806,7 @@ def evaluate(
         timings=timings,
         out_dir=out,
         paths=paths,
+        protocol="continuous" if continuous else "per-clip",
     )
     if out is not None:
         from ..detect.output import write_json_atomic
@@ -759,9 +824,19 @@ def evaluate(
     return res
 
 
+def _stream_order(seqs: Seq[Sequence]) -> list[Sequence]:
+    """Sequences grouped by scene (scenes in order of first appearance), dataset order within one."""
+    order: dict[Any, list[Sequence]] = {}
+    for s in seqs:
+        order.setdefault(s.scene, []).append(s)
+    return [s for group in order.values() for s in group]
+
+
 def _rerun_command(res: EvaluationResult, size, sequences, out: Path) -> str:
     parts = ["flowportrait", "evaluate", res.dataset, _q(res.root), "--labels", res.labels,
              "--config", _q(str(out / "metrics.json"))]
+    if res.protocol == "continuous":
+        parts.append("--continuous")
     if size is not None:
         parts += ["--resize", f"{size[0]}x{size[1]}"]
     for s in sequences or ():
@@ -776,16 +851,17 @@ def _q(s: str) -> str:
 
 
 def write_scores_csv(path, r: SequenceResult) -> Path:
-    """``frame,score,anomaly,label,baseline``, one row per frame (scores exact, ``repr``)."""
+    """``frame,score,anomaly,label,baseline[,fastest_window]``, one row per frame (scores exact, ``repr``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".csv.tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["frame", "score", "anomaly", "label", "baseline"])
+        fw = r.baselines.get("fastest_window")
+        w.writerow(["frame", "score", "anomaly", "label", "baseline"] + (["fastest_window"] if fw is not None else []))
         for i in range(r.n_frames):
             w.writerow([i, repr(float(r.scores[i])), int(r.anomaly[i]), int(r.labels[i]),
-                        repr(float(r.baseline[i]))])
+                        repr(float(r.baseline[i]))] + ([repr(float(fw[i]))] if fw is not None else []))
     tmp.replace(path)
     return path
 
@@ -814,10 +890,13 @@ def format_table(res: EvaluationResult) -> str:
     b = m["baseline"]
     lines += [
         "",
-        f"{res.dataset} ({res.labels} labels): {m['frames']} frames, {m['positives']} abnormal",
+        f"{res.dataset} ({res.labels} labels, {res.protocol} protocol): {m['frames']} frames, "
+        f"{m['positives']} abnormal",
         f"  micro AUC {_f(m['micro_auc'])}   macro AUC {_f(m['macro_auc'])}   EER {_f(m['eer'])}   "
         f"partial AUC (FPR<={PARTIAL_AUC_MAX_FPR:g}) {_f(m['partial_auc'])}",
         f"  baseline ({b['name']}): micro AUC {_f(b['micro_auc'])}   macro AUC {_f(b['macro_auc'])}",
+        *(f"  baseline ({v['description']}): micro AUC {_f(v['micro_auc'])}   macro AUC {_f(v['macro_auc'])}"
+          for k, v in m.get("baselines", {}).items() if k != "mean_magnitude"),
         f"  alarms on {_f(100 * m['alarm_rate'] if m['alarm_rate'] is not None else None, 1)} % of normal frames, "
         f"{_f(100 * m['detection_rate'] if m['detection_rate'] is not None else None, 1)} % of abnormal frames",
     ]
