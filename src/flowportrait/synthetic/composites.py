@@ -1,0 +1,449 @@
+"""Labelled datasets composited over real footage: a known anomaly added to real video.
+
+Two scenes, each a set of clips cut from real footage of ordinary pedestrians
+(e.g. the CUHK Avenue training videos), with one object of known motion added:
+
+``"walkway"`` (a bike among walkers)
+    A real texture patch (a crop of a scikit-image sample photograph, with two
+    dark wheels) crosses the clip at 2-3 times the walking speed measured in
+    the footage, in a straight line. In every other clip it is in view from
+    the first frame (as in 7 of the 12 UCSD Ped2 test clips); in the others it
+    enters from an edge at a random frame.
+``"counterflow"`` (a walker against the flow)
+    A lane of textured walkers crosses the footage in one direction at walking
+    speed; one walker walks the lane the other way, at the same speed. In every
+    other clip it is in view from the first frame.
+
+Frames are abnormal while at least a quarter of the added object is in view.
+The walking speed ``v`` of a clip is measured on its own background frames:
+the 90th percentile of the Farneback flow magnitude over the pixels that move
+(more than 0.25 px/frame), the median over 8 frame pairs (about 1.2 px/frame
+for Avenue at 320x180 and 25 fps). Nothing is fitted to a detector.
+
+The footage is never shipped: the scenes read it from a path (a video file,
+a folder of videos, or a folder of frames), and refuse to run without one.
+
+Coordinates follow METHOD.md: ``x`` = column, ``y`` = row, in frame pixels.
+
+Examples
+--------
+>>> from flowportrait.synthetic.composites import make_composite  # doctest: +SKIP
+>>> ds = make_composite("walkway", "../shared/data/avenue-normal", n_clips=4, seed=0)  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from numbers import Integral, Real
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from ..errors import FlowPortraitError, InputError
+from .scenes import (
+    MIN_FRAMES,
+    VIDEO_CODECS,
+    Scene,
+    _composite,
+    _dump_json,
+    _soft,
+    _texture_patch,
+    _walker_sprite,
+)
+
+__all__ = [
+    "COMPOSITES",
+    "CompositeDataset",
+    "make_composite",
+    "write_composite",
+    "walking_speed",
+    "VIDEO_SUFFIXES",
+]
+
+#: Names accepted by :func:`make_composite`.
+COMPOSITES: tuple[str, ...] = ("walkway", "counterflow")
+
+#: Default clips per dataset and frames per clip.
+DEFAULT_CLIPS = 6
+DEFAULT_FRAMES = 150
+
+#: Width the footage is resized to by default (aspect kept), the project's working size.
+DEFAULT_WIDTH = 320
+
+#: Suffixes of the video files a background folder may hold.
+VIDEO_SUFFIXES = (".avi", ".mp4", ".mov", ".mkv", ".mpg", ".mpeg", ".m4v", ".wmv")
+
+#: A frame is abnormal while at least this fraction of the added object is in view.
+VISIBLE_FRACTION = 0.25
+
+#: Speed of the walkway's patch in walking speeds.
+BIKE_SPEED_RATIO = (2.0, 3.0)
+
+_LABEL_CONVENTION = {
+    "walkway": "1 while at least a quarter of the fast patch (the bike) is in view",
+    "counterflow": "1 while at least a quarter of the counter-flow walker is in view",
+}
+
+
+@dataclass(frozen=True, eq=False)
+class CompositeDataset:
+    """Clips of one composite scene.
+
+    Attributes
+    ----------
+    name : str
+        One of :data:`COMPOSITES`.
+    clips : tuple of Scene
+        One labelled clip each (``info``: its source, walking speed, the object's
+        track and speed, ``present_from_start``, ``onset``).
+    fps : float
+    info : dict
+        ``params`` (the arguments), ``label_convention``, ``background`` (the sources).
+    """
+
+    name: str
+    clips: tuple[Scene, ...]
+    fps: float
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_frames(self) -> int:
+        return int(sum(c.n_frames for c in self.clips))
+
+
+# --------------------------------------------------------------------------- footage
+def _background_sources(background) -> list[Path]:
+    if background is None:
+        raise InputError(
+            "this scene is composited onto real footage: give a background video, a folder of videos "
+            "or a folder of frames (--background PATH), e.g. the CUHK Avenue training videos"
+        )
+    p = Path(background).expanduser()
+    if not p.exists():
+        raise InputError(f"background {str(p)!r} does not exist")
+    if p.is_file():
+        return [p]
+    videos = sorted(f for f in p.iterdir() if f.is_file() and f.suffix.lower() in VIDEO_SUFFIXES)
+    return videos or [p]
+
+
+def _read_windows(sources: list[Path], n_clips: int, T: int, size, rng) -> tuple[list, float, tuple, list]:
+    """Pick ``n_clips`` non-overlapping windows of ``T`` frames and decode them (uint8, resized)."""
+    from ..io.video import open_source
+
+    counts, fps, in_size = [], None, None
+    for s in sources:
+        with open_source(s, kind="frames") as src:
+            n = src.n_frames
+            if n is None:
+                n = sum(1 for _ in src)
+            counts.append(int(n))
+            fps = fps or src.fps
+            in_size = in_size or src.input_size
+    cands = [(k, start) for k, n in enumerate(counts) for start in range(0, n - T + 1, T)]
+    if len(cands) < n_clips:
+        raise InputError(
+            f"the background ({', '.join(str(s) for s in sources)}) has {sum(counts)} frames: too few for "
+            f"{n_clips} clips of {T} frames that do not overlap; ask for fewer or shorter clips"
+        )
+    pick = sorted(cands[i] for i in rng.choice(len(cands), size=n_clips, replace=False))
+    if size is None:
+        w = min(DEFAULT_WIDTH, in_size[0])
+        size = (w, max(2, int(round(in_size[1] * w / in_size[0] / 2)) * 2))
+    clips = []
+    for k, start in pick:
+        frames = []
+        with open_source(sources[k], kind="frames", resize=size) as src:
+            for i, f in enumerate(src):
+                if i >= start + T:
+                    break
+                if i >= start:
+                    frames.append(f)
+        if len(frames) < T:
+            raise InputError(
+                f"{str(sources[k])!r} decoded fewer frames than it reports ({start + len(frames)} of "
+                f"{counts[k]}); cannot cut a clip of {T} frames at frame {start}"
+            )
+        clips.append(np.stack(frames))
+    return clips, float(fps or 25.0), size, [(str(sources[k]), int(s)) for k, s in pick]
+
+
+def walking_speed(frames: np.ndarray, pairs: int = 8) -> float:
+    """The walking speed of footage in px/frame (see the module docstring).
+
+    The 90th percentile of the Farneback flow magnitude over moving pixels
+    (> 0.25 px/frame), the median over ``pairs`` frame pairs spread over the
+    clip; 0.5 px/frame when nothing moves.
+    """
+    T = frames.shape[0]
+    vals = []
+    for t in np.linspace(0, T - 2, min(pairs, T - 1)).astype(int):
+        fl = cv2.calcOpticalFlowFarneback(frames[t], frames[t + 1], None, 0.5, 3, 15, 3, 5, 1.2, 0)
+        m = np.hypot(fl[..., 0], fl[..., 1])
+        moving = m[m > 0.25]
+        if moving.size >= 20:
+            vals.append(float(np.percentile(moving, 90)))
+    return max(0.5, float(np.median(vals))) if vals else 0.5
+
+
+# --------------------------------------------------------------------------- sprites
+def _gray_sample(name: str) -> np.ndarray:
+    from skimage import data
+
+    img = getattr(data, name)().astype(np.float32)
+    return img.mean(axis=2) if img.ndim == 3 else img
+
+
+def _bike_sprite(rng, h: int, w: int) -> np.ndarray:
+    """A textured rounded box (rider and frame) over two dark wheels, (h, w, 2) premultiplied."""
+    H, W = h + 4, w + 4
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    cx, cy = (W - 1) / 2, 2 + 0.4 * h
+    hx, hy, rc = w / 2 - 3, 0.4 * h - 2, 4.0
+    qx = np.maximum(np.abs(xx - cx) - hx, 0)
+    qy = np.maximum(np.abs(yy - cy) - hy, 0)
+    body = _soft(rc - np.hypot(qx, qy))
+    r = 0.2 * h
+    wy = H - 3 - r
+    wheels = np.maximum(_soft(r - np.hypot(xx - (cx - 0.3 * w), yy - wy)),
+                        _soft(r - np.hypot(xx - (cx + 0.3 * w), yy - wy)))
+    src = _gray_sample(str(rng.choice(["astronaut", "coffee", "chelsea"])))
+    tex = _texture_patch(rng, src, H, W, rng.choice([rng.uniform(40, 90), rng.uniform(160, 215)]),
+                         rng.uniform(22, 32))
+    tyre = _texture_patch(rng, src, H, W, 35.0, 8.0)
+    tex = np.where(wheels > body, tyre, tex)
+    alpha = np.maximum(body, wheels)
+    return np.dstack([tex * alpha, alpha]).astype(np.float32)
+
+
+def _visible(track: np.ndarray, w: float, h: float, W: int, H: int) -> np.ndarray:
+    """Fraction of a ``w x h`` box centred on each track point that lies in the frame."""
+    x, y = track[:, 0], track[:, 1]
+    ox = np.clip(np.minimum(x + w / 2, W - 0.5) - np.maximum(x - w / 2, -0.5), 0, None)
+    oy = np.clip(np.minimum(y + h / 2, H - 0.5) - np.maximum(y - h / 2, -0.5), 0, None)
+    return ox * oy / (w * h)
+
+
+def _crossing(rng, T, W, H, speed, w, present: bool, y_range, heading_sd=0.2):
+    """A straight track across the frame: in view at frame 0 when ``present``, else entering at an onset."""
+    sign = float(rng.choice([-1.0, 1.0]))
+    ang = rng.uniform(-heading_sd, heading_sd)
+    v = speed * np.array([sign * math.cos(ang), math.sin(ang)])
+    y0 = rng.uniform(*y_range) * H
+    if present:
+        onset = 0
+        along = rng.uniform(0.15, 0.55) * W
+        x0 = along if sign > 0 else W - 1 - along
+    else:
+        onset = int(rng.integers(int(0.15 * T), int(0.45 * T) + 1))
+        x0 = -w / 2 if sign > 0 else W - 1 + w / 2
+    t = np.arange(T, dtype=float) - onset
+    track = np.column_stack([x0 + v[0] * t, y0 + v[1] * t])
+    return track, v, onset
+
+
+def _finish(frames: np.ndarray, rng) -> np.ndarray:
+    frames += 1.0 * rng.standard_normal(frames.shape, dtype=np.float32)
+    return np.clip(np.rint(frames), 0, 255).astype(np.uint8)
+
+
+# --------------------------------------------------------------------------- scenes
+def _walkway_clip(bg: np.ndarray, present: bool, rng) -> tuple[np.ndarray, np.ndarray, dict]:
+    T, H, W = bg.shape
+    v_walk = walking_speed(bg)
+    ratio = rng.uniform(*BIKE_SPEED_RATIO)
+    h = max(12, int(round(0.2 * H)))
+    w = int(round(1.4 * h))
+    sprite = _bike_sprite(rng, h, w)
+    track, v, onset = _crossing(rng, T, W, H, ratio * v_walk, w, present, (0.4, 0.75))
+    heading = math.atan2(v[1], v[0]) if v[0] > 0 else math.atan2(-v[1], -v[0])  # the sprite stays upright
+    frames = bg.astype(np.float32)
+    gains = 1.0 + 0.02 * rng.standard_normal(T)
+    for t in range(T):
+        _composite(frames[t], sprite, track[t, 0], track[t, 1], heading, gains[t])
+    labels = (_visible(track, w, h, W, H) >= VISIBLE_FRACTION).astype(np.int8)
+    info = {"walking_speed": v_walk, "speed_ratio": ratio, "speed": float(np.hypot(*v)),
+            "velocity": v.tolist(), "object_size": [w, h], "present_from_start": bool(present),
+            "onset": onset, "track": track.astype(np.float32)}
+    return _finish(frames, rng), labels, info
+
+
+def _counterflow_clip(bg: np.ndarray, present: bool, rng) -> tuple[np.ndarray, np.ndarray, dict]:
+    T, H, W = bg.shape
+    v_walk = walking_speed(bg)
+    src = _gray_sample("camera")
+    lane_y = rng.uniform(0.45, 0.75) * H
+    lane_dir = float(rng.choice([-1.0, 1.0]))
+    tracks, sprites = [], []
+    # the lane: walkers at walking speed, spaced so that it is never empty
+    t0 = -(W + 40) / (0.8 * v_walk)
+    while t0 < T:
+        sp = _walker_sprite(rng, src)
+        speed = v_walk * rng.uniform(0.85, 1.15)
+        x_start = -sp.shape[1] if lane_dir > 0 else W - 1 + sp.shape[1]
+        t = np.arange(T, dtype=float) - t0
+        y = lane_y + rng.uniform(-6, 6)
+        tracks.append(np.column_stack([x_start + lane_dir * speed * t, np.full(T, y)]))
+        sprites.append(sp)
+        t0 += (sp.shape[1] + rng.uniform(10, 40)) / speed
+    counter = _walker_sprite(rng, src)
+    h, w = counter.shape[:2]
+    c_speed = v_walk * rng.uniform(0.9, 1.1)
+    while True:  # the counter walker goes against the lane
+        track, v, onset = _crossing(rng, T, W, H, c_speed, w, present, (0.0, 1.0), heading_sd=0.0)
+        if np.sign(v[0]) != lane_dir:
+            break
+    track[:, 1] = lane_y + rng.choice([-1.0, 1.0]) * rng.uniform(6, 10)
+    frames = bg.astype(np.float32)
+    for t in range(T):
+        for tr, sp in zip(tracks, sprites):
+            _composite(frames[t], sp, tr[t, 0], tr[t, 1], 0.0, 1.0)
+        _composite(frames[t], counter, track[t, 0], track[t, 1], 0.0, 1.0)
+    labels = (_visible(track, w, h, W, H) >= VISIBLE_FRACTION).astype(np.int8)
+    info = {"walking_speed": v_walk, "lane_y": lane_y, "lane_direction": lane_dir,
+            "lane_walkers": len(tracks), "speed": float(c_speed), "velocity": v.tolist(),
+            "object_size": [w, h], "present_from_start": bool(present), "onset": onset,
+            "track": track.astype(np.float32)}
+    return _finish(frames, rng), labels, info
+
+
+def make_composite(
+    name: str,
+    background,
+    *,
+    n_clips: int = DEFAULT_CLIPS,
+    n_frames: int | None = None,
+    size: tuple[int, int] | None = None,
+    seed: int | None = 0,
+    fps: float | None = None,
+) -> CompositeDataset:
+    """Composite a labelled dataset over real footage.
+
+    Parameters
+    ----------
+    name : {"walkway", "counterflow"}
+    background : path-like
+        A video file, a folder of video files (all are used) or a folder of frames.
+    n_clips : int
+        Number of clips (>= 1), cut from non-overlapping stretches of the footage;
+        clips 1, 3, 5, ... have the object in view from their first frame.
+    n_frames : int, optional
+        Frames per clip (>= 60; default 150).
+    size : (int, int), optional
+        Frame size (width, height); default the footage resized to 320 px wide.
+    seed : int, optional
+        Same seed and footage, same dataset.
+    fps : float, optional
+        Frame rate written; default the footage's.
+
+    Returns
+    -------
+    CompositeDataset
+
+    Raises
+    ------
+    FlowPortraitError
+        An unknown name or an invalid option.
+    InputError
+        No background, a missing one, or one too short for the clips asked for.
+    """
+    if not isinstance(name, str) or name not in COMPOSITES:
+        raise FlowPortraitError(f"unknown composite scene {name!r}; valid names are: {', '.join(COMPOSITES)}")
+    n_frames = DEFAULT_FRAMES if n_frames is None else n_frames
+    if isinstance(n_frames, bool) or not isinstance(n_frames, Integral) or n_frames < MIN_FRAMES:
+        raise FlowPortraitError(f"`n_frames` must be an int >= {MIN_FRAMES}, got {n_frames!r}")
+    if isinstance(n_clips, bool) or not isinstance(n_clips, Integral) or n_clips < 1:
+        raise FlowPortraitError(f"`n_clips` must be an int >= 1, got {n_clips!r}")
+    if size is not None:
+        ok = (isinstance(size, (tuple, list)) and len(size) == 2
+              and all(isinstance(s, Integral) and not isinstance(s, bool) for s in size))
+        if not ok or size[0] < 128 or size[1] < 96:
+            raise FlowPortraitError(f"`size` must be (width, height) ints of at least (128, 96), got {size!r}")
+        size = (int(size[0]), int(size[1]))
+    if fps is not None and (isinstance(fps, bool) or not isinstance(fps, Real) or not math.isfinite(fps)
+                            or fps <= 0):
+        raise FlowPortraitError(f"`fps` must be a positive finite number, got {fps!r}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, Integral) or seed < 0):
+        raise FlowPortraitError(f"`seed` must be a non-negative int or None, got {seed!r}")
+    rng = np.random.default_rng(seed)
+    sources = _background_sources(background)
+    windows, src_fps, size, picked = _read_windows(sources, int(n_clips), int(n_frames), size, rng)
+    fps = float(fps) if fps is not None else src_fps
+    maker = {"walkway": _walkway_clip, "counterflow": _counterflow_clip}[name]
+    clips = []
+    for k, (bg, (src, start)) in enumerate(zip(windows, picked)):
+        frames, labels, info = maker(bg, k % 2 == 0, rng)
+        info.update({"background": src, "background_start": start, "clip": k + 1})
+        frames.setflags(write=False)
+        labels.setflags(write=False)
+        clips.append(Scene(name=f"{name}{k + 1:02d}", frames=frames, labels=labels, fps=fps, info=info))
+    info = {
+        "params": {"name": name, "background": [str(s) for s in sources], "n_clips": int(n_clips),
+                   "n_frames": int(n_frames), "size": list(size), "seed": seed, "fps": fps},
+        "label_convention": _LABEL_CONVENTION[name],
+        "visible_fraction": VISIBLE_FRACTION,
+    }
+    return CompositeDataset(name=name, clips=tuple(clips), fps=fps, info=info)
+
+
+def write_composite(ds: CompositeDataset, out_dir, *, codec: str = "MJPG") -> dict[str, Any]:
+    """Write a composite as a dataset folder that ``flowportrait evaluate csv`` reads.
+
+    Writes ``clipNN.avi`` (one per clip), ``labels.csv`` (``video,frame,label,scene``,
+    every frame of every clip; ``scene`` = the composite's name, so
+    ``evaluate --continuous`` runs the clips as one stream) and ``scene.json``
+    (the parameters and each clip's ground truth).
+
+    Returns
+    -------
+    dict
+        ``"videos"`` (list of Path), ``"labels"``, ``"json"``.
+    """
+    if not isinstance(ds, CompositeDataset):
+        raise FlowPortraitError(f"`ds` must be a CompositeDataset, got {type(ds).__name__}")
+    if codec not in VIDEO_CODECS:
+        raise FlowPortraitError(f"unknown codec {codec!r}; valid codecs are: {', '.join(VIDEO_CODECS)}")
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from exc
+    videos = []
+    rows = []
+    for k, clip in enumerate(ds.clips, start=1):
+        path = out / f"clip{k:02d}{VIDEO_CODECS[codec][0]}"
+        w, h = clip.size
+        vw = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*codec), float(clip.fps), (w, h), isColor=False)
+        if not vw.isOpened():
+            raise InputError(f"OpenCV cannot write {codec} video to {str(path)!r}")
+        try:
+            for f in clip.frames:
+                vw.write(np.ascontiguousarray(f))
+        finally:
+            vw.release()
+        videos.append(path)
+        rows += [(path.name, i, int(v), ds.name) for i, v in enumerate(clip.labels.tolist())]
+    labels = out / "labels.csv"
+    with labels.open("w", newline="") as fh:
+        wr = csv.writer(fh)
+        wr.writerow(["video", "frame", "label", "scene"])
+        wr.writerows(rows)
+    meta = out / "scene.json"
+    doc = {
+        "name": ds.name,
+        "clips": len(ds.clips),
+        "n_frames": ds.n_frames,
+        "fps": ds.fps,
+        "codec": codec,
+        "labels": labels.name,
+        "n_abnormal": int(sum(int(np.count_nonzero(c.labels)) for c in ds.clips)),
+        "info": ds.info,
+        "per_clip": {videos[k].name: {"n_frames": c.n_frames, "n_abnormal": int(np.count_nonzero(c.labels)),
+                                      **c.info} for k, c in enumerate(ds.clips)},
+    }
+    meta.write_text(_dump_json(doc))
+    return {"videos": videos, "labels": labels, "json": meta}
