@@ -20,7 +20,15 @@ extra ones. Per-frame scores and decisions are compared with the labels:
   returns that decision. Matrices are normalised per true class (rows:
   true normal, abnormal; columns: predicted normal, abnormal);
 - the plain baseline: the mean flow magnitude over the unmasked pixels of
-  each frame, scored the same way.
+  each frame, scored the same way, and the other training-free baselines of
+  :mod:`.baselines` (the fastest 24x24 window), all in ``metrics.json``
+  ``baselines``.
+
+Two protocols (:data:`PROTOCOLS`, written to ``metrics.json`` ``protocol``):
+``per-clip`` (default) runs a fresh detector on every sequence;
+``continuous`` runs the sequences of one scene in order through one detector,
+its reference carried across them, with no flow across the cut between two
+sequences.
 
 The flow is computed once per sequence and its masked dominant orientation
 field is cached (:mod:`.cache`); a rerun with other detector settings (window,
