@@ -152,11 +152,12 @@ def _normal_table(path: Path, n: int, work: Path, name: str) -> Path:
 
 
 def _composite(name: str, avenue: Path, work: Path) -> Path:
-    from flowportrait.synthetic.composites import make_composite, write_composite
+    from flowportrait.synthetic.composites import COMPOSITE_VERSION, make_composite, write_composite
 
     d = work / name
     meta = d / "scene.json"
-    want = {"background": [str(p) for p in sorted(avenue.glob("*.avi"))], **COMPOSITE}
+    want = {"background": [str(p) for p in sorted(avenue.glob("*.avi"))], "version": COMPOSITE_VERSION,
+            **COMPOSITE}
     if meta.is_file():
         p = json.loads(meta.read_text())["info"]["params"]
         if all(p.get(k) == v for k, v in want.items()):
@@ -410,6 +411,9 @@ def render(results: list[dict], presets: list[str], meta: dict) -> str:
           "flowportrait evaluate csv walkway            # per-clip",
           "flowportrait evaluate csv walkway --continuous",
           "```", ""]
+    reused = [r["job"]["name"] for r in results if r["job"].get("reused")]
+    if reused:
+        L += ["Rows from an earlier run of the script (not rerun with `--only`): " + "; ".join(reused) + ".", ""]
     if meta.get("skipped"):
         L += ["Skipped in this run: " + "; ".join(meta["skipped"]) + ".", ""]
     return "\n".join(L)
@@ -423,7 +427,9 @@ def main(argv=None) -> int:
     ap.add_argument("--cache", default=None, help="field cache folder (default: flowportrait's)")
     ap.add_argument("--presets", default="default,thesis")
     ap.add_argument("--jobs", type=int, default=2, help="inputs run in parallel")
-    ap.add_argument("--only", nargs="*", default=None, help="run only inputs whose key contains one of these")
+    ap.add_argument("--only", nargs="*", default=None,
+                    help="run only inputs whose key contains one of these; the other rows come from the last "
+                         "run in the same --work folder")
     args = ap.parse_args(argv)
 
     from flowportrait import __version__
@@ -446,6 +452,13 @@ def main(argv=None) -> int:
         jobs = [j for j in jobs if any(o.lower() in j["key"].lower() for o in args.only)]
     order = {j["key"]: i for i, j in enumerate(jobs)}
     results: list[dict] = []
+    if args.only:  # the other rows from the last run in this work folder, marked as such
+        prev = work / "results.json"
+        for r in json.loads(prev.read_text()) if prev.is_file() else []:
+            if r["job"]["key"] not in {j["key"] for j in jobs}:
+                r["job"]["reused"] = True
+                order.setdefault(r["job"]["key"], len(order))
+                results.append(r)
 
     def meta():
         return {"version": __version__, "commit": _git_commit(), "date": _dt.date.today().isoformat(),

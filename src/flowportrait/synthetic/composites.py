@@ -67,6 +67,9 @@ __all__ = [
 #: Names accepted by :func:`make_composite`.
 COMPOSITES: tuple[str, ...] = ("walkway", "counterflow")
 
+#: Version of the scenes' recipe, written to ``scene.json``: a change of it changes the frames.
+COMPOSITE_VERSION = 2
+
 #: Default clips per dataset and frames per clip.
 DEFAULT_CLIPS = 6
 DEFAULT_FRAMES = 150
@@ -82,6 +85,9 @@ VISIBLE_FRACTION = 0.25
 
 #: Speed of the walkway's patch in walking speeds.
 BIKE_SPEED_RATIO = (2.0, 3.0)
+#: Height of the walkway's patch as a fraction of the frame height (a cyclist seen from a
+#: high camera, about as tall as a walker: 27 px at 320x180).
+BIKE_HEIGHT = 0.15
 
 _LABEL_CONVENTION = {
     "walkway": "1 while at least a quarter of the fast patch (the bike) is in view",
@@ -256,8 +262,8 @@ def _walkway_clip(bg: np.ndarray, present: bool, rng) -> tuple[np.ndarray, np.nd
     T, H, W = bg.shape
     v_walk = walking_speed(bg)
     ratio = rng.uniform(*BIKE_SPEED_RATIO)
-    h = max(12, int(round(0.2 * H)))
-    w = int(round(1.4 * h))
+    h = max(12, int(round(BIKE_HEIGHT * H)))
+    w = int(round(1.3 * h))
     sprite = _bike_sprite(rng, h, w)
     track, v, onset = _crossing(rng, T, W, H, ratio * v_walk, w, present, (0.4, 0.75))
     heading = math.atan2(v[1], v[0]) if v[0] > 0 else math.atan2(-v[1], -v[0])  # the sprite stays upright
@@ -382,7 +388,7 @@ def make_composite(
         labels.setflags(write=False)
         clips.append(Scene(name=f"{name}{k + 1:02d}", frames=frames, labels=labels, fps=fps, info=info))
     info = {
-        "params": {"name": name, "background": [str(s) for s in sources], "n_clips": int(n_clips),
+        "params": {"name": name, "version": COMPOSITE_VERSION, "background": [str(s) for s in sources], "n_clips": int(n_clips),
                    "n_frames": int(n_frames), "size": list(size), "seed": seed, "fps": fps},
         "label_convention": _LABEL_CONVENTION[name],
         "visible_fraction": VISIBLE_FRACTION,
