@@ -115,6 +115,10 @@ def test_continuous_carries_the_reference_and_shares_the_cache(two_clips, tmp_pa
         expect.append(det.zero_frame().score)
         expect += [det.update_field(f).score for f in fields.fields()]
     np.testing.assert_allclose(np.r_[a_con.scores, b_con.scores], expect, rtol=0, atol=0)
+    # the same with the scenes handed to worker processes
+    par = evaluate("csv", two_clips, flow="dis", cache_dir=cache, overrides=over, continuous=True, workers=2,
+                   plots=False)
+    np.testing.assert_array_equal(np.r_[[s.scores for s in par.sequences]], np.r_[[s.scores for s in con.sequences]])
     # micro AUC recomputed from the labels with sklearn
     y = np.r_[a_con.labels, b_con.labels]
     assert con.micro_auc == pytest.approx(roc_auc_score(y, np.r_[a_con.scores, b_con.scores]), abs=1e-12)

@@ -24,13 +24,21 @@ from .main import cli
               help="Flow-field cache folder [default: $FLOWPORTRAIT_CACHE or ~/.cache/flowportrait].")
 @click.option("--no-cache", is_flag=True, help="Neither read nor write the flow-field cache.")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures.")
+@click.option("--workers", type=int, default=None, metavar="N",
+              help="Run the sequences in N local processes side by side, each on one core; 1 runs them in "
+                   "turn in this process. Results are identical whatever N [default: one per core].")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Run the sequences on a Dask cluster: its scheduler address (tcp://host:8786), or 'local' "
+                   "for a LocalCluster of --workers processes (needs pip install 'flowportrait[dask]'). "
+                   "The workers must see ROOT and the cache at the same paths.")
 @click.option("--quiet", is_flag=True, help="No progress bars and no per-sequence lines.")
 @click.option("--no-report", is_flag=True, help="Do not write OUT/report.html (the run's HTML page).")
 @click.option("--continuous", is_flag=True,
               help="Run the sequences of one scene in order as one stream (one detector, its reference "
                    "carried across them, as one camera sees them) instead of each on its own.")
 def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, out_dir, sets, masks, resize,
-                     only, config_file, cache_dir, no_cache, plots, quiet, no_report, continuous):
+                     only, config_file, cache_dir, no_cache, plots, workers, scheduler, quiet, no_report,
+                     continuous):
     """Evaluate the detector on DATASET (umn, ucsd, csv or kitti) found at ROOT.
 
     Runs the detector over every sequence (UMN: the normal file then the onset
@@ -66,10 +74,17 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
     from ._config import build_run_config, parse_assignments
 
     if dataset == "kitti":
-        return _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize, config_file, out_dir,
-                               plots, quiet)
+        out_dir = _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize, config_file, out_dir,
+                                  plots, quiet)
+        if not no_report:
+            from ._report import write_run_report
+
+            write_run_report(out_dir)
+        return
     if dataset not in DATASETS:
         raise FlowPortraitError(f"unknown dataset {dataset!r}; choose one of: {', '.join(sorted(DATASETS))}")
+    if workers is not None and workers < 1:
+        raise FlowPortraitError(f"--workers must be >= 1, got {workers}")
     if no_cache and cache_dir is not None:
         raise FlowPortraitError("give either --cache DIR or --no-cache, not both")
     overrides = parse_assignments(sets, "--set")
@@ -86,7 +101,8 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
         dataset, root, config=cfg, flow=flow_name, flow_params=fparams, labels=labels, masks=all_masks,
         resize=resize, sequences=list(only) or None, out_dir=out_dir, cache_dir=cache_dir,
         use_cache=not no_cache, plots=plots, progress=not quiet,
-        echo=None if quiet else (lambda line: click.echo(line, err=True)), continuous=continuous,
+        echo=None if quiet else (lambda line: click.echo(line, err=True)), workers=workers, scheduler=scheduler,
+        continuous=continuous,
     )
     click.echo(format_table(res))
     click.echo(f"results in {out_dir} (metrics.json, scores/, roc.png, timelines/, confusion_K*.png)")
@@ -116,3 +132,4 @@ def _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize
                          masks=all_masks, out_dir=out_dir, plots=plots, overlay=plots, progress=not quiet)
     click.echo(format_kitti(res.metrics))
     click.echo(f"results in {out_dir} (frames.csv, truth.csv, metrics.json, foe_track.png, yaw_rate.png, overlay.mp4)")
+    return out_dir

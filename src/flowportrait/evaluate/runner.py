@@ -444,12 +444,12 @@ def _safe_name(name: str) -> str:
 
 
 class _Progress:
-    def __init__(self, enabled: bool, total: int, desc: str):
+    def __init__(self, enabled: bool, total: int, desc: str, unit: str = "frame"):
         self.bar = None
         if enabled:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, unit="frame", file=sys.stderr, dynamic_ncols=True,
+            self.bar = tqdm(total=total, unit=unit, file=sys.stderr, dynamic_ncols=True,
                             desc=desc, mininterval=0.5, leave=False)
 
     def update(self, n: int = 1) -> None:
@@ -459,6 +459,21 @@ class _Progress:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+def _sequence_job(seq: Sequence, cfg, run_kw: dict) -> tuple[SequenceResult, dict]:
+    """One sequence's result and its detector's parameters (a job for :func:`.parallel.map_jobs`)."""
+    r, det = _run_sequence(seq, cfg, **run_kw)
+    return r, det.parameters()
+
+
+def _scene_job(group: Seq[Sequence], cfg, run_kw: dict) -> list[tuple[SequenceResult, dict]]:
+    """The sequences of one scene in order through one detector (the ``continuous`` protocol)."""
+    out, det = [], None
+    for seq in group:
+        r, det = _run_sequence(seq, cfg, det=det, **run_kw)
+        out.append((r, det.parameters()))
+    return out
 
 
 def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize, cache, progress,
@@ -669,6 +684,8 @@ def evaluate(
     plots: bool = True,
     progress: bool = False,
     echo: Callable[[str], None] | None = None,
+    workers: int | None = 1,
+    scheduler: str | None = None,
     continuous: bool = False,
 ) -> EvaluationResult:
     """Run the detector on every sequence of a labelled dataset and score it.
@@ -713,6 +730,15 @@ def evaluate(
         A progress bar per sequence on stderr.
     echo : callable(str), optional
         Called with one line per finished sequence.
+    workers : int or None
+        Sequences run side by side in this many local processes, each on one
+        core (1: in turn, in this process; None: one per core). The results
+        are the same whatever the number.
+    scheduler : str, optional
+        Run the sequences on a Dask cluster instead: its scheduler address, or
+        ``"local"`` to start a LocalCluster of ``workers`` processes (needs
+        ``pip install 'flowportrait[dask]'``). The workers must see the
+        dataset and the cache at the same paths.
     continuous : bool
         False (default, the ``per-clip`` protocol): a fresh detector per
         sequence. True (``continuous``): the sequences of one scene (their
@@ -721,6 +747,7 @@ def evaluate(
         them, the way one camera sees them; the flow is still computed within
         each sequence (none across the cut, whose first frame scores 0), so
         both protocols share the field cache. Results carry ``protocol``.
+        With ``workers``, scenes (not sequences) run side by side.
 
     Returns
     -------
@@ -765,27 +792,38 @@ def evaluate(
     if out is not None:
         (out / "scores").mkdir(parents=True, exist_ok=True)
 
+    from .parallel import check_parallel, map_jobs
+
+    check_parallel(workers, scheduler)
     t_start = time.perf_counter()
-    results: list[SequenceResult] = []
-    det = None
-    scene_det: dict[Any, Any] = {}
-    for seq in _stream_order(seqs) if continuous else seqs:
-        shared = scene_det.get(seq.scene) if continuous else None
-        r, det = _run_sequence(seq, cfg, flow=flow_name, flow_params=fparams, extra_masks=extra_masks,
-                               resize=size, cache=cache, progress=progress, cache_blocks=cache_blocks,
-                               det=shared)
-        if continuous:
-            scene_det[seq.scene] = det
-        results.append(r)
-        if out is not None:
-            p = out / "scores" / f"{_safe_name(r.name)}.csv"
-            write_scores_csv(p, r)
-            paths.setdefault("scores", {})[r.name] = p
-        if echo is not None:
-            echo(_sequence_line(r))
+    serial = scheduler is None and workers == 1
+    run_kw = dict(flow=flow_name, flow_params=fparams, extra_masks=extra_masks, resize=size, cache=cache,
+                  progress=progress and serial, cache_blocks=cache_blocks)
+    if continuous:  # one job per scene: its sequences in order through one detector
+        groups = _scene_groups(seqs)
+        seqs = [s for g in groups for s in g]
+        fn, jobs, sizes = _scene_job, [(g, cfg, run_kw) for g in groups], [sum(s.n_frames for s in g) for g in groups]
+    else:
+        fn, jobs, sizes = _sequence_job, [(seq, cfg, run_kw) for seq in seqs], [seq.n_frames for seq in seqs]
+    by_name: dict[str, tuple[SequenceResult, dict]] = {}
+    clips = _Progress(progress and not serial, len(jobs), "evaluate", unit="scene" if continuous else "sequence")
+    try:
+        for _, done in map_jobs(fn, jobs, workers=workers, scheduler=scheduler, sizes=sizes):
+            for r, params in done if continuous else [done]:
+                by_name[r.name] = (r, params)
+                if out is not None:
+                    p = out / "scores" / f"{_safe_name(r.name)}.csv"
+                    write_scores_csv(p, r)
+                    paths.setdefault("scores", {})[r.name] = p
+                if echo is not None:
+                    echo(_sequence_line(r))
+            clips.update()
+    finally:
+        clips.close()
+    results: list[SequenceResult] = [by_name[s.name][0] for s in seqs]
+    params = by_name[seqs[-1].name][1]
     elapsed = time.perf_counter() - t_start
 
-    params = det.parameters()
     parameters = {
         "detector": params["detector"],
         "flow": params["flow"],
@@ -803,6 +841,8 @@ def evaluate(
         "analysis_ms_per_frame": round(
             1e3 * (stage_tot["field"] + stage_tot["fit"] + stage_tot["score"]) / max(n_frames, 1), 4),
         "cache_dir": str(cache.root) if cache is not None else None,
+        "workers": workers,
+        "scheduler": scheduler,
     }
     res = EvaluationResult(
         dataset=dataset,
@@ -832,12 +872,12 @@ def evaluate(
     return res
 
 
-def _stream_order(seqs: Seq[Sequence]) -> list[Sequence]:
+def _scene_groups(seqs: Seq[Sequence]) -> list[list[Sequence]]:
     """Sequences grouped by scene (scenes in order of first appearance), dataset order within one."""
     order: dict[Any, list[Sequence]] = {}
     for s in seqs:
         order.setdefault(s.scene, []).append(s)
-    return [s for group in order.values() for s in group]
+    return list(order.values())
 
 
 def _rerun_command(res: EvaluationResult, size, sequences, out: Path) -> str:

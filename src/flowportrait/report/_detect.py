@@ -137,6 +137,14 @@ def _flat(d: dict, prefix: str = "") -> list[tuple[str, str]]:
     return out
 
 
+def _input_kind(summary: dict) -> str:
+    kind = str(summary.get("input_kind", "-"))
+    if kind == "frames":  # the reader's kind: a video file or a folder of images
+        p = Path(str(summary.get("input", "")))
+        return "video file" if p.is_file() else "folder of frames" if p.is_dir() else "frames"
+    return {"flow": "folder of flows"}.get(kind, kind)
+
+
 def _fmt_time(t: float) -> str:
     if not math.isfinite(t):
         return "-"
@@ -321,7 +329,8 @@ def detect_context(run: Path) -> dict[str, Any]:
     if n:
         ymax = float(np.nanmax(score)) if np.isfinite(score).any() else 1.0
         timeline = Chart((0.0, float(t[-1]) if n > 1 else 1.0), (0.0, max(1.25, 1.05 * ymax)),
-                         xlabel=f"time ({tunit})" if fps else "frame", ylabel="score", width=1100, height=260)
+                         xlabel=("time (m:ss)" if n / (fps or 1) > 120 else f"time ({tunit})") if fps else "frame",
+                         ylabel="score", width=1100, height=260, clock=bool(fps) and n / fps > 120)
         if labels is not None and labels.any():
             for a, b in runs(labels > 0):
                 timeline.add_span(t[a], t[b], color=LABEL_COLOR, opacity=0.22,
@@ -334,7 +343,8 @@ def detect_context(run: Path) -> dict[str, Any]:
                               title=f"event {r['index']}: frames {r['start']}-{r['end']}")
         if ev_rows:
             timeline.add_legend("detected event", EVENT_COLOR)
-        timeline.add_hline(1.0, label="1: criterion threshold")
+        if scorer in SCORE_CRITERIA:
+            timeline.add_hline(1.0, label="1: criterion threshold")
         timeline.add_line(t, score, color=SCORE_COLOR, label="score")
         for c in cards:
             timeline.add_marker(t[c["peak"]], c["peak_score"], label=str(c["index"]), color=EVENT_COLOR,
@@ -351,7 +361,7 @@ def detect_context(run: Path) -> dict[str, Any]:
     anomalous = int(summary.get("anomalous_frames", int(np.nansum(cols["anomaly"])) if "anomaly" in cols else 0))
     facts = [
         ("input", str(summary.get("input", "-"))),
-        ("input kind", str(summary.get("input_kind", "-"))),
+        ("input kind", _input_kind(summary)),
         ("status", str(summary.get("status", "-")) + (f": {summary['error']}" if summary.get("error") else "")),
         ("frames", f"{summary.get('frames', n)}" + (f" ({_fmt_time(n / fps)} at {fps:g} fps)" if fps and n else "")),
         ("frame size", "x".join(str(v) for v in size) if size else "-"),
