@@ -124,3 +124,21 @@ def test_cli_writes_a_dataset_evaluate_reads(footage, tmp_path):
     assert "evaluate csv" in r.output
     rows = list(csv.DictReader(open(tmp_path / "w" / "labels.csv")))
     assert len(rows) == 200 and {x["video"] for x in rows} == {"clip01.avi", "clip02.avi"}
+
+
+def test_ucsd_layout_round_trips_through_the_official_format(footage, tmp_path):
+    from flowportrait.evaluate.datasets import load_ucsd
+
+    ds = make_composite("walkway", footage, n_clips=2, n_frames=100, seed=2)
+    paths = write_composite(ds, tmp_path / "u", layout="ucsd")
+    text = paths["labels"].read_text().splitlines()
+    assert text[0] == "TestVideoFile = {};" and len(text) == 3
+    assert all(t.startswith("TestVideoFile{end+1}.gt_frame = [") for t in text[1:])
+    seqs = load_ucsd(tmp_path / "u")
+    assert [s.name for s in seqs] == ["Test001", "Test002"]
+    for s, c in zip(seqs, ds.clips):
+        np.testing.assert_array_equal(s.labels, c.labels)
+        frame = cv2.imread(str(s.sources[0] / "010.tif"), cv2.IMREAD_UNCHANGED)
+        np.testing.assert_array_equal(frame, c.frames[9])  # lossless
+    # the first clip's bike is in view from frame 1: its .m list starts at 1
+    assert text[1].startswith("TestVideoFile{end+1}.gt_frame = [1:")

@@ -29,7 +29,11 @@ from .main import cli
                    "videos or a folder of frames), e.g. the CUHK Avenue training videos.")
 @click.option("--clips", type=int, default=None,
               help="walkway/counterflow only: number of clips [default: 6].")
-def synth_command(scene, out_dir, frames, seed, size, fps, codec, background, clips):
+@click.option("--layout", type=click.Choice(["csv", "ucsd"]), default=None,
+              help="walkway/counterflow only: csv (clipNN.avi + labels.csv, for evaluate csv) or ucsd "
+                   "(Test/TestNNN/*.tif + Test/NAME.m in the official UCSD form, for evaluate ucsd) "
+                   "[default: csv].")
+def synth_command(scene, out_dir, frames, seed, size, fps, codec, background, clips, layout):
     """Write the labelled scene SCENE (escape, uturn, camera_turn, walkway or counterflow).
 
     Synthetic (textured objects over a sample texture): escape: a crowd of
@@ -65,18 +69,18 @@ def synth_command(scene, out_dir, frames, seed, size, fps, codec, background, cl
     if scene in COMPOSITES:
         ds = make_composite(scene, background, n_clips=6 if clips is None else clips, n_frames=frames,
                             size=wh, seed=seed, fps=fps)
-        paths = write_composite(ds, out_dir, codec=codec)
+        paths = write_composite(ds, out_dir, codec=codec, layout=layout or "csv")
         n_ab = sum(int(c.labels.astype(bool).sum()) for c in ds.clips)
         w, h = ds.clips[0].size
         click.echo(f"{ds.name}: {len(ds.clips)} clips, {ds.n_frames} frames, {w}x{h} px at {ds.fps:g} fps, "
                    f"{n_ab} abnormal frame(s) (seed {seed})")
-        click.echo(f"  videos  {paths['videos'][0].parent}/clip01..{len(ds.clips):02d}{paths['videos'][0].suffix}")
+        click.echo(f"  clips   {paths['videos'][0]} .. {paths['videos'][-1].name}")
         for key in ("labels", "json"):
             click.echo(f"  {key:<7} {paths[key]}")
-        click.echo(f"evaluate with: flowportrait evaluate csv {out_dir}")
+        click.echo(f"evaluate with: flowportrait evaluate {layout or 'csv'} {out_dir}")
         return
-    if background is not None or clips is not None:
-        raise FlowPortraitError(f"--background and --clips apply to {' and '.join(COMPOSITES)} only, "
+    if background is not None or clips is not None or layout is not None:
+        raise FlowPortraitError(f"--background, --clips and --layout apply to {' and '.join(COMPOSITES)} only, "
                                 f"not to {scene!r}")
     sc = make_scene(scene, n_frames=frames, size=wh or (320, 240), seed=seed, fps=30.0 if fps is None else fps)
     paths = write_scene(sc, out_dir, codec=codec)

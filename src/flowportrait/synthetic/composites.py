@@ -396,28 +396,45 @@ def make_composite(
     return CompositeDataset(name=name, clips=tuple(clips), fps=fps, info=info)
 
 
-def write_composite(ds: CompositeDataset, out_dir, *, codec: str = "MJPG") -> dict[str, Any]:
-    """Write a composite as a dataset folder that ``flowportrait evaluate csv`` reads.
+def _ucsd_ranges(labels: np.ndarray) -> str:
+    """0/1 labels -> the 1-based inclusive MATLAB list of a UCSD ``.m`` file, e.g. ``[5:90, 140:150]``."""
+    padded = np.r_[0, np.asarray(labels, np.int8), 0]
+    d = np.diff(padded)
+    starts, ends = np.flatnonzero(d == 1) + 1, np.flatnonzero(d == -1)
+    return "[" + ", ".join(f"{a}:{b}" for a, b in zip(starts, ends)) + "]"
 
-    Writes ``clipNN.avi`` (one per clip), ``labels.csv`` (``video,frame,label,scene``,
-    every frame of every clip; ``scene`` = the composite's name, so
-    ``evaluate --continuous`` runs the clips as one stream) and ``scene.json``
-    (the parameters and each clip's ground truth).
+
+def write_composite(ds: CompositeDataset, out_dir, *, codec: str = "MJPG", layout: str = "csv") -> dict[str, Any]:
+    """Write a composite as a dataset folder that ``flowportrait evaluate`` reads.
+
+    ``layout="csv"`` (default, for ``evaluate csv``): ``clipNN.avi`` (one per
+    clip) and ``labels.csv`` (``video,frame,label,scene``, every frame of every
+    clip; ``scene`` = the composite's name, so ``evaluate --continuous`` runs
+    the clips as one stream). ``layout="ucsd"`` (for ``evaluate ucsd``): the UCSD
+    Anomaly Dataset's layout, ``Test/TestNNN/001.tif ...`` (lossless frames) and
+    ``Test/<name>.m`` in the official form, one ``TestVideoFile{end+1}.gt_frame
+    = [a:b, ...];`` line per clip. Both write ``scene.json`` (the parameters and
+    each clip's ground truth).
 
     Returns
     -------
     dict
-        ``"videos"`` (list of Path), ``"labels"``, ``"json"``.
+        ``"videos"`` (list of Path: the videos or the frame folders), ``"labels"``
+        (the table or the ``.m`` file), ``"json"``.
     """
     if not isinstance(ds, CompositeDataset):
         raise FlowPortraitError(f"`ds` must be a CompositeDataset, got {type(ds).__name__}")
     if codec not in VIDEO_CODECS:
         raise FlowPortraitError(f"unknown codec {codec!r}; valid codecs are: {', '.join(VIDEO_CODECS)}")
+    if layout not in ("csv", "ucsd"):
+        raise FlowPortraitError(f"unknown layout {layout!r}; valid layouts are: csv, ucsd")
     out = Path(out_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(f"cannot create output folder {str(out)!r}: {exc.strerror}") from exc
+    if layout == "ucsd":
+        return _write_ucsd(ds, out)
     videos = []
     rows = []
     for k, clip in enumerate(ds.clips, start=1):
@@ -438,6 +455,10 @@ def write_composite(ds: CompositeDataset, out_dir, *, codec: str = "MJPG") -> di
         wr = csv.writer(fh)
         wr.writerow(["video", "frame", "label", "scene"])
         wr.writerows(rows)
+    return {"videos": videos, "labels": labels, "json": _write_meta(ds, out, videos, labels, codec)}
+
+
+def _write_meta(ds: CompositeDataset, out: Path, videos: list[Path], labels: Path, codec: str) -> Path:
     meta = out / "scene.json"
     doc = {
         "name": ds.name,
@@ -445,11 +466,28 @@ def write_composite(ds: CompositeDataset, out_dir, *, codec: str = "MJPG") -> di
         "n_frames": ds.n_frames,
         "fps": ds.fps,
         "codec": codec,
-        "labels": labels.name,
+        "labels": str(labels.relative_to(out)),
         "n_abnormal": int(sum(int(np.count_nonzero(c.labels)) for c in ds.clips)),
         "info": ds.info,
         "per_clip": {videos[k].name: {"n_frames": c.n_frames, "n_abnormal": int(np.count_nonzero(c.labels)),
                                       **c.info} for k, c in enumerate(ds.clips)},
     }
     meta.write_text(_dump_json(doc))
-    return {"videos": videos, "labels": labels, "json": meta}
+    return meta
+
+
+def _write_ucsd(ds: CompositeDataset, out: Path) -> dict[str, Any]:
+    test = out / "Test"
+    folders = []
+    lines = ["TestVideoFile = {};"]
+    for k, clip in enumerate(ds.clips, start=1):
+        d = test / f"Test{k:03d}"
+        d.mkdir(parents=True, exist_ok=True)
+        for i, f in enumerate(clip.frames, start=1):
+            if not cv2.imwrite(str(d / f"{i:03d}.tif"), np.ascontiguousarray(f)):
+                raise InputError(f"OpenCV cannot write {str(d / f'{i:03d}.tif')!r}")
+        folders.append(d)
+        lines.append(f"TestVideoFile{{end+1}}.gt_frame = {_ucsd_ranges(clip.labels)};")
+    gt = test / f"{ds.name}.m"
+    gt.write_text("\n".join(lines) + "\n")
+    return {"videos": folders, "labels": gt, "json": _write_meta(ds, out, folders, gt, "tif")}
