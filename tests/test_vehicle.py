@@ -33,16 +33,27 @@ def test_the_preset_is_registered_and_validated():
         get_preset("vehicle", focal=-3.0)
 
 
+def test_vehicle_runs_take_dis_medium_unless_told():
+    from flowportrait.detect.vehicle import vehicle_flow_params
+
+    v, d = get_preset("vehicle"), get_preset("default")
+    assert vehicle_flow_params(v, "dis") == {"preset": "medium"}
+    assert vehicle_flow_params(v, "dis", {"preset": "fast"}) == {"preset": "fast"}
+    assert vehicle_flow_params(v, "farneback") == {}
+    assert vehicle_flow_params(d, "dis") == {}
+
+
 def test_driving_straight_is_normal_and_a_turn_is_an_event():
     Z = _depth()
     straight = _rigid_flow(np.eye(3), (0.0, 0.0, 1.0), Z)
     yaw = math.radians(2.0)  # 20 deg/s at 10 fps: twice the default turn_rate
     turning = _rigid_flow(_rot(0.0, yaw, 0.0), (0.0, 0.0, 1.0), Z)
-    _, res = _run([straight] * 6 + [turning] * 4)
-    calm, turn = res[1:7], res[7:]
+    _, res = _run([straight] * 6 + [turning] * 4 + [straight] * 2)
+    calm, turn = res[1:7], res[7:11]
     assert not any(r.anomaly for r in calm)
     assert max(r.components["turn"] for r in calm) < 0.05
     assert all(r.anomaly for r in turn)
+    assert not any(r.anomaly for r in res[11:])  # the turn ends with the rotation
     for r in turn:
         assert r.components["turn"] == pytest.approx(math.degrees(yaw) * FPS / 10.0, rel=0.05)
         ego = r.features.egomotion

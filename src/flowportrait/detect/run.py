@@ -113,7 +113,10 @@ def run_detection(
     src, flow_name = _open(input, camera=camera, resize=resize, flow_name=flow_name, fps=fps)
     from_flows = src.kind == "flow"
     rate = src.fps or fps
-    det = Detector(config, flow=flow_name, flow_params=flow_params, masks=masks, fps=rate)
+    from .vehicle import vehicle_flow_params
+
+    det = Detector(config, flow=flow_name, flow_params=vehicle_flow_params(config, flow_name, flow_params),
+                   masks=masks, fps=rate)
     run_size = list(src.size) if (resize and src.size) else None
     params = {**det.parameters(), "resize": run_size}  # with fps and masks: enough to rerun exactly
     summary: dict[str, Any] = {

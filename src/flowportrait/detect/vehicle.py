@@ -8,14 +8,17 @@ dominant orientation field, :func:`egomotion_of`), and three criteria, each
 1 at its threshold:
 
 * ``turn``: ``|yaw rate|`` in degrees per second over ``turn_rate``
-  (the camera's own rotation, measured, not the raw flow's shift);
+  (the camera's own rotation, measured, not the raw flow's shift), frame by
+  frame: smoothing it over time would delay the turn's start and end (on
+  KITTI 00 a median over 3 frames lowers the turn AUC from 1.000 to 0.999);
 * ``foe_shift``: distance of the FOE from its median over the last
   ``reference_s`` seconds, in frame diagonals, over ``cp_shift`` (the
-  heading changes against the direction of travel: a skid, a lane change);
+  heading changes against the direction of travel: a skid, a lane change),
+  also the median of the last ``smooth_s`` seconds;
 * ``portrait_break``: the largest fraction, over the windows, of cells
-  whose flow the camera's motion cannot explain (perpendicular residual
-  above ``BREAK_Z`` robust standard deviations, or flow towards the FOE
-  while the camera moves forward: negative depth), over
+  whose flow the camera's motion cannot explain (:func:`breaking_cells`:
+  flow across the lines from the FOE, or towards the FOE while the camera
+  moves forward, i.e. negative depth), over
   ``break_fraction``: an overtaking car, a crossing pedestrian. Each
   window's fraction is averaged over the last ``smooth_s`` seconds (causal),
   so a one-frame flow failure (a fast, repetitive facade at the frame's
@@ -36,7 +39,7 @@ import numpy as np
 from .criteria import FrameScore
 from .presets import DetectorConfig
 
-__all__ = ["VehicleScorer", "egomotion_of", "BREAK_Z", "EGOMOTION_COLUMNS"]
+__all__ = ["VehicleScorer", "egomotion_of", "vehicle_flow_params", "BREAK_Z", "EGOMOTION_COLUMNS"]
 
 #: A cell breaks the portrait when its residual is this many robust standard deviations.
 BREAK_Z = 4.0
@@ -46,8 +49,18 @@ BREAK_REL = 0.5
 MIN_SIGMA = 0.1
 #: Windows with fewer cells than this are not judged.
 MIN_WINDOW_CELLS = 4
+#: DIS preset of the vehicle preset unless one is given: ``fast`` misses some of a turn's large displacements.
+VEHICLE_DIS_PRESET = "medium"
 #: Per-frame columns the vehicle preset adds to ``frames.csv``.
 EGOMOTION_COLUMNS = ("foe_x", "foe_y", "yaw_rate", "pitch_rate", "roll_rate", "global_fit")
+
+
+def vehicle_flow_params(config: DetectorConfig, flow_name: str, params=None) -> dict:
+    """The flow parameters of a run: with the vehicle scorer and DIS, the ``medium`` preset unless one is given."""
+    p = dict(params or {})
+    if config.scorer == "vehicle" and flow_name == "dis":
+        p.setdefault("preset", VEHICLE_DIS_PRESET)
+    return p
 
 
 def egomotion_of(fld, config: DetectorConfig):
@@ -74,11 +87,13 @@ class VehicleScorer:
         self.config = config
         self.fps = float(fps) if fps else 30.0
         self._foes: deque = deque(maxlen=config.frames(config.reference_s, fps))
-        self._breaks: deque = deque(maxlen=config.frames(config.smooth_s, fps))
+        k = config.frames(config.smooth_s, fps)
+        self._breaks: deque = deque(maxlen=k)
+        self._shifts: deque = deque(maxlen=k)
 
     def reset(self) -> None:
-        self._foes.clear()
-        self._breaks.clear()
+        for buf in (self._foes, self._breaks, self._shifts):
+            buf.clear()
 
     def update(self, features) -> FrameScore:
         cfg = self.config
@@ -94,6 +109,8 @@ class VehicleScorer:
                 w, h = features.frame_size
                 shift = float(np.hypot(*(ego.foe - ref)) / np.hypot(w, h)) / cfg.cp_shift
             self._foes.append(np.asarray(ego.foe, float))
+        self._shifts.append(shift)
+        shift = float(np.median(self._shifts))
         frac = window_break_fractions(features.window_rects, ego, features.frame_size, cfg.block)
         if self._breaks and self._breaks[-1].shape != frac.shape:
             self._breaks.clear()

@@ -387,6 +387,7 @@ def evaluate_kitti(
     from ..detect.detector import Detector
     from ..detect.output import ResultWriter, write_json_atomic
     from ..detect.presets import DetectorConfig, get_preset
+    from ..detect.vehicle import vehicle_flow_params
     from ..flow import get_method as get_flow
 
     seq = load_kitti(root)
@@ -407,9 +408,7 @@ def evaluate_kitti(
     if config.focal <= 0:
         config = config.replace(focal=float(Ka[0, 0]))
     flow_name = flow or config.flow
-    fparams = dict(flow_params or {})
-    if flow_name == "dis" and "preset" not in fparams:
-        fparams["preset"] = "medium"
+    fparams = vehicle_flow_params(config, flow_name, flow_params)
     fm = get_flow(flow_name, **fparams)
     det = Detector(config, flow=fm, masks=masks, fps=seq.fps)
     gt = ground_truth(seq.poses[:n], K)
