@@ -26,6 +26,7 @@ import gc
 import resource
 import tempfile
 import time
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -93,8 +94,8 @@ def main() -> int:
     det = Detector(get_preset("default"), flow="file", fps=30.0)
     out = Path(tempfile.mkdtemp(prefix="flowportrait-soak-"))
     writer = None if args.no_write else ResultWriter(out, det.component_names)
-    scores: list[float] = []
-    anomaly: list[bool] = []
+    scores = array("d")  # as run_detection keeps them
+    anomaly = bytearray()
 
     def stream():
         k = 0
@@ -114,7 +115,7 @@ def main() -> int:
         if writer is not None:
             writer.write(res)
         scores.append(res.score)
-        anomaly.append(res.anomaly)
+        anomaly.append(1 if res.anomaly else 0)
         w, c = time.perf_counter(), time.process_time()
         wall[i], cpu[i] = w - t_w, c - t_c
         t_w, t_c = w, c
@@ -137,6 +138,8 @@ def main() -> int:
           f"{time.perf_counter() - t_start:.0f} s; anomalous frames {int(np.sum(anomaly))}")
     print(f"RSS            start {rss0:8.1f} MiB   end {rss1:8.1f} MiB   growth {100 * (rss1 / rss0 - 1):+6.2f} %   "
           f"(target <= 5 %; peak {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.1f} MiB)")
+    print(f"RSS slope      {2**20 * (rss1 - rss0) / max(last - edge, 1):8.1f} bytes a frame between the two "
+          f"({len(scores) - edge - 1} frames apart; the detector's own buffers are full after reference_s)")
     print(f"time/frame CPU start {c0:8.3f} ms    end {c1:8.3f} ms    ratio  {c1 / c0:6.3f}       (target <= 1.05)")
     print(f"time/frame wall start {w0:7.3f} ms    end {w1:8.3f} ms    ratio  {w1 / w0:6.3f}       (median; shared machine)")
     if sizes:

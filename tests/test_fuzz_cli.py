@@ -131,6 +131,14 @@ def test_labels_covering_more_frames_than_the_run(tmp_path):
     assert (out / "timeline.png").stat().st_size > 0
 
 
+@pytest.mark.parametrize("fps", ["1e308", "0", "-5", "nan"])
+def test_synth_absurd_frame_rates_are_refused(tmp_path, fps):
+    """1e308 fps once reached OpenCV's MJPG encoder, which asserts (a bug line, exit 1)."""
+    line = _error_line(cli("synth", "escape", "--out", tmp_path / "s", "--frames", "60", "--size", "128x96",
+                           "--fps", fps))
+    assert "fps" in line
+
+
 def test_a_bug_is_one_line_and_debug_gives_the_traceback(tmp_path, monkeypatch):
     import flowportrait.pipeline as pipeline
 

@@ -10,8 +10,11 @@ from .errors import FlowPortraitError, InputError
 
 __all__ = [
     "check_flow", "check_positive_int", "check_nonneg_float", "check_choice", "check_float_range",
-    "check_int", "check_positive_float", "check_rng", "check_stack",
+    "check_int", "check_positive_float", "check_rng", "check_stack", "MAX_FPS",
 ]
+
+#: Highest frame rate accepted for a video (video encoders assert on absurd ones).
+MAX_FPS = 1000.0
 
 
 def check_flow(flow, *, allow_nan: bool = True, name: str = "flow") -> np.ndarray:

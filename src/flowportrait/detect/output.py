@@ -10,6 +10,7 @@ import csv
 import json
 import math
 import os
+from array import array
 from pathlib import Path
 from typing import Any
 
@@ -100,8 +101,8 @@ class ResultWriter:
         self._csv = csv.writer(self._csv_fh)
         self._csv.writerow(self.columns)
         self._jsonl = open(self.out / "windows.jsonl", "w", buffering=1) if windows else None
-        self.anomaly: list[bool] = []
-        self.scores: list[float] = []
+        self.anomaly = bytearray()  # compact: a long stream adds 9 bytes a frame
+        self.scores = array("d")
 
     @property
     def paths(self) -> dict[str, Path]:
@@ -125,7 +126,7 @@ class ResultWriter:
         if self._egomotion:
             row += _egomotion_cells(r, self._position)
         self._csv.writerow(row)
-        self.anomaly.append(bool(r.anomaly))
+        self.anomaly.append(1 if r.anomaly else 0)
         self.scores.append(float(r.score))
         if self._jsonl is not None and r.features is not None and r.predicted:
             self._jsonl.write(json.dumps(window_records(r), allow_nan=False) + "\n")

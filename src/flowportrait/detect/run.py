@@ -7,6 +7,7 @@ import queue
 import sys
 import threading
 import time
+from array import array
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -149,8 +150,8 @@ def run_detection(
 
         bar = tqdm(total=total, unit="frame", file=sys.stderr, dynamic_ncols=True, leave=True,
                    desc="detect", mininterval=0.5)
-    scores: list[float] = []
-    anomaly: list[bool] = []
+    scores = array("d")  # 8 bytes a frame: a camera may stream for days
+    anomaly = bytearray()
     status = "complete"
     error: str | None = None
     t_start = time.perf_counter()
@@ -370,7 +371,7 @@ def _emit(res: FrameResult, frame, writer, scores, anomaly, bar, on_frame) -> No
     if writer is not None:
         writer.write(res)
     scores.append(res.score)
-    anomaly.append(res.anomaly)
+    anomaly.append(1 if res.anomaly else 0)
     if on_frame is not None:
         on_frame(res, frame)
     if bar is not None:

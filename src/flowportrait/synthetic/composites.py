@@ -43,6 +43,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from .._validate import MAX_FPS
 from ..errors import FlowPortraitError, InputError
 from .scenes import (
     MIN_FRAMES,
@@ -371,8 +372,8 @@ def make_composite(
             raise FlowPortraitError(f"`size` must be (width, height) ints of at least (128, 96), got {size!r}")
         size = (int(size[0]), int(size[1]))
     if fps is not None and (isinstance(fps, bool) or not isinstance(fps, Real) or not math.isfinite(fps)
-                            or fps <= 0):
-        raise FlowPortraitError(f"`fps` must be a positive finite number, got {fps!r}")
+                            or not 0 < fps <= MAX_FPS):
+        raise FlowPortraitError(f"`fps` must be a positive number up to {MAX_FPS:g}, got {fps!r}")
     if seed is not None and (isinstance(seed, bool) or not isinstance(seed, Integral) or seed < 0):
         raise FlowPortraitError(f"`seed` must be a non-negative int or None, got {seed!r}")
     rng = np.random.default_rng(seed)

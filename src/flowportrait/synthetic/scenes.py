@@ -49,6 +49,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from .._validate import MAX_FPS
 from ..errors import FlowPortraitError, InputError
 
 __all__ = [
@@ -183,8 +184,8 @@ def make_scene(
             f"`n_frames` must be an int >= {MIN_FRAMES}, got {n_frames!r}"
         )
     size = _check_size(size)
-    if isinstance(fps, bool) or not isinstance(fps, Real) or not math.isfinite(fps) or fps <= 0:
-        raise FlowPortraitError(f"`fps` must be a positive finite number, got {fps!r}")
+    if isinstance(fps, bool) or not isinstance(fps, Real) or not math.isfinite(fps) or not 0 < fps <= MAX_FPS:
+        raise FlowPortraitError(f"`fps` must be a positive number up to {MAX_FPS:g}, got {fps!r}")
     if isinstance(seed, np.random.Generator):
         rng = seed
         seed_value = None
