@@ -397,12 +397,15 @@ def main(argv=None):
         " which for regressors that vary slowly against the correlation length (the affine `1, x, y`) is the"
         " independent-cell `sigma^2 (X^T X)^-1` times the variance inflation `f = sum_h rho(h)`, the sum of the"
         " error autocorrelation over all lags `h` (`rho(0) = 1`): the window holds `M_eff = M / f` independent"
-        " cells. `f` is estimated per window from the fit's own residuals on its cell grid (both components, FFT"
-        " autocorrelation normalised by the number of cell pairs at each lag), summed over rings of lag length"
-        " `r = 1, 2, ...` up to the first ring with a non-positive mean (Geyer's initial positive sequence) and at"
-        " most half the window side; `M_eff >= 7`. Independent noise gives `f ~ 1`; Farneback on a 64 x 64 px"
-        " window gives `f ~ 100` (measured: the mean squared z-score of the errors of `A` against the"
-        " independent-cell standard errors is 80-130, the estimated `f` 100-125). Every significance test uses it:"
+        " cells. `f` is estimated per window from the fit's own residuals on its cell grid, in a few passes: the"
+        " correlations at lags 1 and 2 along rows and columns (both components, rows and columns pooled), through"
+        " which a stretched exponential `rho(r) = exp(-a r^kappa)` (`kappa` from the two lags, clipped to [1, 2]:"
+        " exponential to Gaussian) is summed over rings of lag length `r <= min(R, C) / 2` with `2 pi r` lags"
+        " each, `f = 1 + sum_r 2 pi r rho(r)`; `M_eff >= 7`. Independent noise gives `f ~ 1`, Gaussian-smoothed"
+        " noise of width `s` gives `f ~ 4 pi s^2`. On Farneback flow of a 64 x 64 px window the mean squared"
+        " z-score of the errors of `A` against the"
+        " independent-cell standard errors is 80-130; the estimate is conservative, about 1.5-2 times that). Every"
+        " significance test uses it:"
         " the covariance of `A` (star node: chi^2(3) on the traceless part; improper node: `D`; center: `tr A`)"
         " is multiplied by `f`, and the uniform-vs-affine F-test uses `F / f` against `F(4, 2 M_eff - 6)`. The"
         " orientation-only fits get the same from their orientation residuals `sin(theta - theta_pred)`, with the"
@@ -426,7 +429,7 @@ def main(argv=None):
         timing(lines, rng)
         accuracy_grid(lines, rng, reps)
     analytic = per_type(lines, rng, 3 if args.quick else 10)
-    real = real_textures(lines, 3 if args.quick else 10)
+    real = real_textures(lines, 3 if args.quick else 6)
     targets(lines, analytic, real)
     lines.append(f"Total benchmark time: {time.perf_counter() - t0:.0f} s.")
     text = "\n".join(lines) + "\n"

@@ -139,3 +139,32 @@ def test_orientation_fit_far_from_the_critical_point_says_undetermined_rather_th
     clean = [random_portrait_field(k, rng, size=16, critical_point="outside") for k in KINDS]
     d = WindowData.from_points(_grid(16), np.stack([f.flow.reshape(-1, 2) for f in clean]))
     assert classify(get_method("linear")(d, rng=0)).labels == list(KINDS)
+
+
+def test_fit_command_json_carries_undetermined(tmp_path):
+    import json
+
+    from click.testing import CliRunner
+
+    import flowportrait.cli.commands  # noqa: F401  (registers the subcommands)
+    from flowportrait.cli.main import cli
+    from flowportrait.synthetic.fields import random_portrait_field
+
+    rng = np.random.default_rng(8)
+    tiles = [random_portrait_field(k, rng, size=16, critical_point="outside", noise=0.05).flow for k in KINDS * 2]
+    flow = np.concatenate([np.concatenate(tiles[:6], 1), np.concatenate(tiles[6:], 1)], 0).astype(np.float32)
+    path = tmp_path / "far.npy"
+    np.save(path, flow)
+    out = CliRunner().invoke(cli, ["fit", str(path), "--method", "linear", "--window", "16", "--json"])
+    assert out.exit_code == 0, out.output
+    wins = json.loads(out.output)["windows"]
+    assert len(wins) == 12
+    for w in wins:
+        assert w["determined"] == (w["type"] != "undetermined")
+        assert w["best_type"] in KINDS + ("uniform", "degenerate")
+        if w["determined"]:
+            assert w["best_type"] == w["type"]
+    assert any(not w["determined"] for w in wins)
+    # a vector fit reports every window as determined
+    out = CliRunner().invoke(cli, ["fit", str(path), "--method", "lsq", "--window", "16", "--json"])
+    assert all(w["determined"] for w in json.loads(out.output)["windows"])

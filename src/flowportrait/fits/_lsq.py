@@ -67,6 +67,7 @@ class _Moments:
         self.v = np.ascontiguousarray(v)
         uu = u * u
         uu += v * v
+        self.uu = uu  # |v|^2 per cell
         wu, wv = w * u, w * v
         if self.L is not None:
             Q, self.X = _monomials(self.L.shape[0], self.L.tobytes())
@@ -170,8 +171,7 @@ def _fit_quality(data: WindowData, sol: "_Solution", w: np.ndarray, pred=None) -
     cross = u * py
     cross -= v * px
     cross *= cross
-    n2 = u * u
-    n2 += v * v
+    n2 = M.uu.copy()
     px *= px
     py *= py
     px += py
@@ -213,7 +213,9 @@ def _finish(name, data, w, sol, alpha, extras):
     px, py = sol.M.predict(sol.G, sol.e)
     # Spatially correlated errors: variance inflation f, M_eff = m / f cells.
     used = (w > 0) & good[:, None]
-    res = np.stack([sol.M.u - px, sol.M.v - py], -1)
+    res = np.empty(px.shape + (2,))
+    np.subtract(sol.M.u, px, out=res[..., 0])
+    np.subtract(sol.M.v, py, out=res[..., 1])
     infl = np.where(good & ~exact, inflation(res, used, sol.M.L), 1.0)
     m_eff = m / infl
     df2_eff = np.maximum(np.floor(2 * m_eff - 6), 1).astype(np.int64)

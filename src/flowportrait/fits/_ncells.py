@@ -130,13 +130,13 @@ def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None)
         return np.ones(n)
     R, C, flat = g
     k = residual.shape[-1]
-    E = np.where(mask[..., None], residual, 0.0)
+    full = bool(mask.all())
+    E = residual if full else np.where(mask[..., None], residual, 0.0)
     if not np.array_equal(flat, np.arange(m)):
         order = np.argsort(flat)
         E = E[:, order]
         mask = mask[:, order]
     E = E.reshape(n, R, C, k)
-    full = bool(mask.all())
     M = None if full else mask.reshape(n, R, C).astype(np.float64)
     g0 = np.einsum("nrck,nrck->n", E, E)
     cnt0 = float(m) if full else M.sum((1, 2))

@@ -466,8 +466,8 @@ def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int
         xi = x[idx]
         H, g = _normal_equations(w[idx], r[idx], gx[idx], gy[idx], Q[idx])
         uu = xi[:, :, None] * xi[:, None, :]
-        scale = np.trace(H, axis1=1, axis2=2) / 6.0 + 1e-300
-        Hd = H + (lam[idx] * scale)[:, None, None] * eye + uu * scale[:, None, None]
+        scale = np.maximum(np.trace(H, axis1=1, axis2=2) / 6.0, 1e-12)
+        Hd = H + ((lam[idx] + 1e-12) * scale)[:, None, None] * eye + uu * scale[:, None, None]
         with np.errstate(all="ignore"):
             step = -np.linalg.solve(Hd, g[..., None])[..., 0]
         step -= (step * xi).sum(1)[:, None] * xi
@@ -572,8 +572,14 @@ def orientation_covariance(prep: Prepared, params: np.ndarray, good: np.ndarray)
     infl = np.where(good & ~exact, inflation(r[..., None], used, layout), 1.0)
     sigma2 = np.where(exact, 0.0, rss / np.maximum(m - 5, 1))
     uu = P[:, :, None] * P[:, None, :]
-    with np.errstate(all="ignore"):
-        Hi = np.linalg.inv(np.where(good[:, None, None], H + uu, np.eye(6))) - uu
+    # inverse on the tangent space; a direction the data do not fix (a
+    # near-zero eigenvalue) gets a huge variance, not a pseudo-inverse's zero
+    Hs = np.where((good & np.isfinite(H).all((1, 2)))[:, None, None], H, 0.0)
+    tr = np.trace(Hs, axis1=1, axis2=2) / 6.0
+    lam, V = np.linalg.eigh(Hs + uu * np.where(tr > 0, tr, 1.0)[:, None, None])
+    lam = np.maximum(lam, np.maximum(1e-12 * lam[:, -1:], 1e-280))
+    Hi = np.einsum("nik,nk,njk->nij", V, 1.0 / lam, V)
+    Hi -= uu / np.where(tr > 0, tr, 1.0)[:, None, None]
     cov6 = (sigma2 * infl)[:, None, None] * Hi
     cov = cov6[:, :4, :4] / (prep.s**2)[:, None, None]
     cov[~good] = np.nan
