@@ -194,7 +194,7 @@ def _f_critical(alpha: float, df2: np.ndarray) -> np.ndarray:
     return np.array([_f_crit_one(alpha, int(v)) for v in values])[inverse.reshape(df2.shape)]
 
 
-def _finish(name, data, w, sol, alpha, extras):
+def _finish(name, data, w, sol, alpha, extras, effective_cells=True):
     # ``w``: the weights the solution used; C is measured with the data's own weights.
     status, m, sw = sol.status, sol.m, sol.sw
     good = status == STATUS_OK
@@ -212,11 +212,14 @@ def _finish(name, data, w, sol, alpha, extras):
     denom = np.where(denom > 0, denom, np.finfo(float).tiny)  # windows without motion
     px, py = sol.M.predict(sol.G, sol.e)
     # Spatially correlated errors: variance inflation f, M_eff = m / f cells.
-    used = (w > 0) & good[:, None]
-    res = np.empty(px.shape + (2,))
-    np.subtract(sol.M.u, px, out=res[..., 0])
-    np.subtract(sol.M.v, py, out=res[..., 1])
-    infl = np.where(good & ~exact, inflation(res, used, sol.M.L), 1.0)
+    if effective_cells:
+        used = (w > 0) & good[:, None]
+        res = np.empty(px.shape + (2,))
+        np.subtract(sol.M.u, px, out=res[..., 0])
+        np.subtract(sol.M.v, py, out=res[..., 1])
+        infl = np.where(good & ~exact, inflation(res, used, sol.M.L), 1.0)
+    else:
+        infl = np.ones(len(status))
     m_eff = m / infl
     df2_eff = np.maximum(np.floor(2 * m_eff - 6), 1).astype(np.int64)
     F = np.maximum(rss_t_c - rss_a_c, 0.0) / 4.0 / denom
@@ -248,7 +251,7 @@ def _finish(name, data, w, sol, alpha, extras):
 
 
 @register("lsq")
-def fit_lsq(data: WindowData, *, rng=None, alpha: float = 1e-3) -> FitResult:
+def fit_lsq(data: WindowData, *, rng=None, alpha: float = 1e-3, effective_cells: bool = True) -> FitResult:
     """Direct affine least squares ``v ~ A p + b``, closed form, all windows at once.
 
     Parameters
@@ -259,11 +262,18 @@ def fit_lsq(data: WindowData, *, rng=None, alpha: float = 1e-3) -> FitResult:
         Accepted for the common registry signature.
     alpha : float
         Significance level of the uniform-vs-affine model selection.
+    effective_cells : bool
+        Estimate each window's effective number of independent cells from
+        its residuals' spatial autocorrelation (:mod:`flowportrait.fits._ncells`)
+        and use it in ``cov`` and the F-test (default). False treats the
+        cells as independent (the tests are then overconfident on real flow)
+        and skips the few passes over the residuals.
 
     Returns
     -------
     FitResult
-        ``signed=True``; ``cov`` holds the covariance of ``A.ravel()``.
+        ``signed=True``; ``cov`` holds the covariance of ``A.ravel()``;
+        ``n_effective`` the effective number of cells behind it.
 
     Notes
     -----
@@ -297,7 +307,7 @@ def fit_lsq(data: WindowData, *, rng=None, alpha: float = 1e-3) -> FitResult:
     """
     alpha = check_float_range("alpha", alpha, 0.0, 1.0, lo_open=True, hi_open=True)
     w = data.weights
-    return _finish("lsq", data, w, _solve(data, w), alpha, {})
+    return _finish("lsq", data, w, _solve(data, w), alpha, {}, bool(effective_cells))
 
 
 @register("irls")
