@@ -33,16 +33,27 @@ def test_the_preset_is_registered_and_validated():
         get_preset("vehicle", focal=-3.0)
 
 
+def test_vehicle_runs_take_dis_medium_unless_told():
+    from flowportrait.detect.vehicle import vehicle_flow_params
+
+    v, d = get_preset("vehicle"), get_preset("default")
+    assert vehicle_flow_params(v, "dis") == {"preset": "medium"}
+    assert vehicle_flow_params(v, "dis", {"preset": "fast"}) == {"preset": "fast"}
+    assert vehicle_flow_params(v, "farneback") == {}
+    assert vehicle_flow_params(d, "dis") == {}
+
+
 def test_driving_straight_is_normal_and_a_turn_is_an_event():
     Z = _depth()
     straight = _rigid_flow(np.eye(3), (0.0, 0.0, 1.0), Z)
     yaw = math.radians(2.0)  # 20 deg/s at 10 fps: twice the default turn_rate
     turning = _rigid_flow(_rot(0.0, yaw, 0.0), (0.0, 0.0, 1.0), Z)
-    _, res = _run([straight] * 6 + [turning] * 4)
-    calm, turn = res[1:7], res[7:]
+    _, res = _run([straight] * 6 + [turning] * 4 + [straight] * 2)
+    calm, turn = res[1:7], res[7:11]
     assert not any(r.anomaly for r in calm)
     assert max(r.components["turn"] for r in calm) < 0.05
     assert all(r.anomaly for r in turn)
+    assert not any(r.anomaly for r in res[11:])  # the turn ends with the rotation
     for r in turn:
         assert r.components["turn"] == pytest.approx(math.degrees(yaw) * FPS / 10.0, rel=0.05)
         ego = r.features.egomotion
@@ -69,6 +80,18 @@ def test_an_overtaking_car_breaks_the_portrait():
     # one frame of it is not enough (smoothed over smooth_s)
     _, res1 = _run([base] * 5 + [car] + [base] * 2)
     assert not res1[6].anomaly
+
+
+def test_a_standing_camera_that_pans_has_no_foe_and_no_break():
+    Z = _depth()
+    pan = _rigid_flow(_rot(0.0, math.radians(0.5), 0.0), (0.0, 0.0, 0.0), Z)  # 5 deg/s, under turn_rate
+    _, res = _run([pan] * 5)
+    for r in res[1:]:
+        ego = r.features.egomotion
+        assert not ego.translating and np.isnan(ego.foe).all()
+        assert r.components["portrait_break"] == 0.0 and r.components["foe_shift"] == 0.0
+        assert r.components["turn"] == pytest.approx(0.5, rel=0.05)
+        assert not r.anomaly
 
 
 def test_frames_csv_gets_the_camera_motion_columns(tmp_path):
