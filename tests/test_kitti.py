@@ -12,7 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 from flowportrait.errors import InputError
-from flowportrait.evaluate.kitti import evaluate_kitti, ground_truth, load_kitti
+from flowportrait.evaluate.kitti import ground_truth, load_kitti
 
 FX, CX, CY = 700.0, 600.0, 180.0
 CALIB = f"P0: {FX} 0 {CX} 0 0 {FX} {CY} 0 0 0 1 0\n"

@@ -33,7 +33,6 @@ rotation and the FOE.
 from __future__ import annotations
 
 import csv
-import math
 import sys
 import time
 from dataclasses import dataclass, field
