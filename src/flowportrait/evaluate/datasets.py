@@ -154,6 +154,21 @@ def _existing_dir(root, what: str) -> Path:
     return p
 
 
+def _is_file(p: Path) -> bool:
+    """``p.is_file()``, False for a name the system refuses (too long, NUL byte ...)."""
+    try:
+        return p.is_file()
+    except (OSError, ValueError):
+        return False
+
+
+def _exists(p: Path) -> bool:
+    try:
+        return p.exists()
+    except (OSError, ValueError):
+        return False
+
+
 def _read_table(path: Path, required: tuple[str, ...]) -> tuple[list[dict[str, str]], list[str]]:
     try:
         with open(path, newline="", encoding="utf-8-sig") as fh:
@@ -169,6 +184,10 @@ def _read_table(path: Path, required: tuple[str, ...]) -> tuple[list[dict[str, s
                 rows.append(row)  # blank lines are skipped by csv.DictReader
     except OSError as exc:
         raise InputError(f"cannot read {str(path)!r}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{str(path)!r}: not a text CSV table (byte {exc.start} is not UTF-8)") from None
+    except csv.Error as exc:
+        raise InputError(f"{str(path)!r}: damaged CSV table: {exc}") from None
     missing = [c for c in required if c not in header]
     if missing:
         raise InputError(
@@ -178,19 +197,27 @@ def _read_table(path: Path, required: tuple[str, ...]) -> tuple[list[dict[str, s
     return rows, header
 
 
+#: Largest frame number or count a label table may give (over three days at 30 fps).
+MAX_FRAMES = 10_000_000
+
+
 def _int(value: str, path: Path, line: int, column: str, *, minimum: int | None = None) -> int:
     try:
         f = float(value)
         if not f.is_integer():
             raise ValueError
         v = int(f)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(
-            f"{str(path)!r} line {line}: `{column}` must be an integer, got {value!r}"
+            f"{str(path)!r} line {line}: `{column}` must be an integer, got {value!r}"[:300]
         ) from None
     if minimum is not None and v < minimum:
         raise InputError(
             f"{str(path)!r} line {line}: `{column}` must be >= {minimum}, got {v}"
+        )
+    if abs(v) > MAX_FRAMES:
+        raise InputError(
+            f"{str(path)!r} line {line}: `{column}` must be at most {MAX_FRAMES}, got {v}"
         )
     return v
 
@@ -283,7 +310,7 @@ def load_umn(root, labels: str | None = "onset") -> list[Sequence]:
         for f in files:
             if not f:
                 raise InputError(f"{str(table)!r} line {line}: empty file name")
-            if not (root / f).is_file():
+            if not _is_file(root / f):
                 missing.append(root / f)
         entries.append((clip, line, row, files, counts))
     if missing:
@@ -399,7 +426,11 @@ def _parse_ranges(body: str, where: str, entry: str) -> list[tuple[int, int]]:
         m = _RANGE.match(tok)
         if not m:
             raise InputError(f"{where}: {entry}: cannot read the frame range {tok!r}")
+        if any(g is not None and len(g) > 9 for g in m.groups()):
+            raise InputError(f"{where}: {entry}: frame numbers must be at most {MAX_FRAMES} in {tok[:40]!r}")
         a, b, c = (int(g) if g is not None else None for g in m.groups())
+        if max(a, b or 0, c or 0) > MAX_FRAMES:
+            raise InputError(f"{where}: {entry}: frame numbers must be at most {MAX_FRAMES} in {tok!r}")
         if b is None:
             spans.append((a, a))
         elif c is None:
@@ -498,7 +529,7 @@ def _parse_ucsd_gt(path: Path) -> dict[int, tuple[list[tuple[int, int]], int]]:
                 if not gt:
                     raise InputError(f"{where}: {m.group(1)!r} refers to the last entry before any")
                 idx = last
-            elif ix.isdigit() and int(ix) >= 1:
+            elif ix.isascii() and ix.isdigit() and len(ix) <= 9 and int(ix) >= 1:
                 idx = int(ix)
                 if idx in gt:
                     raise InputError(f"{where}: entry {idx} is given twice")
@@ -680,7 +711,7 @@ def load_csv(root, labels: str | None = "csv") -> list[Sequence]:
             raise InputError(f"{str(path)!r} line {line}: frame {fr} of {video!r} listed twice")
         d[fr] = v
         scenes.setdefault(video, row.get("scene") or None)
-    missing = [base / v for v in per if not (base / v).exists()]
+    missing = [base / v for v in per if not _exists(base / v)]
     if missing:
         raise InputError(f"video(s) listed in {str(path)!r} not found: {_list_missing(missing)}")
     out = []
