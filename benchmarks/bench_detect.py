@@ -70,7 +70,8 @@ def detector_run(frames, preset: str, flow: str, params: dict) -> dict:
     n = len(frames) - 1
     t = det.timer.totals
     return {"fps": len(frames) / wall, "ms": 1e3 * wall / n, "flow_ms": 1e3 * t["flow"] / n,
-            "analysis_ms": 1e3 * (t["field"] + t["fit"] + t["score"]) / n}
+            "analysis_ms": 1e3 * (t["field"] + t["fit"] + t["score"]) / n,
+            **{f"{s}_ms": 1e3 * t[s] / n for s in ("field", "fit", "score")}}
 
 
 def _med(xs) -> float:
@@ -118,6 +119,13 @@ def main() -> None:
             print(f" {_fmt(diff, 3):>26}")
         else:
             print()
+    print()
+    print("analysis by stage, ms/frame (field: orientation field and masks; fit: window and whole-frame fits "
+          "and classification; score: the criteria):")
+    for (preset, label), rs in rows.items():
+        if label == "farneback":
+            print(f"  {preset:<8} " + "   ".join(f"{s} {_fmt([r[s + '_ms'] for r in rs], 3)}"
+                                             for s in ("field", "fit", "score")))
     print()
     if "default" in presets:
         de = rows[("default", "farneback")]
