@@ -182,3 +182,28 @@ def test_bad_parallel_options(csv_dataset, kw, message, tmp_path):
         res = CliRunner().invoke(cli, ["evaluate", "csv", str(csv_dataset), "--workers", "0",
                                        "--out", str(tmp_path / "o")])
         assert res.exit_code == 2 and "--workers must be >= 1" in res.output
+
+
+def test_a_workers_error_reaches_the_caller_as_in_the_serial_run(csv_dataset, tmp_path):
+    """A clip whose table lists more frames than its video holds: the worker's error, word for word."""
+    table = tmp_path / "labels.csv"
+    rows = (csv_dataset / "labels.csv").read_text().splitlines()
+    extra = [f"clip1/video.avi,{75 + i},1" for i in range(3)]  # clip1 has 75 frames
+    table.write_text("\n".join(rows + extra) + "\n")
+    for k in ("clip0", "clip1", "clip2"):
+        (tmp_path / k).symlink_to(csv_dataset / k)
+    messages = []
+    for workers in (1, 2):
+        with pytest.raises(InputError) as exc:
+            evaluate("csv", table, flow="dis", use_cache=False, plots=False, workers=workers)
+        messages.append(str(exc.value))
+    assert messages[0] == messages[1] and "lists 78" in messages[0]
+
+
+def test_a_missing_flow_backend_is_said_before_any_worker_starts(csv_dataset, monkeypatch):
+    import flowportrait.evaluate.parallel as par
+
+    monkeypatch.setattr(par, "_context", lambda: pytest.fail("a worker was started"))
+    with pytest.raises(FlowPortraitError, match="unknown flow method|must be"):
+        evaluate("csv", csv_dataset, flow="dis", flow_params={"preset": "warp"}, use_cache=False, plots=False,
+                 workers=2)

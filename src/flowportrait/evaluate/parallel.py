@@ -15,6 +15,7 @@ to be shared, at the same paths on every machine.
 from __future__ import annotations
 
 import os
+import pickle
 from collections.abc import Callable, Iterator, Sequence
 
 from ..errors import FlowPortraitError, MissingOptionalDependency
@@ -56,7 +57,14 @@ class one_core:
 
 def _call_on_one_core(fn: Callable, args: tuple):
     with one_core():
-        return fn(*args)
+        try:
+            return fn(*args)
+        except FlowPortraitError as exc:  # it goes back through pickle: keep its message whatever its class
+            try:
+                pickle.loads(pickle.dumps(exc))
+            except Exception:
+                raise FlowPortraitError(str(exc)) from None
+            raise
 
 
 def map_jobs(

@@ -718,6 +718,10 @@ def evaluate(
     from .parallel import check_parallel, map_jobs
 
     check_parallel(workers, scheduler)
+    if not (scheduler is None and workers == 1):  # a bad flow backend or parameter: said here, not by a worker
+        from ..flow import get_method
+
+        get_method(flow_name, **fparams)
     t_start = time.perf_counter()
     serial = scheduler is None and workers == 1
     run_kw = dict(flow=flow_name, flow_params=fparams, extra_masks=extra_masks, resize=size, cache=cache,
