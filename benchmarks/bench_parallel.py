@@ -38,19 +38,30 @@ def bench_detect(frames: int, reps: int) -> None:
     tmp = Path(tempfile.mkdtemp(prefix="fp-bench-"))
     video = write_scene(make_scene("escape", n_frames=frames, seed=1), tmp / "scene")["video"]
     print(f"detect: escape scene 320x240, {frames} frames, decode + flow + analysis + files, {reps} runs each\n")
-    print(f"{'flow':<16} {'1 thread fps':>20} {'2 threads fps':>20} {'ratio':>7}  same files")
+    print(f"{'flow':<16} {'1 thread fps':>20} {'2 threads fps':>20} {'ratio':>7}  same files  "
+          f"CPU ms/frame: this thread + the other = 2-thread bound")
     for flow, params in (("farneback", {}), ("dis", {"preset": "ultrafast"})):
         fps = {1: [], 2: []}
+        cpu = {1: [], 2: []}
         for _ in range(reps):
             for th in (1, 2):
-                t0 = time.perf_counter()
+                t0, c0, m0 = time.perf_counter(), time.process_time(), time.thread_time()
                 r = run_detection(video, tmp / f"out{th}", flow=flow, flow_params=params, threads=th)
                 fps[th].append(r.n_frames / (time.perf_counter() - t0))
+                main_cpu = time.thread_time() - m0
+                cpu[th].append((main_cpu, time.process_time() - c0 - main_cpu))
         same = all((tmp / "out1" / f).read_bytes() == (tmp / "out2" / f).read_bytes()
                    for f in ("frames.csv", "windows.jsonl"))
         label = flow if not params else f"dis-{params['preset']}"
         ratio = statistics.median(fps[2]) / statistics.median(fps[1])
-        print(f"{label:<16} {_spread(fps[1]):>20} {_spread(fps[2]):>20} {ratio:>6.2f}x  {same}")
+        # Where the cores are shared, wall time says little: the CPU time of each thread
+        # bounds what two free cores give (the slower thread sets the pace).
+        main = 1e3 * statistics.median(c[0] for c in cpu[2]) / frames
+        other = 1e3 * statistics.median(c[1] for c in cpu[2]) / frames
+        serial = 1e3 * statistics.median(sum(c) for c in cpu[1]) / frames
+        print(f"{label:<16} {_spread(fps[1]):>20} {_spread(fps[2]):>20} {ratio:>6.2f}x  {str(same):<10}  "
+              f"{main:.2f} + {other:.2f} -> {1e3 / max(main, other):.0f} fps bound "
+              f"(1 thread: {serial:.2f} -> {1e3 / serial:.0f} fps)")
     print()
 
 
@@ -64,11 +75,12 @@ def _comparable(res) -> dict:
 
 def bench_evaluate(root: Path, sequences, flow: str) -> None:
     n = None
-    wall, docs = {}, {}
+    wall, docs, seconds = {}, {}, {}
     for w in (1, 2):
         t0 = time.perf_counter()
         res = evaluate("umn", root, flow=flow, sequences=sequences or None, use_cache=False, plots=False, workers=w)
         wall[w] = time.perf_counter() - t0
+        seconds[w] = [r.seconds for r in res.sequences]
         docs[w] = _comparable(res)
         n = res.metrics["frames"]
         print(f"evaluate umn --workers {w}: {wall[w]:.1f} s ({n / wall[w]:.1f} frames/s), "
@@ -76,6 +88,12 @@ def bench_evaluate(root: Path, sequences, flow: str) -> None:
     ratio = wall[1] / wall[2]
     print(f"speed-up of 2 workers over 1: {ratio:.2f}x (target >= 1.6x): {'met' if ratio >= 1.6 else 'NOT met'}; "
           f"same metrics: {docs[1] == docs[2]}")
+    # What two free cores allow: the sequences' own times, longest first onto the less loaded worker.
+    loads = [0.0, 0.0]
+    for t in sorted(seconds[1], reverse=True):
+        loads[loads.index(min(loads))] += t
+    print(f"bound from the sequences' times in the 1-worker run (longest first on 2 workers): "
+          f"{sum(seconds[1]) / max(loads):.2f}x")
 
 
 def main() -> None:
