@@ -80,7 +80,7 @@ def bench_evaluate(root: Path, sequences, flow: str) -> None:
         t0 = time.perf_counter()
         res = evaluate("umn", root, flow=flow, sequences=sequences or None, use_cache=False, plots=False, workers=w)
         wall[w] = time.perf_counter() - t0
-        seconds[w] = [r.seconds for r in res.sequences]
+        seconds[w] = [r.stages["cpu"] for r in res.sequences]
         docs[w] = _comparable(res)
         n = res.metrics["frames"]
         print(f"evaluate umn --workers {w}: {wall[w]:.1f} s ({n / wall[w]:.1f} frames/s), "
@@ -88,12 +88,14 @@ def bench_evaluate(root: Path, sequences, flow: str) -> None:
     ratio = wall[1] / wall[2]
     print(f"speed-up of 2 workers over 1: {ratio:.2f}x (target >= 1.6x): {'met' if ratio >= 1.6 else 'NOT met'}; "
           f"same metrics: {docs[1] == docs[2]}")
-    # What two free cores allow: the sequences' own times, longest first onto the less loaded worker.
+    # What two free cores allow: the sequences' own CPU times in the 2-worker run (one process
+    # each), longest first onto the less loaded worker; wall times say little where cores are shared.
     loads = [0.0, 0.0]
-    for t in sorted(seconds[1], reverse=True):
+    for t in sorted(seconds[2], reverse=True):
         loads[loads.index(min(loads))] += t
-    print(f"bound from the sequences' times in the 1-worker run (longest first on 2 workers): "
-          f"{sum(seconds[1]) / max(loads):.2f}x")
+    print(f"bound on two free cores from the sequences' CPU times (longest first on 2 workers): "
+          f"{sum(seconds[2]) / max(loads):.2f}x; CPU s per run: 1 worker {sum(seconds[1]):.1f}, "
+          f"2 workers {sum(seconds[2]):.1f}")
 
 
 def main() -> None:

@@ -100,7 +100,8 @@ class SequenceResult:
     seconds : float
         Wall time of this sequence.
     stages : dict of str to float
-        Seconds per stage (decode, flow, field, fit, score, cache).
+        Seconds per stage (decode, flow, field, fit, score, cache), and ``cpu``: the CPU seconds
+        of the process that ran it, the sequence's own where it ran alone in a worker.
     """
 
     name: str
@@ -421,7 +422,7 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
     from ..io.video import open_source
 
     masks = tuple(tuple(int(v) for v in m) for m in (*seq.masks, *extra_masks))
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     fm = get_method(flow, **flow_params)  # a fresh backend per sequence (DIS keeps state)
     key, identity = cache_key(seq.sources, flow=fm.name, flow_params=fm.params, block=cfg.block,
                               masks=masks, resize=resize)
@@ -479,6 +480,7 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
         bar.close()
     for s in ("field", "fit", "score"):
         stages[s] = det.timer.totals.get(s, 0.0)
+    stages["cpu"] = time.process_time() - cpu_start  # this process's CPU time: the sequence's own where it runs alone
     return SequenceResult(
         name=seq.name,
         scene=seq.scene,
