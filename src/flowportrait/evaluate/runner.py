@@ -117,7 +117,8 @@ class SequenceResult:
     seconds : float
         Wall time of this sequence.
     stages : dict of str to float
-        Seconds per stage (decode, flow, field, fit, score, cache).
+        Seconds per stage (decode, flow, field, fit, score, cache), and ``cpu``: the CPU seconds
+        of the process that ran it, the sequence's own where it ran alone in a worker.
     baselines : dict of str to (n,) float64
         The training-free reference scores per frame (:mod:`.baselines`).
     """
@@ -483,7 +484,7 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
     from ..io.video import open_source
 
     masks = tuple(tuple(int(v) for v in m) for m in (*seq.masks, *extra_masks))
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), time.process_time()
     fm = get_method(flow, **flow_params)  # a fresh backend per sequence (DIS keeps state)
     key, identity = cache_key(seq.sources, flow=fm.name, flow_params=fm.params, block=cfg.block,
                               masks=masks, resize=resize)
@@ -545,6 +546,7 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
         bar.close()
     for s in ("field", "fit", "score"):
         stages[s] = det.timer.totals.get(s, 0.0) - timer0.get(s, 0.0)
+    stages["cpu"] = time.process_time() - cpu_start  # this process's CPU time: the sequence's own where it runs alone
     return SequenceResult(
         name=seq.name,
         scene=seq.scene,
@@ -798,6 +800,10 @@ def evaluate(
     from .parallel import check_parallel, map_jobs
 
     check_parallel(workers, scheduler)
+    if not (scheduler is None and workers == 1):  # a bad flow backend or parameter: said here, not by a worker
+        from ..flow import get_method
+
+        get_method(flow_name, **fparams)
     t_start = time.perf_counter()
     serial = scheduler is None and workers == 1
     run_kw = dict(flow=flow_name, flow_params=fparams, extra_masks=extra_masks, resize=size, cache=cache,
