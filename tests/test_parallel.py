@@ -78,7 +78,9 @@ def test_threaded_detection_writes_the_serial_bytes(scene_video, tmp_path):
 
 
 def test_threaded_detection_stops_at_max_frames_and_keeps_valid_files(scene_video, tmp_path):
+    before = (cv2.getNumThreads(), sys.getswitchinterval())
     r = run_detection(scene_video, tmp_path / "o", threads=2, max_frames=9)
+    assert (cv2.getNumThreads(), sys.getswitchinterval()) == before  # the process's settings are given back
     assert r.n_frames == 9
     with open(tmp_path / "o" / "frames.csv", newline="") as fh:
         assert [int(row["frame"]) for row in csv.DictReader(fh)] == list(range(9))

@@ -155,6 +155,11 @@ def run_detection(
     error: str | None = None
     t_start = time.perf_counter()
     cv_threads = _set_opencv_threads(max(1, n_threads - 1))
+    # With threads, the flow thread needs the GIL back as soon as OpenCV returns:
+    # a shorter switch interval keeps it from waiting on the analysis (restored below).
+    switch = sys.getswitchinterval()
+    if n_threads > 1:
+        sys.setswitchinterval(min(switch, 0.0005))
     results = _results(det, src, from_flows, n_threads)
     try:
         for res, frame in results:
@@ -171,6 +176,7 @@ def run_detection(
         elapsed = time.perf_counter() - t_start
         results.close()
         _set_opencv_threads(cv_threads)
+        sys.setswitchinterval(switch)
         if bar is not None:
             bar.close()
         src.close()
