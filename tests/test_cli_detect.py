@@ -208,10 +208,13 @@ def test_windows_jsonl(clip_run):
             assert w["type"] in PORTRAIT_TYPES and w["status"] in STATUS_NAMES.values()
             assert w["critical_point"] is None or len(w["critical_point"]) == 2
             assert w["magnitude"] is None or w["magnitude"] >= 0
-    # the texture moves right at 0.5 then 3 px/frame: window magnitudes follow (dominant-flow magnitude)
-    early = np.median([w["magnitude"] for d in docs[10:50] for w in d["windows"]])
-    late = np.median([w["magnitude"] for d in docs[70:] for w in d["windows"]])
+    # the texture moves right at 0.5 then 3 px/frame: the whole-frame magnitude follows (dominant-flow
+    # magnitude); the whole frame moving as one is the camera's motion, removed before the windows
+    early = np.median([d["global"]["magnitude"] for d in docs[10:50]])
+    late = np.median([d["global"]["magnitude"] for d in docs[70:]])
     assert 0.3 < early < 0.8 and 2.0 < late < 4.0, (early, late)
+    late_windows = np.median([w["magnitude"] for d in docs[70:] for w in d["windows"]])
+    assert late_windows < 0.25 * late, late_windows
 
 
 def test_config_rerun_gives_identical_scores(media, tmp_path):

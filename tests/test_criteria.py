@@ -24,7 +24,7 @@ from flowportrait.errors import FlowPortraitError
 N = 12  # 4 x 3 windows of the thesis layout
 FPS = 30.0
 #: frames the evidence must stay above 1 before the anomalous state is entered
-CONFIRM = round(get_preset("default").confirm_s * FPS)
+CONFIRM = round(get_preset("reference").confirm_s * FPS)
 
 
 def feats(i, mag, types=None, div=0.0, cp=(160.0, 120.0), fit=None, gtype=NODE):
@@ -68,9 +68,9 @@ def test_step_in_magnitude_keeps_score_high_for_its_whole_duration():
     mags, types, div = normal_stream(1500, rng)
     start, stop = 600, 1200  # 20 s of running: twice the reference length
     mags[start:stop] *= 4.0
-    s, a = scores(run(make_scorer(get_preset("default"), FPS), mags, types, div))
+    s, a = scores(run(make_scorer(get_preset("reference"), FPS), mags, types, div))
     lag = 6  # the 1/3 s smoothing
-    confirm = round(get_preset("default").confirm_s * FPS)  # evidence above 1 for confirm_s first
+    confirm = round(get_preset("reference").confirm_s * FPS)  # evidence above 1 for confirm_s first
     assert a[60:start].sum() == 0 and s[60:start].max() < 1.0
     assert a[start + lag + confirm:stop].all(), "the anomaly must not become the new normal"
     assert s[start + lag:stop].min() >= 1.0
@@ -84,7 +84,7 @@ def test_magnitude_only_change_counts():
     mags, _, div = normal_stream(900, rng)
     types = np.full((900, N), UNIFORM)
     mags[500:700] *= 3.0
-    _, a = scores(run(make_scorer(get_preset("default"), FPS), mags, types, div))
+    _, a = scores(run(make_scorer(get_preset("reference"), FPS), mags, types, div))
     assert a[510 + CONFIRM:700].all()
     _, at = scores(run(ThesisScorer(get_preset("thesis")), mags, types, div))
     assert at.sum() == 0
@@ -96,7 +96,7 @@ def test_emptied_scene_stays_anomalous_and_normal_motion_releases():
     mags[600:700] *= 4.0  # escape
     mags[700:1300] *= 0.05  # everybody gone: 20 s of (almost) no motion
     # from 1300 on normal motion resumes
-    cfg = get_preset("default")
+    cfg = get_preset("reference")
     s, a = scores(run(make_scorer(cfg, FPS), mags, types, div))
     assert a[605 + CONFIRM:1300].all(), "no motion is no evidence that normal activity resumed"
     R = int(cfg.reference_s * FPS)
@@ -109,7 +109,7 @@ def test_reference_is_not_updated_during_an_anomaly():
     rng = np.random.default_rng(3)
     mags, types, div = normal_stream(1000, rng)
     mags[400:1000] *= 5.0
-    sc = make_scorer(get_preset("default"), FPS)
+    sc = make_scorer(get_preset("reference"), FPS)
     run(sc, mags[:400], types[:400], div[:400])
     assert (sc._mag.values().mean(1) > 0.6).sum() == 0
     res = run(sc, mags[400:], types[400:], div[400:])
@@ -121,7 +121,7 @@ def test_reference_is_not_updated_during_an_anomaly():
 def test_random_normal_jitter_gives_few_alarms():
     rng = np.random.default_rng(4)
     mags, types, div = normal_stream(3000, rng, jitter=0.3)
-    _, a = scores(run(make_scorer(get_preset("default"), FPS), mags, types, div))
+    _, a = scores(run(make_scorer(get_preset("reference"), FPS), mags, types, div))
     assert a.mean() < 0.01
 
 
@@ -130,7 +130,7 @@ def test_people_entering_an_empty_window_at_normal_speed_is_not_a_change():
     mags, types, div = normal_stream(1200, rng, level=0.4, jitter=0.1)
     mags[:, :4] = 0.0  # four windows where nobody walks ...
     mags[700:, :4] = 0.4 * np.exp(0.1 * rng.standard_normal((500, 4)))  # ... until people walk in
-    s, a = scores(run(make_scorer(get_preset("default"), FPS), mags, types, div))
+    s, a = scores(run(make_scorer(get_preset("reference"), FPS), mags, types, div))
     assert a.sum() == 0 and s.max() < 1.0
 
 
@@ -138,16 +138,16 @@ def test_divergence_alone_triggers_with_the_source_criterion():
     rng = np.random.default_rng(6)
     mags, types, div = normal_stream(900, rng)
     div[500:700] = 5e-3  # the whole frame becomes a source, speeds unchanged
-    res = run(make_scorer(get_preset("default"), FPS), mags, types, div)
+    res = run(make_scorer(get_preset("reference"), FPS), mags, types, div)
     s, a = scores(res)
     assert a[510 + CONFIRM:700].all()
     assert res[600].components["divergence"] > 1.0 and res[600].components["magnitude"] < 1.0
-    _, a0 = scores(run(make_scorer(get_preset("default", divergence_z=0.0), FPS), mags, types, div))
+    _, a0 = scores(run(make_scorer(get_preset("reference", divergence_z=0.0), FPS), mags, types, div))
     assert a0[500:700].sum() == 0
 
 
 def test_warmup_scores_zero_and_components_are_named():
-    cfg = get_preset("default")
+    cfg = get_preset("reference")
     sc = make_scorer(cfg, FPS)
     res = run(sc, np.full((70, N), 0.3))
     assert all(r.score == 0.0 and r.anomaly == 0 for r in res[: int(cfg.warmup_s * FPS) - 1])
@@ -159,7 +159,7 @@ def test_changed_windows_flag_exactly_the_fast_ones():
     rng = np.random.default_rng(7)
     mags, types, div = normal_stream(400, rng, jitter=0.05)
     mags[300:, [1, 5, 9]] *= 6.0
-    res = run(make_scorer(get_preset("default"), FPS), mags, types, div)
+    res = run(make_scorer(get_preset("reference"), FPS), mags, types, div)
     np.testing.assert_array_equal(np.flatnonzero(res[320].window_changed), [1, 5, 9])
     assert res[320].components["windows_changed"] == 3.0
 
@@ -168,15 +168,15 @@ def test_deterministic_and_causal():
     rng = np.random.default_rng(8)
     mags, types, div = normal_stream(700, rng)
     mags[400:] *= 3
-    s1, _ = scores(run(make_scorer(get_preset("default"), FPS), mags, types, div))
-    s2, _ = scores(run(make_scorer(get_preset("default"), FPS), mags, types, div))
+    s1, _ = scores(run(make_scorer(get_preset("reference"), FPS), mags, types, div))
+    s2, _ = scores(run(make_scorer(get_preset("reference"), FPS), mags, types, div))
     np.testing.assert_array_equal(s1, s2)
-    s3, _ = scores(run(make_scorer(get_preset("default"), FPS), mags[:450], types[:450], div[:450]))
+    s3, _ = scores(run(make_scorer(get_preset("reference"), FPS), mags[:450], types[:450], div[:450]))
     np.testing.assert_array_equal(s1[:450], s3)
 
 
 def test_memory_is_bounded_and_relearn_resets():
-    cfg = get_preset("default", reference_s=2.0, warmup_s=1.0, relearn_s=5.0)
+    cfg = get_preset("reference", reference_s=2.0, warmup_s=1.0, relearn_s=5.0)
     sc = ReferenceScorer(cfg, FPS)
     rng = np.random.default_rng(9)
     mags, types, div = normal_stream(600, rng)

@@ -2,7 +2,7 @@
 
 A config file is JSON (``.json``) or TOML (``.toml``) with any of::
 
-    preset = "default"            # or "thesis"
+    preset = "default"            # or "reference", "thesis"
     masks = [[0, 0, 173, 33]]     # x, y, w, h (top-level keys come before the tables)
     fps = 30                      # used when the command line gives no --fps
     resize = [320, 240]           # used when the command line gives no --resize
@@ -32,7 +32,7 @@ def detector_options(func):
     import click
 
     options = [
-        click.option("--preset", type=click.Choice(["default", "thesis"]), default=None,
+        click.option("--preset", type=click.Choice(list(_preset_names())), default=None,
                      help="Detector preset [default: default]."),
         click.option("--flow", "flow", default=None, help="Flow backend: farneback (default), dis, tvl1, file."),
         click.option("--flow-param", "flow_params", multiple=True, metavar="NAME=VALUE",
@@ -92,6 +92,12 @@ def parse_assignments(items, what: str) -> dict[str, Any]:
         k, v = item.split("=", 1)
         out[k.strip().replace("-", "_")] = _parse_value(v.strip())
     return out
+
+
+def _preset_names():
+    from ..detect.presets import PRESETS
+
+    return PRESETS
 
 
 def build_run_config(*, preset=None, config_file=None, overrides=None, flow=None, flow_params=None,

@@ -23,9 +23,11 @@ from .main import cli
 @click.option("--labels", "labels_file", type=click.Path(path_type=Path), default=None,
               help="CSV of frame,label to shade labelled spans in the timeline.")
 @click.option("--max-frames", type=int, default=None, help="Stop after this many frames.")
+@click.option("--reference", "reference", type=click.Path(path_type=Path), default=None,
+              help="A reference learned from normal footage of this camera (flowportrait learn).")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def detect_command(input, out_dir, camera, preset, flow, flow_params, method, predict_every, sets, masks,
-                   resize, fps, config_file, overlay, plots, labels_file, max_frames, quiet):
+                   resize, fps, config_file, overlay, plots, labels_file, max_frames, quiet, reference=None):
     """Score every frame of INPUT for motion anomalies.
 
     INPUT is a video file, a folder of frames (png/jpg/tif/bmp, sorted by
@@ -85,7 +87,7 @@ def detect_command(input, out_dir, camera, preset, flow, flow_params, method, pr
         summary = run_detection(
             camera if camera is not None else input, out_dir, config=cfg, flow=flow_name, flow_params=fparams,
             masks=all_masks, resize=resize, camera=camera is not None, fps=fps, progress=not quiet,
-            on_frame=on_frame if hooks else None, max_frames=max_frames,
+            on_frame=on_frame if hooks else None, max_frames=max_frames, reference=reference,
         )
     finally:
         if overlay_writer is not None:

@@ -11,5 +11,6 @@ from ._synth import synth_command  # noqa: F401
 from ._plotfit import plot_fit_command  # noqa: F401
 from ._demo import demo_command  # noqa: F401
 from ._evaluate import evaluate_command  # noqa: F401
+from ._learn import learn_command  # noqa: F401
 
 __all__ = ["cli", "dump_json"]

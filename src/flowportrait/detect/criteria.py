@@ -180,6 +180,43 @@ def _cp_distance(p, q, diag: float) -> float:
     return float(min(np.hypot(*(p - q)) / diag, CP_CAP))
 
 
+def magnitude_criterion(x, ref, cfg) -> tuple[float, np.ndarray, float]:
+    """The magnitude-change criterion of the windows' magnitudes ``x`` against rows ``ref``.
+
+    Returns the criterion (1 = the most-changed ``top_fraction`` of the windows
+    move ``magnitude_ratio`` times faster than their normal level), the windows
+    that changed, and the scene floor ``S`` of the normal levels.
+    """
+    r = np.median(ref, axis=0)  # finite by construction
+    S = max(float(np.quantile(r, cfg.scene_quantile)), 1e-9)
+    t = float(np.log2(cfg.magnitude_ratio))
+    d = np.log2(np.maximum(x, S) / np.maximum(r, S))
+    k = max(1, int(round(cfg.top_fraction * len(x))))
+    return float(np.mean(np.partition(d, len(d) - k)[-k:])) / t, d >= t, S
+
+
+def divergence_criterion(dv: float, ref, S: float, features, cfg) -> float:
+    """The whole-frame divergence ``dv`` as a robust z-score against ``ref``, positive part, over ``divergence_z``."""
+    if cfg.divergence_z <= 0 or not np.isfinite(dv):
+        return 0.0
+    L = 0.5 * _diag(features)
+    loc, scale = robust_location_scale(ref, floor=0.1 * S / L)
+    if not np.isfinite(loc):
+        return 0.0
+    return max(0.0, (dv - float(loc)) / float(scale)) / cfg.divergence_z
+
+
+def cp_criterion(cp, ref, features, cfg) -> float:
+    """The critical point's distance from its reference median, in units of ``cp_shift`` frame diagonals.
+
+    The reference critical point exists when most normal frames had one.
+    """
+    if len(ref) == 0 or np.isfinite(ref).all(-1).mean() < 0.5:
+        return 0.0
+    cref = _nanmedian(ref, axis=0)
+    return _cp_distance(cp, cref, _diag(features)) / cfg.cp_shift
+
+
 class ReferenceScorer:
     """Change criteria against the stream's own reference of normal motion.
 
@@ -285,27 +322,9 @@ class ReferenceScorer:
             return FrameScore(0.0, 0, comps, np.zeros(n, bool))
 
         # -- criteria against the reference
-        r = np.median(self._mag.values(), axis=0)  # finite by construction
-        S = max(float(np.quantile(r, cfg.scene_quantile)), 1e-9)
-        t = float(np.log2(cfg.magnitude_ratio))
-        d = np.log2(np.maximum(x, S) / np.maximum(r, S))
-        k = max(1, int(round(cfg.top_fraction * n)))
-        e_mag = float(np.mean(np.sort(d)[-k:])) / t
-        changed = d >= t
-
-        e_div = 0.0
-        if cfg.divergence_z > 0 and np.isfinite(dv):
-            L = 0.5 * _diag(features)
-            loc, scale = robust_location_scale(self._div.values(), floor=0.1 * S / L)
-            if np.isfinite(loc):
-                e_div = max(0.0, (dv - float(loc)) / float(scale)) / cfg.divergence_z
-
-        cps = self._cp.values()
-        e_cp = 0.0
-        # The reference critical point exists when most normal frames had one.
-        if np.isfinite(cps).all(-1).mean() >= 0.5:
-            cref = _nanmedian(cps, axis=0)
-            e_cp = _cp_distance(cp, cref, _diag(features)) / cfg.cp_shift
+        e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg)
+        e_div = divergence_criterion(dv, self._div.values(), S, features, cfg)
+        e_cp = cp_criterion(cp, self._cp.values(), features, cfg)
 
         freq = self._type_counts / len(self._typ)  # (n, T) type frequencies in the reference
         cur = np.clip(typ.astype(np.int64), 0, _N_TYPES - 1)
@@ -383,9 +402,9 @@ class ReferenceScorer:
         self._act.push(g)
 
 
-_SCORERS = {"reference": ReferenceScorer, "thesis": ThesisScorer}
-
-
 def make_scorer(config: DetectorConfig, fps: float | None = None):
     """The scorer that ``config.scorer`` names, for a stream at ``fps`` (30 when None)."""
-    return _SCORERS[config.scorer](config, fps=fps)
+    from .scene import SceneScorer
+
+    scorers = {"scene": SceneScorer, "reference": ReferenceScorer, "thesis": ThesisScorer}
+    return scorers[config.scorer](config, fps=fps)

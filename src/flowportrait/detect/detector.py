@@ -112,6 +112,9 @@ class Detector:
         Rectangles (frame pixels) whose pixels contribute no flow.
     fps : float, optional
         Frame rate for ``time_s``.
+    reference : path, optional
+        A learned reference (``flowportrait learn``, :mod:`.learn`) the scene
+        scorer starts from instead of a warm-up.
 
     Examples
     --------
@@ -122,7 +125,7 @@ class Detector:
     [0.0, 0.0, 0.0]
     """
 
-    def __init__(self, config=None, *, flow=None, flow_params=None, masks=None, fps=None):
+    def __init__(self, config=None, *, flow=None, flow_params=None, masks=None, fps=None, reference=None):
         from .presets import DetectorConfig, get_preset
 
         if config is None:
@@ -140,6 +143,18 @@ class Detector:
         self.masks = [tuple(int(v) for v in m) for m in (masks or [])]
         self.fps = float(fps) if fps else None
         self.timer = _Timer()
+        self.reference = None
+        self._reference_rows = None
+        if reference is not None:
+            from ..errors import FlowPortraitError
+            from .learn import load_reference
+
+            if config.scorer != "scene":
+                raise FlowPortraitError(f"a learned reference needs the scene scorer (preset 'default'), "
+                                        f"not the {config.scorer!r} scorer")
+            self._reference_rows, meta = load_reference(reference, config)
+            self.reference = {"path": str(reference), "frames": meta.get("frames_kept"),
+                              "inputs": meta.get("inputs")}
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -153,6 +168,13 @@ class Detector:
         self._sum = self._cnt = None
         self._last: FrameResult | None = None
         self._scorer = _make_scorer(self.config, self.fps)
+        if self._reference_rows is not None:
+            self._scorer.use_reference(self._reference_rows)
+        self._ego = None
+        if self.config.ego_motion:
+            from .ego import EgoCompensator
+
+            self._ego = EgoCompensator(self.fps)
 
     @property
     def last_frame(self) -> np.ndarray | None:
@@ -181,7 +203,10 @@ class Detector:
             flow = {"name": fm.name, "params": fm.params}
         except Exception:  # pragma: no cover - flow unavailable is reported when used
             flow = {"name": str(self._flow_spec), "params": self._flow_params}
-        return {"detector": self.config.to_dict(), "flow": flow, "masks": [list(m) for m in self.masks], "fps": self.fps}
+        out = {"detector": self.config.to_dict(), "flow": flow, "masks": [list(m) for m in self.masks], "fps": self.fps}
+        if self.reference is not None:
+            out["reference"] = self.reference
+        return out
 
     # ----------------------------------------------------------------- inputs
     def _check_shape(self, shape: tuple[int, int], what: str) -> None:
@@ -377,9 +402,17 @@ class Detector:
         return whole, gres, classify(gres)
 
     def _features(self, fld: OrientationField, i: int) -> FrameFeatures:
+        ego = None
+        raw = fld
+        if self._ego is not None:
+            fld, ego = self._ego.update(fld)
         ff = self.field_fit(fld)
         data, res, pt = ff.windows, ff.result, ff.portraits
-        whole, gres, gpt = self._whole_frame(fld)
+        whole, gres, gpt = self._whole_frame(raw)
+        residual_A = gres.A[0]
+        if ego is not None and ego.applied:  # the camera's motion removed: the residual's own whole-frame fit
+            _, rres, rpt = self._whole_frame(fld)
+            residual_A = rres.A[0] if int(rpt.type[0]) != STILL else np.zeros((2, 2))
         mag = data.magnitude * (data.weights > 0)
         A = res.A
         H, W = fld.input_shape
@@ -403,6 +436,11 @@ class Detector:
             global_A=gres.A[0],
             global_b=gres.b[0],
             frame_size=(W, H),
+            cell_magnitude=fld.magnitude,
+            cell_direction=fld.direction,
+            cell_moving=fld.weights > 0,
+            residual_A=residual_A,
+            ego=ego,
         )
 
     # ---------------------------------------------------------------- streams

@@ -57,6 +57,16 @@ class FrameFeatures:
     global_A : (2, 2) float64, global_b : (2,) float64
     frame_size : (int, int)
         ``(width, height)`` of the analysed frame in pixels.
+    cell_magnitude, cell_direction : (h, w) float64 or None
+        The analysed field's cells (after ego-motion compensation): magnitude
+        (px / frame) and direction in ``(-pi, pi]``.
+    cell_moving : (h, w) bool or None
+        Cells above the noise threshold.
+    residual_A : (2, 2) float64 or None
+        The whole-frame fit of the compensated field (``global_A`` when no
+        camera motion was removed).
+    ego : EgoMotion or None
+        The camera motion removed from this frame (None: not estimated).
     """
 
     frame: int
@@ -78,6 +88,11 @@ class FrameFeatures:
     global_A: np.ndarray
     global_b: np.ndarray
     frame_size: tuple[int, int]
+    cell_magnitude: np.ndarray | None = None
+    cell_direction: np.ndarray | None = None
+    cell_moving: np.ndarray | None = None
+    residual_A: np.ndarray | None = None
+    ego: object | None = None
 
     @property
     def n_windows(self) -> int:

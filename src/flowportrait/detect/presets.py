@@ -19,10 +19,15 @@ from typing import Any
 from .._validate import check_choice, check_float_range, check_positive_int
 from ..errors import FlowPortraitError
 
-__all__ = ["DetectorConfig", "PRESETS", "get_preset", "SCORERS"]
+__all__ = ["DetectorConfig", "PRESETS", "get_preset", "SCORERS", "CRITERIA"]
 
-#: Scorer kinds: ``reference`` (the default design) and ``thesis`` (Table 5.1).
-SCORERS = ("reference", "thesis")
+#: Scorer kinds: ``scene`` (the default design), ``reference`` (the earlier
+#: default, magnitude and divergence against the stream's own median) and
+#: ``thesis`` (Table 5.1).
+SCORERS = ("scene", "reference", "thesis")
+
+#: Criteria of the ``scene`` scorer (``criteria`` lists the ones in the score).
+CRITERIA = ("magnitude", "speed", "direction", "type", "divergence", "cp_shift")
 
 
 @dataclass(frozen=True)
@@ -33,7 +38,7 @@ class DetectorConfig:
     ----------
     name : str
         Preset name this config came from (informative).
-    scorer : {"reference", "thesis"}
+    scorer : {"scene", "reference", "thesis"}
         Change-criteria scorer (see :mod:`flowportrait.detect.criteria`).
     flow : str
         Flow backend name.
@@ -106,10 +111,33 @@ class DetectorConfig:
         ``C`` is at least this (a forward-moving camera's focus of expansion,
         C ~ 0.95; a static camera on a crowd, C ~ 0.4-0.6, whose whole-frame
         critical point means nothing). Above 1: never.
+    ego_motion : bool
+        Subtract the camera's own motion (a robust whole-frame affine field,
+        :mod:`flowportrait.detect.ego`) before the window criteria.
+    criteria : str
+        Scene scorer: comma-separated criteria in the score (of :data:`CRITERIA`).
+    speed_ratio : float
+        Speed criterion: the fastest 3x3-cell spot of a window moving this many
+        times faster than the normal level (the larger of the window's own
+        median and the scene's typical moving speed) counts 1.
+    direction_share : float
+        Direction criterion: this share of a 3x3-cell neighbourhood moving in a
+        direction rare for it counts 1.
+    rare_frequency : float
+        A direction (of 8 sectors) or a portrait type is rare for a cell or a
+        window when its frequency in the reference is below this.
+    release_s : float
+        Scene scorer: the anomalous state ends after the evidence has stayed
+        below 1 for this long (seconds) ...
+    hold_s : float
+        ... unless the scene-wide evidence (magnitude, divergence) stayed above
+        1 for at least this long (seconds) and the scene is now emptier than
+        normal: an escape that empties the scene stays anomalous until normal
+        motion returns (or ``relearn_s``).
     """
 
     name: str = "default"
-    scorer: str = "reference"
+    scorer: str = "scene"
     flow: str = "farneback"
     method: str = "lsq"
     block: int = 8
@@ -135,6 +163,13 @@ class DetectorConfig:
     fit_change: float = 0.2
     use_cp_shift: bool = False
     cp_min_fit: float = 0.8
+    ego_motion: bool = True
+    criteria: str = "magnitude,speed,divergence,cp_shift"
+    speed_ratio: float = 2.5
+    direction_share: float = 0.5
+    rare_frequency: float = 0.05
+    release_s: float = 1.0
+    hold_s: float = 1.0
 
     def __post_init__(self) -> None:
         check_choice("scorer", self.scorer, SCORERS)
@@ -167,12 +202,31 @@ class DetectorConfig:
         check_float_range("cp_min_fit", self.cp_min_fit, 0.0, float("inf"))
         if not isinstance(self.cover, bool):
             raise FlowPortraitError(f"`cover` must be true or false, got {self.cover!r}")
+        check_float_range("speed_ratio", self.speed_ratio, 1.0, float("inf"), lo_open=True, hi_open=True)
+        check_float_range("direction_share", self.direction_share, 0.0, 1.0, lo_open=True)
+        check_float_range("rare_frequency", self.rare_frequency, 0.0, 1.0, lo_open=True, hi_open=True)
+        check_float_range("release_s", self.release_s, 0.0, float("inf"), lo_open=True)
+        check_float_range("hold_s", self.hold_s, 0.0, float("inf"))
+        if not isinstance(self.criteria, str):
+            raise FlowPortraitError(f"`criteria` must be a comma-separated string, got {self.criteria!r}")
+        bad = [c for c in self.criterion_set if c not in CRITERIA]
+        if bad:
+            raise FlowPortraitError(
+                f"unknown criterion {bad[0]!r} in `criteria`; choose from: {', '.join(CRITERIA)}"
+            )
+        if not isinstance(self.ego_motion, bool):
+            raise FlowPortraitError(f"`ego_motion` must be true or false, got {self.ego_motion!r}")
         if not isinstance(self.use_cp_shift, bool):
             raise FlowPortraitError(f"`use_cp_shift` must be true or false, got {self.use_cp_shift!r}")
         if self.warmup_s > self.reference_s:
             raise FlowPortraitError(
                 f"`warmup_s` ({self.warmup_s:g}) must not exceed `reference_s` ({self.reference_s:g})"
             )
+
+    @property
+    def criterion_set(self) -> frozenset:
+        """The criteria named in ``criteria``."""
+        return frozenset(c.strip() for c in self.criteria.split(",") if c.strip())
 
     # ----------------------------------------------------------- conversion
     def frames(self, seconds: float, fps: float | None) -> int:
@@ -220,9 +274,14 @@ class DetectorConfig:
 
 #: The built-in presets.
 PRESETS: dict[str, DetectorConfig] = {
-    # The reference-based design: magnitude change against the stream's own normal motion, an anomalous
-    # state held until as much normal-looking motion as the reference holds has been seen again.
+    # The scene design: the camera's motion removed, magnitude, local speed, direction and portrait
+    # type of every window against the distribution of the stream's own normal motion and against
+    # the other moving windows of the frame; bounded events.
     "default": DetectorConfig(name="default"),
+    # The earlier default: window magnitudes and whole-frame divergence against the stream's own
+    # median, an anomalous state held until as much normal-looking motion as the reference holds
+    # has been seen again.
+    "reference": DetectorConfig(name="reference", scorer="reference", ego_motion=False),
     # Table 5.1 of the thesis, faithfully: 320x240 -> 40x30 (B = 8), 10x10 windows, noise
     # threshold 0.05, fields averaged over K = 30 frames with one prediction per K frames,
     # anomalous when >= 7 windows changed portrait and the magnitude changed.
@@ -237,12 +296,13 @@ PRESETS: dict[str, DetectorConfig] = {
         predict_every=30,
         min_changed_windows=7,
         thesis_magnitude_ratio=1.5,
+        ego_motion=False,
     ),
 }
 
 
 def get_preset(name: str, **overrides) -> DetectorConfig:
-    """Return the preset ``name`` (``"default"`` or ``"thesis"``), optionally with overrides.
+    """Return the preset ``name`` (``"default"``, ``"reference"``, ``"thesis"``), optionally with overrides.
 
     Examples
     --------

@@ -67,6 +67,15 @@ class RingBuffer:
         self._pos = 0
         self._count = 0
 
+    def fill(self, rows) -> None:
+        """Replace the contents with ``rows`` (at most ``capacity``, the last ones kept)."""
+        rows = np.asarray(rows, dtype=float)[-self.capacity:]
+        self.clear()
+        k = len(rows)
+        self._data[:k] = rows
+        self._count = k
+        self._pos = k % self.capacity
+
 
 def _nanmedian(a, axis=None):
     """``np.nanmedian`` without its masked-array overhead (NaN where a slice is all NaN)."""

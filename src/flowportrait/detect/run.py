@@ -59,6 +59,7 @@ def run_detection(
     windows: bool = True,
     on_frame=None,
     max_frames: int | None = None,
+    reference=None,
 ) -> RunSummary:
     """Run the detector over a video, a folder of frames or flows, or a camera.
 
@@ -83,6 +84,8 @@ def run_detection(
         Called for every result (e.g. an overlay writer).
     max_frames : int, optional
         Stop after this many input frames.
+    reference : path, optional
+        A learned reference (``flowportrait learn``) to start from.
 
     Returns
     -------
@@ -100,7 +103,7 @@ def run_detection(
     src, flow_name = _open(input, camera=camera, resize=resize, flow_name=flow_name, fps=fps)
     from_flows = src.kind == "flow"
     rate = src.fps or fps
-    det = Detector(config, flow=flow_name, flow_params=flow_params, masks=masks, fps=rate)
+    det = Detector(config, flow=flow_name, flow_params=flow_params, masks=masks, fps=rate, reference=reference)
     run_size = list(src.size) if (resize and src.size) else None
     params = {**det.parameters(), "resize": run_size}  # with fps and masks: enough to rerun exactly
     summary: dict[str, Any] = {

@@ -1,0 +1,182 @@
+"""Ego-motion compensation: the camera's own motion removed from the orientation field.
+
+A moving camera moves every textured cell of the frame the same way: a pan is
+a translation, a forward motion an expansion about the focus of expansion, a
+roll a rotation; all of them are, to first order, one affine field
+``v = A p + b`` over the whole frame (METHOD 7). A static camera moves only the
+cells where something moves, and those are a minority of the frame.
+
+:func:`estimate_ego_motion` therefore fits one robust affine field to the moving
+cells and calls it the camera's motion only when it explains the frame: at
+least ``min_moving`` of the valid cells move, and at least ``min_inliers`` of
+the valid cells follow the fitted field (the median share over the last
+``GATE_S`` seconds, :class:`EgoCompensator`). A crowd escaping in front of a static
+camera moves a minority of the cells (the floor stays still), so it is never
+taken for camera motion. :func:`compensate` subtracts the fitted field from
+every cell, leaving what moves relative to the scene.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..field import OrientationField
+
+__all__ = ["EgoMotion", "EgoCompensator", "estimate_ego_motion", "compensate", "MIN_MOVING", "MIN_INLIERS"]
+
+#: Share of the valid cells that must move before camera motion is considered.
+MIN_MOVING = 0.5
+#: Share of the valid cells that must follow the fitted field (median over ``GATE_S``) for it to be the camera's ...
+MIN_INLIERS = 0.3
+#: ... and below which (same median) the camera counts as still again (hysteresis: no flicker).
+MIN_INLIERS_OFF = 0.2
+#: The camera-motion decision is the median over this many seconds (a camera does not start and stop per frame).
+GATE_S = 1.0
+#: A cell follows the field when its residual is at most this fraction of the field there (plus the noise level).
+INLIER_TOLERANCE = 0.5
+#: Iterations of the reweighted fit (Cauchy weights).
+ITERATIONS = 4
+
+
+@dataclass(frozen=True)
+class EgoMotion:
+    """The camera's motion in one frame.
+
+    Attributes
+    ----------
+    A : (2, 2) float64, b : (2,) float64
+        The affine field ``v = A p + b`` (input pixels, px / frame); zero when
+        not ``applied``.
+    applied : bool
+        True when the field is taken for camera motion (and subtracted).
+    moving : float
+        Share of the valid cells that move.
+    inliers : float
+        Share of the valid cells that follow the fitted field.
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+    applied: bool
+    moving: float
+    inliers: float
+
+    @property
+    def divergence(self) -> float:
+        return float(self.A[0, 0] + self.A[1, 1])
+
+
+_NONE = (np.zeros((2, 2)), np.zeros(2))
+
+
+def _weighted_affine(X: np.ndarray, U: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Weighted least squares ``U ~ X @ P`` for ``P`` (3, 2); X rows are ``(x, y, 1)``."""
+    Xw = X * w[:, None]
+    G = Xw.T @ X
+    G[np.diag_indices(3)] += 1e-9 * max(1.0, float(np.trace(G)))
+    return np.linalg.solve(G, Xw.T @ U)
+
+
+def estimate_ego_motion(fld: OrientationField, *, min_moving: float = MIN_MOVING,
+                        min_inliers: float = MIN_INLIERS) -> EgoMotion:
+    """Fit the camera's motion to one orientation field (see the module docstring).
+
+    Parameters
+    ----------
+    fld : OrientationField
+    min_moving, min_inliers : float
+        Shares of the valid cells that must move, and follow the fit.
+
+    Returns
+    -------
+    EgoMotion
+    """
+    valid = fld.valid
+    n_valid = int(valid.sum())
+    moving = fld.weights > 0
+    n_moving = int(moving.sum())
+    share = n_moving / n_valid if n_valid else 0.0
+    if n_valid == 0 or share < min_moving or n_moving < 6:
+        return EgoMotion(*_NONE, applied=False, moving=share, inliers=0.0)
+    pos = fld.positions()[moving]
+    U = fld.vectors[moving]
+    # centre and scale the coordinates so the normal equations are well conditioned
+    c = pos.mean(0)
+    s = max(float(np.abs(pos - c).max()), 1.0)
+    X = np.column_stack([(pos - c) / s, np.ones(len(pos))])
+    w = np.ones(len(pos))
+    for _ in range(ITERATIONS):
+        P = _weighted_affine(X, U, w)
+        r = np.hypot(*(U - X @ P).T)
+        scale = max(1.4826 * float(np.median(r)), fld.noise_threshold, 1e-6)
+        w = 1.0 / (1.0 + (r / (2.385 * scale)) ** 2)
+    P = _weighted_affine(X, U, w)
+    model = X @ P
+    r = np.hypot(*(U - model).T)
+    ok = r <= INLIER_TOLERANCE * np.hypot(*model.T) + fld.noise_threshold
+    inliers = float(ok.sum()) / n_valid
+    A = (P[:2].T / s)  # (2, 2): v = A (p - c) + P[2]
+    b = P[2] - A @ c
+    return EgoMotion(A=A, b=b, applied=inliers >= min_inliers, moving=share, inliers=inliers)
+
+
+def compensate(fld: OrientationField, ego: EgoMotion) -> OrientationField:
+    """The field with the camera's motion subtracted (unchanged when not applied).
+
+    Cells that follow the camera's motion within ``INLIER_TOLERANCE`` of it
+    (the background) are set to rest; the others keep their motion relative
+    to the camera's.
+    """
+    if not ego.applied:
+        return fld
+    p = fld.positions()
+    model = p @ ego.A.T + ego.b
+    moving = fld.weights > 0
+    resid = fld.vectors - model
+    # cells that follow the camera's motion within the fit's tolerance are the scene's background:
+    # their residual is flow error, which grows with the camera's speed
+    follows = np.hypot(*np.moveaxis(resid, -1, 0)) <= INLIER_TOLERANCE * np.hypot(*np.moveaxis(model, -1, 0))
+    resid = np.where((moving & ~follows)[..., None], resid, 0.0)
+    return OrientationField.from_vectors(
+        resid, block=fld.block, input_shape=fld.input_shape, noise_threshold=fld.noise_threshold,
+        valid=fld.valid, coherence=fld.coherence,
+    )
+
+
+class EgoCompensator:
+    """Streaming ego-motion compensation with a temporal decision.
+
+    Each frame's robust affine fit is subtracted while the camera counts as
+    moving: from when the median share of inlier cells over the last ``GATE_S``
+    seconds reaches ``MIN_INLIERS`` until it falls below ``MIN_INLIERS_OFF``
+    (frames whose moving share is below ``MIN_MOVING`` count 0).
+
+    Parameters
+    ----------
+    fps : float, optional
+        Frame rate (30 when None).
+    """
+
+    def __init__(self, fps: float | None = None):
+        from .reference import RingBuffer
+
+        self._shares = RingBuffer(max(1, int(round(GATE_S * (float(fps) if fps else 30.0)))))
+        self._on = False
+
+    def reset(self) -> None:
+        self._shares.clear()
+        self._on = False
+
+    def update(self, fld: OrientationField) -> tuple[OrientationField, EgoMotion]:
+        """The compensated field and the ego-motion of the next frame."""
+        ego = estimate_ego_motion(fld, min_inliers=0.0)
+        self._shares.push(ego.inliers)
+        share = float(np.median(self._shares.values()))
+        self._on = on = share >= (MIN_INLIERS_OFF if self._on else MIN_INLIERS)
+        if not on:
+            ego = EgoMotion(*_NONE, applied=False, moving=ego.moving, inliers=ego.inliers)
+        elif not ego.applied:
+            ego = EgoMotion(A=ego.A, b=ego.b, applied=True, moving=ego.moving, inliers=ego.inliers)
+        return compensate(fld, ego), ego

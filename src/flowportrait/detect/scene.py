@@ -1,0 +1,428 @@
+"""The ``scene`` scorer (preset ``default``): criteria against a distribution of normal motion.
+
+Every criterion compares the frame with a *reference of normal motion* that the
+stream builds itself (the last ``reference_s`` seconds judged normal, never fed
+while an anomaly is on), kept as distributions: per window the median level of
+its magnitude and of its fastest spot, per cell a histogram of the directions
+it moves in (8 sectors), per window the frequency of each portrait type. Each
+criterion is 1 at its threshold:
+
+``magnitude``
+    The most-changed ``top_fraction`` of the windows move ``magnitude_ratio``
+    times faster than their normal level (density and speed together: a crowd
+    that starts to run; :func:`~flowportrait.detect.criteria.magnitude_criterion`).
+``speed``
+    The fastest 3x3-cell spot of a window (the speed of the cells that move
+    there) moves ``speed_ratio`` times faster than the scene's normal fastest
+    spot (the reference's median of each frame's fastest spot): a bike among
+    walkers, wherever it is and however few cells it covers.
+``direction``
+    A ``direction_share`` of a 3x3-cell neighbourhood moves in a direction whose
+    frequency in that neighbourhood's reference is below ``rare_frequency``
+    (counter-flow, a U-turn, a new path). Only cells moving at least half the
+    typical speed count.
+``type``
+    A window with motion in at least a fifth of its cells takes a portrait type
+    whose frequency in that window's reference is below ``rare_frequency``
+    (log scale: 1 at that frequency; a new source, sink or rotation).
+``divergence``
+    The whole-frame divergence of the compensated field as a robust z-score.
+``cp_shift``
+    The whole-frame critical point moving (a camera that turns: its focus of
+    expansion), where the whole frame is one portrait (``cp_min_fit``).
+
+Every per-window criterion is the median over the last ``smooth_s`` seconds at
+that window, so one frame of nonsense flow (a shot cut, a codec glitch) and
+one-frame flicker cannot score. The camera's own motion is removed before
+(:mod:`flowportrait.detect.ego`).
+
+Events are bounded: the anomalous state is entered once the evidence ``E`` (the
+largest criterion in ``criteria``) stayed above 1 for ``confirm_s``, and ends
+once ``E`` stayed below 1 for ``release_s``, except when the scene-wide
+evidence (the divergence, or the magnitude with a quarter of the windows
+changed each) stayed above 1 for ``hold_s`` or longer (an escape): that state ends only after as much normal motion at its normal level
+as the reference holds (an emptied scene is no evidence that normal activity
+resumed), or after ``relearn_s``, when the reference is cleared and relearnt. When the camera starts or stops moving (the ego-motion decision
+changes), or at a shot cut (one frame whose motion level jumps ``CUT_RATIO``
+times above both neighbours and the reference, detected one frame later), the
+reference no longer describes the view: it is relearnt.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from ..classify._types import PORTRAIT_TYPES, STILL
+from .criteria import (
+    FrameScore, _located_critical_point, cp_criterion, divergence_criterion, magnitude_criterion,
+)
+from .presets import DetectorConfig
+from .reference import RingBuffer, _nanmedian
+
+__all__ = ["SceneScorer", "N_SECTORS"]
+
+_N_TYPES = len(PORTRAIT_TYPES)
+#: Direction sectors of the per-cell direction histograms.
+N_SECTORS = 8
+#: Prior count per sector and per type (frequencies of rarely seen cells stay near uniform).
+PRIOR = 0.5
+#: A window takes part in the type criterion when this share of its cells moves.
+TYPE_MIN_ACTIVE = 0.2
+#: The scene's normal fastest spot: this quantile of the reference frames' fastest spots.
+SPEED_QUANTILE = 0.5
+#: A frame whose motion level (0.9 quantile of the cell magnitudes) is this many times both its
+#: neighbours' and the reference's is a shot cut or a codec glitch (no physical motion jumps that way).
+CUT_RATIO = 4.0
+#: A learned reference keeps at most twice this many frames (evenly spread over the footage).
+LEARN_MAX_ROWS = 3000
+#: Frame-level criteria are the median of the last this many frames (a one-frame glitch never scores).
+GLITCH_FRAMES = 3
+#: Cells moving at least this fraction of the typical speed take part in the direction criterion.
+DIRECTION_MIN_SPEED = 0.5
+
+
+def _box3(a: np.ndarray) -> np.ndarray:
+    """Sum over each cell's 3x3 neighbourhood (zero padding), over the first two axes."""
+    p = np.pad(a, ((1, 1), (1, 1)) + ((0, 0),) * (a.ndim - 2))
+    r = p[:-2] + p[1:-1] + p[2:]
+    return r[:, :-2] + r[:, 1:-1] + r[:, 2:]
+
+
+@lru_cache(maxsize=16)
+def _window_cells(shape: tuple[int, int], block: int, rects: bytes, n: int) -> np.ndarray:
+    """(n, M) flat cell indices of each window, from its pixel rectangle."""
+    r = np.frombuffer(rects, dtype=np.int64).reshape(n, 4) // block
+    rows, cols = r[:, 3].max(), r[:, 2].max()
+    dr, dc = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    ri = np.minimum(r[:, 1, None] + dr.ravel()[None], shape[0] - 1)
+    ci = np.minimum(r[:, 0, None] + dc.ravel()[None], shape[1] - 1)
+    return ri * shape[1] + ci
+
+
+def _typical_speed(mag: np.ndarray, moving: np.ndarray) -> float:
+    """The speed at which half of the moving cells' motion is faster (magnitude-weighted median)."""
+    m = mag[moving]
+    if m.size == 0:
+        return 0.0
+    m = np.sort(m)
+    c = np.cumsum(m)
+    return float(m[np.searchsorted(c, 0.5 * c[-1])])
+
+
+class SceneScorer:
+    """Criteria against the stream's own distribution of normal motion (see the module docstring).
+
+    Parameters
+    ----------
+    config : DetectorConfig
+    fps : float, optional
+        Frame rate of the stream (30 when None); durations in the config are seconds.
+
+    Notes
+    -----
+    Memory: ring buffers of ``reference_s * fps`` rows of the window levels and
+    types and of one direction sector per cell (int8), the per-cell sector
+    counts, and ``smooth_s * fps`` rows of per-window criteria. No look-ahead.
+    """
+
+    component_names = (
+        "magnitude", "speed", "direction", "type", "divergence", "cp_shift", "windows_changed", "ego_motion",
+        "shot_cut",
+    )
+
+    def __init__(self, config: DetectorConfig, fps: float | None = None):
+        self.config = config
+        rate = (float(fps) if fps else 30.0) / config.predict_every
+        sec = lambda s: max(1, int(round(s * rate)))  # noqa: E731
+        self._R = sec(config.reference_s)
+        self._warmup = min(self._R, int(round(config.warmup_s * rate)))
+        self._smooth = sec(config.smooth_s) if config.smooth_s > 0 else 1
+        self._relearn = int(round(config.relearn_s * rate)) if config.relearn_s > 0 else None
+        self._confirm = max(1, int(round(config.confirm_s * rate)))
+        self._release = sec(config.release_s)
+        self._hold = int(round(config.hold_s * rate))
+        self._use = config.criterion_set
+        self._key = None
+        self._learned: dict | None = None  # a learned reference (fixed base of the reference)
+        self._record: dict | None = None  # rows recorded while learning
+
+    # ------------------------------------------------------------------ state
+    def _allocate(self, n: int, shape: tuple[int, int]) -> None:
+        k = self._smooth
+        L = self._learned
+        if L is not None and (L["mag"].shape[1] != n or tuple(L["sector"].shape[1:]) != shape):
+            from ..errors import InputError
+
+            raise InputError(
+                f"the learned reference has {L['mag'].shape[1]} windows on a {L['sector'].shape[2]}x"
+                f"{L['sector'].shape[1]}-cell field, this stream {n} windows on {shape[1]}x{shape[0]} cells: "
+                "learn it from footage of the same size with the same block, window and stride"
+            )
+        R = self._R if L is None else max(self._R, len(L["mag"]))
+        self._mag = RingBuffer(R, (n,))
+        self._fast = RingBuffer(R)
+        self._typ = RingBuffer(R, (n,))
+        self._div = RingBuffer(R)
+        self._cp = RingBuffer(R, (2,))
+        self._gfit = RingBuffer(R)
+        self._act = RingBuffer(R)
+        self._speed = RingBuffer(R)
+        self._sector = RingBuffer(R, shape)
+        self._type_counts = np.zeros((n, _N_TYPES))
+        self._sector_counts = np.zeros((*shape, N_SECTORS))
+        self._h_mag = RingBuffer(k, (n,))
+        self._h_crit = RingBuffer(GLITCH_FRAMES, (3,))
+        self._h_win = RingBuffer(k, (2, n))
+        self._h_div = RingBuffer(k)
+        self._state = False
+        self._above = 0
+        self._peak = 0.0
+        self._strong = 0
+        self._quiet = 0
+        self._time_in = 0
+        self._ego_on = False
+        self._levels = RingBuffer(R)
+        self._last_levels = []
+        if L is not None:
+            self._fill(L)
+
+    def reset(self) -> None:
+        """Forget everything (the next update starts a new warm-up)."""
+        self._key = None
+
+    def _clear_reference(self) -> None:
+        for rb in self._buffers().values():
+            rb.clear()
+        self._type_counts[:] = 0.0
+        self._sector_counts[:] = 0.0
+        if self._learned is not None:  # relearning starts again from the learned reference
+            self._fill(self._learned)
+
+    def _buffers(self) -> dict:
+        return {"mag": self._mag, "fast": self._fast, "typ": self._typ, "div": self._div, "cp": self._cp,
+                "gfit": self._gfit, "act": self._act, "speed": self._speed, "sector": self._sector,
+                "levels": self._levels}
+
+    def _fill(self, rows: dict) -> None:
+        for name, rb in self._buffers().items():
+            rb.fill(rows[name])
+        n = rows["mag"].shape[1]
+        typ = np.clip(np.asarray(self._typ.values()).astype(np.int64), 0, _N_TYPES - 1)
+        self._type_counts[:] = 0.0
+        np.add.at(self._type_counts, (np.broadcast_to(np.arange(n), typ.shape), typ), 1.0)
+        sec = np.asarray(self._sector.values())
+        self._sector_counts[:] = 0.0
+        t, r, c = np.nonzero(sec >= 0)
+        np.add.at(self._sector_counts, (r, c, sec[t, r, c].astype(np.int64)), 1.0)
+
+    # --------------------------------------------------------- learned reference
+    def start_learning(self) -> None:
+        """Record every frame from now on as normal (no decisions): see :meth:`learned_rows`."""
+        self._record = {k: [] for k in ("mag", "fast", "typ", "div", "cp", "gfit", "act", "speed", "sector",
+                                        "levels")}
+        self._seen, self._stride = 0, 1
+
+    def learned_rows(self) -> dict:
+        """The rows recorded since :meth:`start_learning`, one array per reference buffer."""
+        if not self._record or not self._record["mag"]:
+            return {}
+        return {k: np.asarray(v, dtype=np.int8 if k == "sector" else float) for k, v in self._record.items()}
+
+    def use_reference(self, rows: dict) -> None:
+        """Start every reference from these learned rows (:meth:`learned_rows` of normal footage)."""
+        self._learned = {k: np.asarray(v) for k, v in rows.items()}
+        self._key = None
+
+    @property
+    def in_anomaly(self) -> bool:
+        return bool(self._key is not None and self._state)
+
+    @property
+    def reference_frames(self) -> int:
+        """Frames the reference holds now."""
+        return 0 if self._key is None else len(self._mag)
+
+    # ----------------------------------------------------------------- update
+    def update(self, features) -> FrameScore:
+        cfg = self.config
+        n = features.n_windows
+        mag_c, dir_c, mov_c = features.cell_magnitude, features.cell_direction, features.cell_moving
+        if mag_c is None:  # features without cell maps: no cell criteria
+            mag_c = np.zeros((1, 1))
+            dir_c = np.zeros((1, 1))
+            mov_c = np.zeros((1, 1), bool)
+        shape = tuple(mag_c.shape)
+        key = (n, shape)
+        if self._key != key:
+            self._key = key
+            self._allocate(n, shape)
+        block = max(1, int(round(features.frame_size[0] / shape[1]))) if shape[1] else 1
+        rects = np.ascontiguousarray(features.window_rects, dtype=np.int64)
+        cells = _window_cells(shape, block, rects.tobytes(), n)
+
+        mag = np.asarray(features.magnitude, dtype=float)
+        typ = np.clip(np.asarray(features.type).astype(np.int64), 0, _N_TYPES - 1)
+        mov = np.asarray(mov_c, bool)
+        m = np.where(mov, np.asarray(mag_c, float), 0.0)
+        cp = _located_critical_point(features)
+        A = features.residual_A if features.residual_A is not None else features.global_A
+        A = np.asarray(A, float)
+        dv = float(A[0, 0] + A[1, 1]) if (features.global_type != STILL and np.isfinite(A).all()) else np.nan
+
+        ego = getattr(features, "ego", None)
+        ego_on = bool(ego is not None and ego.applied)
+        if ego_on != self._ego_on:  # the camera started or stopped moving: a new view, a new reference
+            self._allocate(n, shape)
+            self._ego_on = ego_on
+
+        # -- a shot cut (one frame of nonsense flow between two views): start again from the new view
+        level = float(np.quantile(m, 0.9))
+        prev = self._last_levels
+        cut = bool(len(prev) == 2 and prev[1] > CUT_RATIO * max(prev[0], level,
+                                                                 float(np.median(self._levels.values()))
+                                                                 if len(self._levels) else 0.0))
+        if cut:
+            self._allocate(n, shape)
+            self._ego_on = ego_on
+        self._last_levels = [*prev[-1:], level]
+
+        # -- this frame's maps
+        local = _box3(m) / 9.0  # mean motion of each cell's 3x3 neighbourhood
+        fast = local.ravel()[cells].max(1)  # (n,) the fastest spot of each window
+        v_t = _typical_speed(m, mov)
+        sector = np.where(mov, np.round(np.asarray(dir_c, float) / (2 * np.pi / N_SECTORS)) % N_SECTORS, -1)
+
+        self._h_mag.push(np.where(np.isfinite(mag), mag, 0.0))
+        self._h_div.push(dv)
+        x = np.median(self._h_mag.values(), axis=0)
+        dvs = self._h_div.values()
+        dv_s = float(_nanmedian(dvs)) if np.isfinite(dvs).any() else np.nan
+        g = float(x.mean())
+        have_ref = len(self._mag) > 0
+
+        # -- criteria against the reference (all 0 before the first reference row)
+        e_mag = e_div = e_cp = 0.0
+        changed = np.zeros(n, bool)
+        crit = np.zeros((3, n))
+        if have_ref:
+            e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg)
+            e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg)
+            e_cp = cp_criterion(cp, self._cp.values(), features, cfg)
+            V = float(np.median(self._speed.values()))
+            # speed: each window's fastest spot against the scene's normal fastest spot
+            norm = max(float(np.quantile(self._fast.values(), SPEED_QUANTILE)), 1e-6)
+            crit[0] = np.log2(np.maximum(fast, 1e-6) / norm) / np.log2(cfg.speed_ratio)
+            # direction: sectors rare for the neighbourhood, among cells moving at a real speed
+            counts = _box3(self._sector_counts)
+            total = counts.sum(-1)
+            s_idx = np.clip(sector, 0, N_SECTORS - 1).astype(np.int64)
+            freq = (np.take_along_axis(counts, s_idx[..., None], -1)[..., 0] + PRIOR) / (total + N_SECTORS * PRIOR)
+            rare = (sector >= 0) & (m >= DIRECTION_MIN_SPEED * V) & (freq < cfg.rare_frequency)
+            share = _box3(rare.astype(float)) / 9.0
+            crit[1] = share.ravel()[cells].max(1) / cfg.direction_share
+            # portrait type rare for the window
+            tf = (self._type_counts[np.arange(n), typ] + PRIOR) / (len(self._typ) + _N_TYPES * PRIOR)
+            act = mov.ravel()[cells].mean(1)
+            crit[2] = np.where((act >= TYPE_MIN_ACTIVE) & (typ != STILL),
+                               np.log(tf) / np.log(cfg.rare_frequency), 0.0)
+        crit = np.maximum(crit, 0.0)
+        # speed: max over the windows, then the median over time (a fast object moves between windows);
+        # direction and type: the median over time at each window (the evidence must stay in one place)
+        self._h_crit.push(np.array([crit[0].max(), 0.0, 0.0]))
+        self._h_win.push(crit[1:])
+        e_speed = float(np.median(self._h_crit.values()[:, 0]))
+        e_dir, e_type = (float(v) for v in np.median(self._h_win.values(), axis=0).max(1))
+
+        gf = self._gfit.values()
+        one_portrait = bool(len(gf) and np.isfinite(gf).any() and float(_nanmedian(gf)) >= cfg.cp_min_fit)
+        values = {"magnitude": e_mag, "speed": e_speed, "direction": e_dir, "type": e_type, "divergence": e_div,
+                  "cp_shift": e_cp if (cfg.use_cp_shift or one_portrait) else 0.0}
+        E = max([values[c] for c in self._use] or [0.0])
+        # scene-wide evidence: the divergence, or the magnitude where a quarter of the windows changed each
+        spread = int(changed.sum()) >= max(1, int(round(cfg.top_fraction * n)))
+        scene_wide = max(values["divergence"] if "divergence" in self._use else 0.0,
+                         values["magnitude"] if ("magnitude" in self._use and spread) else 0.0)
+
+        # -- state machine
+        warming = self._record is not None or len(self._mag) < max(1, self._warmup)
+        anomaly = 0
+        score = E
+        if warming:
+            pass
+        elif self._state:
+            self._time_in += 1
+            self._peak = max(self._peak, E)
+            self._strong += int(scene_wide > 1.0)
+            strong = self._strong >= self._hold
+            if E >= 1.0:
+                self._quiet = 0.0
+            elif strong:  # an escape: only normal motion at its normal level ends it, an emptied scene does not
+                gref = float(np.median(self._act.values()))
+                self._quiet += 1.0 if gref <= 1e-9 else float(
+                    np.clip(1.0 + np.log2(max(g, 1e-12) / gref) / np.log2(cfg.activity_band), 0.0, 1.0))
+            else:
+                self._quiet += 1.0
+            release = self._R if strong else self._release
+            score = max(E, 1.0 + (self._peak - 1.0) * max(0.0, 1.0 - self._quiet / release))
+            anomaly = 1
+            if self._quiet >= release:
+                self._state = False
+            elif self._relearn is not None and self._time_in >= self._relearn:
+                self._state = False
+                self._clear_reference()
+        else:
+            self._above = self._above + 1 if E > 1.0 else max(0, self._above - 1)
+            if self._above >= self._confirm:
+                self._above = 0
+                self._state = True
+                self._peak, self._strong = E, int(scene_wide > 1.0)
+                self._quiet = 0
+                self._time_in = 0
+                anomaly = 1
+        if warming or (not self._state and anomaly == 0 and E <= 1.0):
+            self._push(x, fast, typ, sector, dv_s, cp, g, v_t, features.global_fit)
+
+        comps = {
+            **{k: float(v) for k, v in values.items()},
+            "windows_changed": float(changed.sum()),
+            "ego_motion": float(ego_on),
+            "shot_cut": float(cut),
+        }
+        return FrameScore(float(score), int(anomaly), comps, changed)
+
+    def _push(self, x, fast, typ, sector, dv, cp, g, v_t, gfit) -> None:
+        if self._record is not None and self._seen % self._stride == 0:
+            gf = float(gfit) if np.isfinite(gfit) else np.nan
+            row = {"mag": x, "fast": float(fast.max()), "typ": typ, "div": dv, "cp": cp, "gfit": gf, "act": g,
+                   "speed": v_t, "sector": sector, "levels": self._last_levels[-1]}
+            for k, v in row.items():
+                self._record[k].append(v)
+            if len(self._record["mag"]) >= 2 * LEARN_MAX_ROWS:  # bounded memory: keep every other row
+                for v in self._record.values():
+                    del v[1::2]
+                self._stride *= 2
+        if self._record is not None:
+            self._seen += 1
+        idx = np.arange(len(typ))
+        self._mag.push(x)
+        self._fast.push(float(fast.max()))
+        old = self._typ.push(typ)
+        self._type_counts[idx, typ] += 1
+        if old is not None:
+            self._type_counts[idx, old.astype(np.int64)] -= 1
+        old = self._sector.push(sector)
+        self._add_sectors(sector, 1.0)
+        if old is not None:
+            self._add_sectors(old, -1.0)
+        self._div.push(dv)
+        self._cp.push(cp)
+        self._gfit.push(float(gfit) if np.isfinite(gfit) else np.nan)
+        self._act.push(g)
+        self._speed.push(v_t)
+        self._levels.push(self._last_levels[-1])
+
+    def _add_sectors(self, sector: np.ndarray, sign: float) -> None:
+        r, c = np.nonzero(sector >= 0)
+        self._sector_counts[r, c, sector[r, c].astype(np.int64)] += sign

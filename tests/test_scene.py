@@ -1,0 +1,137 @@
+"""The ``scene`` scorer of the default preset (detect/scene.py).
+
+Truth comes from the construction of synthetic cell-level streams: walkers of
+known speed on a 40 x 30 cell field, a fast object of a known multiple of their
+speed, a one-frame glitch, a scene-wide speed-up followed by an empty scene,
+each with a known start and end.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flowportrait.classify._types import NODE, UNIFORM
+from flowportrait.detect.features import FrameFeatures
+from flowportrait.detect.presets import get_preset
+from flowportrait.detect.scene import SceneScorer
+from flowportrait.errors import FlowPortraitError
+
+FPS = 30.0
+H, W, B, WIN = 30, 40, 8, 10  # cells, block, window (cells)
+_R, _C = np.meshgrid(np.arange(0, H, WIN), np.arange(0, W, WIN), indexing="ij")
+RECTS = np.stack([_C.ravel() * B, _R.ravel() * B, np.full(_R.size, WIN * B), np.full(_R.size, WIN * B)], -1)
+N = len(RECTS)
+
+
+def feats(i, mag, direction=None):
+    """FrameFeatures of one frame from its (H, W) cell magnitude map (px / frame)."""
+    mag = np.asarray(mag, float)
+    direction = np.zeros((H, W)) if direction is None else direction
+    win = np.array([mag[r // B:(r + h) // B, c // B:(c + w) // B].mean() for c, r, w, h in RECTS])
+    return FrameFeatures(
+        frame=i, type=np.full(N, UNIFORM, np.int8), critical_point=np.full((N, 2), np.nan), fit=np.full(N, 0.8),
+        magnitude=win, active=(win > 0).astype(float), status=np.zeros(N, np.int8), A=np.zeros((N, 2, 2)),
+        b=np.zeros((N, 2)), divergence=np.zeros(N), curl=np.zeros(N), window_rects=RECTS.astype(np.int64),
+        global_type=NODE, global_critical_point=np.array([160.0, 120.0]), global_fit=0.5,
+        global_magnitude=float(mag.mean()), global_A=np.zeros((2, 2)), global_b=np.zeros(2), frame_size=(W * B, H * B),
+        cell_magnitude=mag, cell_direction=direction, cell_moving=mag > 0.05, residual_A=np.zeros((2, 2)),
+    )
+
+
+def walkers(n_frames, rng, speed=1.0, n=6):
+    """Maps of ``n`` 3x2-cell walkers moving right at ``speed`` px / frame (+-10 %), wrapping around."""
+    x0 = rng.uniform(0, W, n)
+    y = rng.integers(2, H - 3, n)
+    v = speed * rng.uniform(0.9, 1.1, n)
+    maps = np.zeros((n_frames, H, W))
+    for t in range(n_frames):
+        x = ((x0 + t * v / B) % (W - 3)).astype(int)
+        for k in range(n):
+            maps[t, y[k]:y[k] + 3, x[k]:x[k] + 2] = v[k]
+    return maps
+
+
+def add_object(maps, start, stop, speed, row=12, size=3):
+    """A ``size`` x ``size``-cell object moving right at ``speed`` through frames [start, stop)."""
+    for t in range(start, stop):
+        c = int(2 + (t - start) * speed / B) % (W - size - 2)
+        maps[t, row:row + size, c:c + size] = speed
+    return maps
+
+
+def run(maps, cfg=None):
+    sc = SceneScorer(cfg or get_preset("default"), FPS)
+    out = [sc.update(feats(i, m)) for i, m in enumerate(maps)]
+    return np.array([r.score for r in out]), np.array([r.anomaly for r in out]), out
+
+
+def events(a):
+    edges = np.flatnonzero(np.diff(np.r_[0, a.astype(int), 0]))
+    return list(zip(edges[::2], edges[1::2]))
+
+
+def test_ordinary_walkers_raise_nothing():
+    maps = walkers(900, np.random.default_rng(0))
+    s, a, _ = run(maps)
+    assert a.sum() == 0 and s[60:].max() < 1.0
+
+
+@pytest.mark.parametrize("factor, expected", [(1.5, False), (4.0, True)])
+def test_fast_object_among_walkers_scores_by_its_speed_ratio(factor, expected):
+    """A bike at 4x the walkers' speed is an anomaly while it is there; one at 1.5x is not (speed criterion)."""
+    cfg = get_preset("default", criteria="speed")
+    maps = add_object(walkers(600, np.random.default_rng(1)), 300, 360, factor * 1.0)
+    s, a, _ = run(maps, cfg)
+    assert bool(a[300:360].any()) is expected
+    assert a[:300].sum() == 0
+    if expected:
+        confirm = round(cfg.confirm_s * FPS)
+        assert a[300 + confirm + 3:360].all()
+        # bounded: the event ends within release_s (plus the 3-frame glitch filter) after the object left
+        (start, stop), = events(a)
+        assert stop <= 360 + round(cfg.release_s * FPS) + 3
+        assert s[300 + confirm + 3:360].min() > s[:300].max()
+
+
+def test_one_frame_glitch_is_no_anomaly_and_is_seen_as_a_cut():
+    maps = walkers(400, np.random.default_rng(2))
+    maps[200] = 25.0  # one frame of nonsense flow everywhere
+    s, a, out = run(maps)
+    assert a.sum() == 0 and s[60:].max() < 1.0
+    cuts = np.flatnonzero([r.components["shot_cut"] for r in out])
+    assert cuts.tolist() == [201]  # seen one frame later
+
+
+def test_escape_that_empties_the_scene_stays_anomalous_but_a_short_burst_does_not():
+    cfg = get_preset("default")
+    rng = np.random.default_rng(3)
+    # escape: every walker three times faster for 2 s, then the scene is empty
+    maps = walkers(900, rng)
+    maps[300:360] *= 3.0
+    maps[360:] = 0.0
+    _, a, _ = run(maps, cfg)
+    assert a[300 + round(cfg.confirm_s * FPS) + 10:900].all(), "the emptied scene after an escape stays abnormal"
+    # a 0.3 s burst of the same kind, then empty: a false alarm ends once its evidence is gone
+    maps = walkers(900, rng)
+    maps[300:310] *= 3.0
+    maps[310:] = 0.0
+    _, a, _ = run(maps, cfg)
+    assert a[400:].sum() == 0
+    for start, stop in events(a):
+        assert (stop - start) / FPS <= cfg.confirm_s + cfg.release_s + 0.5
+
+
+def test_criteria_switch_off_what_they_name():
+    maps = add_object(walkers(600, np.random.default_rng(4)), 300, 360, 4.0)
+    _, a, out = run(maps, get_preset("default", criteria="divergence"))
+    assert a.sum() == 0
+    assert max(r.components["speed"] for r in out) > 1.0  # still measured and reported
+
+
+def test_scene_config_is_validated():
+    with pytest.raises(FlowPortraitError, match="unknown criterion 'colour'"):
+        get_preset("default", criteria="magnitude,colour")
+    with pytest.raises(FlowPortraitError):
+        get_preset("default", speed_ratio=1.0)
+    assert get_preset("default").scorer == "scene" and get_preset("reference").scorer == "reference"
