@@ -272,8 +272,9 @@ def test_mask_covering_the_frame_removes_all_motion(media, tmp_path):
 
 
 def test_mask_on_half_the_frame_changes_only_that_half(media, tmp_path):
+    # the clip's texture moves as a whole, which ego-motion compensation would remove: off, to see the mask
     res = cli("detect", media["clip"], "--out", tmp_path, "--flow", "dis", "--mask", f"0,0,{W // 2},{H}",
-              "--max-frames", 30, "--quiet", "--no-plots")
+              "--max-frames", 30, "--quiet", "--no-plots", "--set", "ego_motion=false")
     assert res.exit_code == 0, res.output
     for line in (tmp_path / "windows.jsonl").read_text().splitlines():
         wins = json.loads(line)["windows"]

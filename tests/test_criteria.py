@@ -254,7 +254,7 @@ def test_bad_config_raises(bad):
 def test_unknown_key_message_lists_valid_names_and_unknown_preset():
     with pytest.raises(FlowPortraitError, match="windw.*valid: .*window"):
         DetectorConfig.from_dict({"windw": 3})
-    with pytest.raises(FlowPortraitError, match="default, thesis"):
+    with pytest.raises(FlowPortraitError, match="default, reference, thesis"):
         get_preset("fancy")
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flowportrait.detect.ego import GATE_S, EgoCompensator, compensate, estimate_ego_motion
+from flowportrait.detect.ego import GATE_ON_S, GATE_S, EgoCompensator, compensate, estimate_ego_motion
 from flowportrait.field import dominant_orientation
 
 H, W = 240, 320
@@ -75,7 +75,8 @@ def test_the_streaming_decision_turns_on_and_off_with_the_camera():
     on = [comp.update(moving)[1].applied for _ in range(2 * gate)]
     assert all(on)  # a stream that starts with a moving camera is compensated from its first frame
     off = [comp.update(still)[1].applied for _ in range(2 * gate)]
-    # the median over GATE_S decides: a few still frames do not switch it off, half the window does
+    # the median over GATE_S switches it off: a few still frames do not, half the window does
     assert all(off[: gate // 2 - 1]) and not any(off[gate // 2 + 1:])
     again = [comp.update(moving)[1].applied for _ in range(2 * gate)]
-    assert not any(again[: gate // 2 - 1]) and all(again[gate // 2 + 1:])
+    on = round(GATE_ON_S * fps)  # ... and the median over GATE_ON_S on again
+    assert not any(again[: on // 2 - 1]) and all(again[on // 2 + 1:])

@@ -33,7 +33,7 @@ def detector_options(func):
 
     options = [
         click.option("--preset", type=click.Choice(list(_preset_names())), default=None,
-                     help="Detector preset [default: default]."),
+                     help="Detector preset [default: default]; vehicle: a camera on a moving vehicle."),
         click.option("--flow", "flow", default=None, help="Flow backend: farneback (default), dis, tvl1, file."),
         click.option("--flow-param", "flow_params", multiple=True, metavar="NAME=VALUE",
                      help="Flow backend parameter, e.g. preset=ultrafast (repeatable)."),

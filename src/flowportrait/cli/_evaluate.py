@@ -24,20 +24,38 @@ from .main import cli
               help="Flow-field cache folder [default: $FLOWPORTRAIT_CACHE or ~/.cache/flowportrait].")
 @click.option("--no-cache", is_flag=True, help="Neither read nor write the flow-field cache.")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures.")
+@click.option("--workers", type=int, default=None, metavar="N",
+              help="Run the sequences in N local processes side by side, each on one core; 1 runs them in "
+                   "turn in this process. Results are identical whatever N [default: one per core].")
+@click.option("--scheduler", default=None, metavar="ADDRESS",
+              help="Run the sequences on a Dask cluster: its scheduler address (tcp://host:8786), or 'local' "
+                   "for a LocalCluster of --workers processes (needs pip install 'flowportrait[dask]'). "
+                   "The workers must see ROOT and the cache at the same paths.")
 @click.option("--quiet", is_flag=True, help="No progress bars and no per-sequence lines.")
+@click.option("--no-report", is_flag=True, help="Do not write OUT/report.html (the run's HTML page).")
 def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, out_dir, sets, masks, resize,
-                     only, config_file, cache_dir, no_cache, plots, quiet):
-    """Evaluate the detector on DATASET (umn, ucsd or csv) found at ROOT.
+                     only, config_file, cache_dir, no_cache, plots, workers, scheduler, quiet, no_report):
+    """Evaluate the detector on DATASET (umn, ucsd, csv or kitti) found at ROOT.
 
     Runs the detector over every sequence (UMN: the normal file then the onset
     file as one stream), prints a per-sequence and overall table and writes
     OUT/metrics.json (micro/macro AUC, EER, partial AUC, per-sequence AUCs, the
     thesis's confusion matrices for K = 10, 20, 30, the mean-magnitude
     baseline, every parameter), OUT/scores/<seq>.csv, OUT/roc.png,
-    OUT/timelines/<seq>.png and OUT/confusion_K*.png.
+    OUT/timelines/<seq>.png, OUT/confusion_K*.png and OUT/report.html.
 
     The masked orientation field of every frame is cached, so rerunning with
     other detector settings (same flow, block size and masks) computes no flow.
+
+    kitti: a KITTI odometry sequence (ROOT/image_0 or image_2, poses.txt,
+    calib.txt) with the vehicle preset: the camera's focus of expansion and
+    rotation per frame against the poses, turns as events. Frames are analysed
+    620 px wide unless --resize says otherwise. Writes OUT/frames.csv (foe_x,
+    foe_y in the original images' pixels, yaw_rate, pitch_rate, roll_rate in
+    rad/frame, score, anomaly, ...), OUT/truth.csv, OUT/metrics.json
+    (foe_median_px, foe_p90_px, foe_coverage, yaw_rate_rmse_deg, turn_auc,
+    straight_frames, turn_frames, baselines), OUT/foe_track.png,
+    OUT/yaw_rate.png and OUT/overlay.mp4.
     """
     from ..errors import FlowPortraitError
     from ..evaluate.datasets import DATASETS
@@ -45,8 +63,18 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
     from ..io.video import parse_mask
     from ._config import build_run_config, parse_assignments
 
+    if dataset == "kitti":
+        out_dir = _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize, config_file, out_dir,
+                                  plots, quiet)
+        if not no_report:
+            from ._report import write_run_report
+
+            write_run_report(out_dir)
+        return
     if dataset not in DATASETS:
         raise FlowPortraitError(f"unknown dataset {dataset!r}; choose one of: {', '.join(sorted(DATASETS))}")
+    if workers is not None and workers < 1:
+        raise FlowPortraitError(f"--workers must be >= 1, got {workers}")
     if no_cache and cache_dir is not None:
         raise FlowPortraitError("give either --cache DIR or --no-cache, not both")
     overrides = parse_assignments(sets, "--set")
@@ -63,7 +91,34 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
         dataset, root, config=cfg, flow=flow_name, flow_params=fparams, labels=labels, masks=all_masks,
         resize=resize, sequences=list(only) or None, out_dir=out_dir, cache_dir=cache_dir,
         use_cache=not no_cache, plots=plots, progress=not quiet,
-        echo=None if quiet else (lambda line: click.echo(line, err=True)),
+        echo=None if quiet else (lambda line: click.echo(line, err=True)), workers=workers, scheduler=scheduler,
     )
     click.echo(format_table(res))
     click.echo(f"results in {out_dir} (metrics.json, scores/, roc.png, timelines/, confusion_K*.png)")
+    if not no_report:
+        from ._report import write_run_report
+
+        write_run_report(out_dir)
+
+
+def _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize, config_file, out_dir, plots,
+                    quiet):
+    """``evaluate kitti``: the vehicle preset over a KITTI odometry sequence, against its poses."""
+    from ..evaluate.kitti import evaluate_kitti, format_kitti
+    from ..io.video import parse_mask, parse_resize
+    from ._config import build_run_config, parse_assignments
+
+    overrides = parse_assignments(sets, "--set")
+    if method is not None:
+        overrides["method"] = method
+    cfg, flow_name, fparams, all_masks = build_run_config(
+        preset=preset or "vehicle", config_file=config_file, overrides=overrides, flow=flow,
+        flow_params=parse_assignments(flow_params, "--flow-param"), masks=[parse_mask(m) for m in masks],
+    )
+    if out_dir is None:
+        out_dir = Path("flowportrait-eval") / "kitti"
+    res = evaluate_kitti(root, config=cfg, flow=flow_name, flow_params=fparams, resize=parse_resize(resize),
+                         masks=all_masks, out_dir=out_dir, plots=plots, overlay=plots, progress=not quiet)
+    click.echo(format_kitti(res.metrics))
+    click.echo(f"results in {out_dir} (frames.csv, truth.csv, metrics.json, foe_track.png, yaw_rate.png, overlay.mp4)")
+    return out_dir

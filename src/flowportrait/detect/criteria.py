@@ -180,15 +180,17 @@ def _cp_distance(p, q, diag: float) -> float:
     return float(min(np.hypot(*(p - q)) / diag, CP_CAP))
 
 
-def magnitude_criterion(x, ref, cfg) -> tuple[float, np.ndarray, float]:
+def magnitude_criterion(x, ref, cfg, floor: float = 1e-9) -> tuple[float, np.ndarray, float]:
     """The magnitude-change criterion of the windows' magnitudes ``x`` against rows ``ref``.
+
+    ``floor`` bounds the scene floor ``S`` from below (motion below it is none).
 
     Returns the criterion (1 = the most-changed ``top_fraction`` of the windows
     move ``magnitude_ratio`` times faster than their normal level), the windows
     that changed, and the scene floor ``S`` of the normal levels.
     """
     r = np.median(ref, axis=0)  # finite by construction
-    S = max(float(np.quantile(r, cfg.scene_quantile)), 1e-9)
+    S = max(float(np.quantile(r, cfg.scene_quantile)), floor)
     t = float(np.log2(cfg.magnitude_ratio))
     d = np.log2(np.maximum(x, S) / np.maximum(r, S))
     k = max(1, int(round(cfg.top_fraction * len(x))))
@@ -404,6 +406,10 @@ class ReferenceScorer:
 
 def make_scorer(config: DetectorConfig, fps: float | None = None):
     """The scorer that ``config.scorer`` names, for a stream at ``fps`` (30 when None)."""
+    if config.scorer == "vehicle":
+        from .vehicle import VehicleScorer
+
+        return VehicleScorer(config, fps=fps)
     from .scene import SceneScorer
 
     scorers = {"scene": SceneScorer, "reference": ReferenceScorer, "thesis": ThesisScorer}

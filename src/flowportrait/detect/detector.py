@@ -441,7 +441,16 @@ class Detector:
             cell_moving=fld.weights > 0,
             residual_A=residual_A,
             ego=ego,
+            egomotion=self._egomotion(raw),
         )
+
+    def _egomotion(self, fld: OrientationField):
+        """The camera motion of the field when the scorer needs it (vehicle preset), else None."""
+        if self.config.scorer != "vehicle":
+            return None
+        from .vehicle import egomotion_of
+
+        return egomotion_of(fld, self.config)
 
     # ---------------------------------------------------------------- streams
     def run(self, source: Iterable[np.ndarray], *, from_flows: bool = False) -> Iterator[FrameResult]:

@@ -32,12 +32,14 @@ MIN_MOVING = 0.5
 MIN_INLIERS = 0.3
 #: ... and below which (same median) the camera counts as still again (hysteresis: no flicker).
 MIN_INLIERS_OFF = 0.2
-#: The camera-motion decision is the median over this many seconds (a camera does not start and stop per frame).
+#: The camera counts as moving once the median share over the last ``GATE_ON_S`` seconds reaches
+#: ``MIN_INLIERS``, and as still again once the median over ``GATE_S`` falls below ``MIN_INLIERS_OFF``.
+GATE_ON_S = 0.2
 GATE_S = 1.0
 #: A cell follows the field when its residual is at most this fraction of the field there (plus the noise level).
 INLIER_TOLERANCE = 0.5
 #: Iterations of the reweighted fit (Cauchy weights).
-ITERATIONS = 4
+ITERATIONS = 3
 
 
 @dataclass(frozen=True)
@@ -55,6 +57,9 @@ class EgoMotion:
         Share of the valid cells that move.
     inliers : float
         Share of the valid cells that follow the fitted field.
+    speed : float
+        The field's mean magnitude over the moving cells (px / frame): the
+        camera's speed in the image, which sets the flow error of the residual.
     """
 
     A: np.ndarray
@@ -62,6 +67,7 @@ class EgoMotion:
     applied: bool
     moving: float
     inliers: float
+    speed: float = 0.0
 
     @property
     def divergence(self) -> float:
@@ -119,7 +125,8 @@ def estimate_ego_motion(fld: OrientationField, *, min_moving: float = MIN_MOVING
     inliers = float(ok.sum()) / n_valid
     A = (P[:2].T / s)  # (2, 2): v = A (p - c) + P[2]
     b = P[2] - A @ c
-    return EgoMotion(A=A, b=b, applied=inliers >= min_inliers, moving=share, inliers=inliers)
+    return EgoMotion(A=A, b=b, applied=inliers >= min_inliers, moving=share, inliers=inliers,
+                     speed=float(np.hypot(*model.T).mean()))
 
 
 def compensate(fld: OrientationField, ego: EgoMotion) -> OrientationField:
@@ -149,9 +156,10 @@ class EgoCompensator:
     """Streaming ego-motion compensation with a temporal decision.
 
     Each frame's robust affine fit is subtracted while the camera counts as
-    moving: from when the median share of inlier cells over the last ``GATE_S``
-    seconds reaches ``MIN_INLIERS`` until it falls below ``MIN_INLIERS_OFF``
-    (frames whose moving share is below ``MIN_MOVING`` count 0).
+    moving: from when the median share of inlier cells over the last
+    ``GATE_ON_S`` seconds reaches ``MIN_INLIERS`` until the median over the
+    last ``GATE_S`` seconds falls below ``MIN_INLIERS_OFF`` (frames whose moving
+    share is below ``MIN_MOVING`` count 0).
 
     Parameters
     ----------
@@ -162,21 +170,32 @@ class EgoCompensator:
     def __init__(self, fps: float | None = None):
         from .reference import RingBuffer
 
-        self._shares = RingBuffer(max(1, int(round(GATE_S * (float(fps) if fps else 30.0)))))
+        rate = float(fps) if fps else 30.0
+        self._shares = RingBuffer(max(1, int(round(GATE_S * rate))))
+        self._on_frames = max(1, int(round(GATE_ON_S * rate)))
+        self._recent: list[float] = []
         self._on = False
 
     def reset(self) -> None:
         self._shares.clear()
+        self._recent = []
         self._on = False
 
     def update(self, fld: OrientationField) -> tuple[OrientationField, EgoMotion]:
         """The compensated field and the ego-motion of the next frame."""
         ego = estimate_ego_motion(fld, min_inliers=0.0)
         self._shares.push(ego.inliers)
-        share = float(np.median(self._shares.values()))
-        self._on = on = share >= (MIN_INLIERS_OFF if self._on else MIN_INLIERS)
+        self._recent = [*self._recent[-(self._on_frames - 1):], ego.inliers] if self._on_frames > 1 else [ego.inliers]
+        if self._on:
+            self._on = float(np.median(self._shares.values())) >= MIN_INLIERS_OFF
+            if not self._on:
+                self._recent = []
+        elif float(np.median(self._recent)) >= MIN_INLIERS:
+            self._on = True
+            self._shares.fill(self._recent)  # the off-decision looks at frames since it came on
+        on = self._on
         if not on:
             ego = EgoMotion(*_NONE, applied=False, moving=ego.moving, inliers=ego.inliers)
         elif not ego.applied:
-            ego = EgoMotion(A=ego.A, b=ego.b, applied=True, moving=ego.moving, inliers=ego.inliers)
+            ego = EgoMotion(A=ego.A, b=ego.b, applied=True, moving=ego.moving, inliers=ego.inliers, speed=ego.speed)
         return compensate(fld, ego), ego

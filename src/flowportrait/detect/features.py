@@ -9,6 +9,7 @@ classification) and hands it to the scorer of the chosen preset
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -67,6 +68,8 @@ class FrameFeatures:
         camera motion was removed).
     ego : EgoMotion or None
         The camera motion removed from this frame (None: not estimated).
+    egomotion : EgoMotion or None
+        The camera's rotation and focus of expansion (vehicle preset only).
     """
 
     frame: int
@@ -93,6 +96,7 @@ class FrameFeatures:
     cell_moving: np.ndarray | None = None
     residual_A: np.ndarray | None = None
     ego: object | None = None
+    egomotion: Any = None
 
     @property
     def n_windows(self) -> int:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import os
 from pathlib import Path
 from typing import Any
@@ -69,9 +70,19 @@ class ResultWriter:
         The criteria components (CSV columns after ``anomaly``).
     windows : bool
         Write ``windows.jsonl`` (one JSON line per analysed frame).
+    egomotion : bool
+        Add the camera-motion columns (vehicle preset): ``foe_x``, ``foe_y``
+        (analysed-frame pixels, empty without an FOE), ``yaw_rate``,
+        ``pitch_rate``, ``roll_rate`` (radians per frame, camera axes) and the
+        whole-frame fit ``global_fit``.
+    position_scale : (float, float), optional
+        ``(sx, sy)``: the analysed frame is the original scaled by these;
+        positions (``cp_x, cp_y``, ``foe_x, foe_y``) are written in the
+        original frame's pixels. Default: analysed-frame pixels.
     """
 
-    def __init__(self, out_dir, component_names, *, windows: bool = True):
+    def __init__(self, out_dir, component_names, *, windows: bool = True, egomotion: bool = False,
+                 position_scale=None):
         self.out = Path(out_dir)
         if self.out.exists() and not self.out.is_dir():
             raise InputError(f"the output folder {str(self.out)!r} is an existing file; give a folder")
@@ -79,6 +90,12 @@ class ResultWriter:
         self.components = list(component_names)
         self.columns = ["frame", "time_s", "score", "anomaly", *self.components,
                         "cp_x", "cp_y", "global_type", "predicted"]
+        self._egomotion = bool(egomotion)
+        self._scale = None if position_scale is None else tuple(float(s) for s in position_scale)
+        if self._egomotion:
+            from .vehicle import EGOMOTION_COLUMNS
+
+            self.columns += list(EGOMOTION_COLUMNS)
         self._csv_fh = open(self.out / "frames.csv", "w", newline="", buffering=1)
         self._csv = csv.writer(self._csv_fh)
         self._csv.writerow(self.columns)
@@ -93,12 +110,20 @@ class ResultWriter:
             p["windows"] = self.out / "windows.jsonl"
         return p
 
+    def _position(self, p) -> np.ndarray:
+        p = np.asarray(p, np.float64)
+        if self._scale is None:
+            return p
+        return np.array([(p[0] + 0.5) / self._scale[0] - 0.5, (p[1] + 0.5) / self._scale[1] - 0.5])
+
     def write(self, r: FrameResult) -> None:
-        cp = r.global_critical_point
+        cp = self._position(r.global_critical_point)
         row = [r.frame, "" if not np.isfinite(r.time_s) else f"{r.time_s:.4f}", f"{r.score:.6g}", int(r.anomaly)]
         row += [f"{r.components.get(k, 0.0):.6g}" for k in self.components]
         row += ["" if not np.isfinite(cp[0]) else f"{cp[0]:.3f}", "" if not np.isfinite(cp[1]) else f"{cp[1]:.3f}",
                 r.global_type or "", int(r.predicted)]
+        if self._egomotion:
+            row += _egomotion_cells(r, self._position)
         self._csv.writerow(row)
         self.anomaly.append(bool(r.anomaly))
         self.scores.append(float(r.score))
@@ -112,24 +137,47 @@ class ResultWriter:
                 fh.close()
 
 
+def _egomotion_cells(r: FrameResult, position) -> list[str]:
+    """The camera-motion cells of one row (empty where there is no estimate)."""
+    f = r.features
+    ego = getattr(f, "egomotion", None) if f is not None else None
+    if ego is None:
+        return [""] * 6
+    vals = [*position(ego.foe), *ego.omega[[1, 0, 2]]]
+    cells = ["" if not np.isfinite(v) else f"{v:.{3 if k < 2 else 7}f}" for k, v in enumerate(vals)]
+    return cells + ["" if not np.isfinite(f.global_fit) else f"{f.global_fit:.4f}"]
+
+
+def _nums(a) -> list:
+    """:func:`_num` over an array: Python floats rounded to 6 decimals, None where not finite."""
+    return [round(x, 6) if math.isfinite(x) else None for x in np.asarray(a, dtype=np.float64).ravel().tolist()]
+
+
 def window_records(r: FrameResult) -> dict[str, Any]:
     """The ``windows.jsonl`` line of one analysed frame."""
     f = r.features
-    changed = r.window_changed
+    changed = None if r.window_changed is None else np.asarray(r.window_changed, dtype=bool).tolist()
+    # whole columns to Python values at once, not one numpy scalar at a time
+    rects = np.asarray(f.window_rects).astype(np.int64).tolist()
+    cps = np.asarray(f.critical_point, dtype=np.float64)
+    has_cp = np.isfinite(cps).all(-1).tolist()
+    cpx, cpy = _nums(cps[:, 0]), _nums(cps[:, 1])
+    types = [PORTRAIT_TYPES[t] for t in np.asarray(f.type).astype(np.int64).tolist()]
+    status = [STATUS_NAMES[s] for s in np.asarray(f.status).astype(np.int64).tolist()]
+    fit, mag = _nums(f.fit), _nums(f.magnitude)
     wins = []
     for k in range(f.n_windows):
-        x, y, w, h = (int(v) for v in f.window_rects[k])
-        cp = f.critical_point[k]
+        x, y, w, h = rects[k]
         rec = {
             "x": x, "y": y, "width": w, "height": h,
-            "type": PORTRAIT_TYPES[int(f.type[k])],
-            "critical_point": None if not np.isfinite(cp).all() else [_num(cp[0]), _num(cp[1])],
-            "fit": _num(f.fit[k]),
-            "magnitude": _num(f.magnitude[k]),
-            "status": STATUS_NAMES[int(f.status[k])],
+            "type": types[k],
+            "critical_point": [cpx[k], cpy[k]] if has_cp[k] else None,
+            "fit": fit[k],
+            "magnitude": mag[k],
+            "status": status[k],
         }
         if changed is not None:
-            rec["changed"] = bool(changed[k])
+            rec["changed"] = changed[k]
         wins.append(rec)
     gcp = f.global_critical_point
     return {

@@ -22,9 +22,9 @@ from ..errors import FlowPortraitError
 __all__ = ["DetectorConfig", "PRESETS", "get_preset", "SCORERS", "CRITERIA"]
 
 #: Scorer kinds: ``scene`` (the default design), ``reference`` (the earlier
-#: default, magnitude and divergence against the stream's own median) and
-#: ``thesis`` (Table 5.1).
-SCORERS = ("scene", "reference", "thesis")
+#: default, magnitude and divergence against the stream's own median),
+#: ``thesis`` (Table 5.1) and ``vehicle`` (a moving camera).
+SCORERS = ("scene", "reference", "thesis", "vehicle")
 
 #: Criteria of the ``scene`` scorer (``criteria`` lists the ones in the score).
 CRITERIA = ("magnitude", "speed", "direction", "type", "divergence", "cp_shift")
@@ -134,6 +134,15 @@ class DetectorConfig:
         1 for at least this long (seconds) and the scene is now emptier than
         normal: an escape that empties the scene stays anomalous until normal
         motion returns (or ``relearn_s``).
+    focal : float
+        Vehicle scorer: the camera's focal length in pixels of the analysed
+        frame (after ``--resize``); 0 assumes a 70-degree horizontal field of view.
+    turn_rate : float
+        Vehicle scorer: a yaw rate of this many degrees per second counts 1
+        (10: 1 degree per frame at KITTI's 10 fps).
+    break_fraction : float
+        Vehicle scorer: a window with this fraction of its cells unexplained
+        by the camera's motion counts 1 (an overtaking car).
     """
 
     name: str = "default"
@@ -170,6 +179,9 @@ class DetectorConfig:
     rare_frequency: float = 0.05
     release_s: float = 1.0
     hold_s: float = 1.0
+    focal: float = 0.0
+    turn_rate: float = 10.0
+    break_fraction: float = 0.5
 
     def __post_init__(self) -> None:
         check_choice("scorer", self.scorer, SCORERS)
@@ -200,6 +212,9 @@ class DetectorConfig:
         check_float_range("cp_shift", self.cp_shift, 0.0, float("inf"), lo_open=True, hi_open=True)
         check_float_range("fit_change", self.fit_change, 0.0, 1.0, lo_open=True)
         check_float_range("cp_min_fit", self.cp_min_fit, 0.0, float("inf"))
+        check_float_range("focal", self.focal, 0.0, float("inf"), hi_open=True)
+        check_float_range("turn_rate", self.turn_rate, 0.0, float("inf"), lo_open=True, hi_open=True)
+        check_float_range("break_fraction", self.break_fraction, 0.0, 1.0, lo_open=True)
         if not isinstance(self.cover, bool):
             raise FlowPortraitError(f"`cover` must be true or false, got {self.cover!r}")
         check_float_range("speed_ratio", self.speed_ratio, 1.0, float("inf"), lo_open=True, hi_open=True)
@@ -298,6 +313,10 @@ PRESETS: dict[str, DetectorConfig] = {
         thesis_magnitude_ratio=1.5,
         ego_motion=False,
     ),
+    # A camera on a vehicle (METHOD 7; detect.vehicle): the camera's rotation and focus of expansion
+    # every frame; turns (yaw rate) and windows whose flow breaks the camera's portrait score. DIS flow:
+    # Farneback's classic parameters miss most of a turn's 20-40 px displacements (docs/results/kitti.md).
+    "vehicle": DetectorConfig(name="vehicle", scorer="vehicle", flow="dis", ego_motion=False),
 }
 
 

@@ -16,12 +16,12 @@ criterion is 1 at its threshold:
     there) moves ``speed_ratio`` times faster than the scene's normal fastest
     spot (the reference's median of each frame's fastest spot): a bike among
     walkers, wherever it is and however few cells it covers.
-``direction``
+``direction`` (not in the default score: see docs/detector.md, ablation)
     A ``direction_share`` of a 3x3-cell neighbourhood moves in a direction whose
     frequency in that neighbourhood's reference is below ``rare_frequency``
     (counter-flow, a U-turn, a new path). Only cells moving at least half the
     typical speed count.
-``type``
+``type`` (not in the default score)
     A window with motion in at least a fifth of its cells takes a portrait type
     whose frequency in that window's reference is below ``rare_frequency``
     (log scale: 1 at that frequency; a new source, sink or rotation).
@@ -30,6 +30,8 @@ criterion is 1 at its threshold:
 ``cp_shift``
     The whole-frame critical point moving (a camera that turns: its focus of
     expansion), where the whole frame is one portrait (``cp_min_fit``).
+
+Only the criteria in ``criteria`` are computed (the others report 0).
 
 Every per-window criterion is the median over the last ``smooth_s`` seconds at
 that window, so one frame of nonsense flow (a shot cut, a codec glitch) and
@@ -58,6 +60,7 @@ from ..classify._types import PORTRAIT_TYPES, STILL
 from .criteria import (
     FrameScore, _located_critical_point, cp_criterion, divergence_criterion, magnitude_criterion,
 )
+from .ego import INLIER_TOLERANCE
 from .presets import DetectorConfig
 from .reference import RingBuffer, _nanmedian
 
@@ -172,6 +175,7 @@ class SceneScorer:
         self._sector = RingBuffer(R, shape)
         self._type_counts = np.zeros((n, _N_TYPES))
         self._sector_counts = np.zeros((*shape, N_SECTORS))
+        self._no_sector = np.full(shape, -1.0)
         self._h_mag = RingBuffer(k, (n,))
         self._h_crit = RingBuffer(GLITCH_FRAMES, (3,))
         self._h_win = RingBuffer(k, (2, n))
@@ -212,10 +216,11 @@ class SceneScorer:
         typ = np.clip(np.asarray(self._typ.values()).astype(np.int64), 0, _N_TYPES - 1)
         self._type_counts[:] = 0.0
         np.add.at(self._type_counts, (np.broadcast_to(np.arange(n), typ.shape), typ), 1.0)
-        sec = np.asarray(self._sector.values())
         self._sector_counts[:] = 0.0
-        t, r, c = np.nonzero(sec >= 0)
-        np.add.at(self._sector_counts, (r, c, sec[t, r, c].astype(np.int64)), 1.0)
+        if "direction" in self._use:
+            sec = np.asarray(self._sector.values())
+            t, r, c = np.nonzero(sec >= 0)
+            np.add.at(self._sector_counts, (r, c, sec[t, r, c].astype(np.int64)), 1.0)
 
     # --------------------------------------------------------- learned reference
     def start_learning(self) -> None:
@@ -291,8 +296,11 @@ class SceneScorer:
         # -- this frame's maps
         local = _box3(m) / 9.0  # mean motion of each cell's 3x3 neighbourhood
         fast = local.ravel()[cells].max(1)  # (n,) the fastest spot of each window
-        v_t = _typical_speed(m, mov)
-        sector = np.where(mov, np.round(np.asarray(dir_c, float) / (2 * np.pi / N_SECTORS)) % N_SECTORS, -1)
+        if "direction" in self._use:
+            v_t = _typical_speed(m, mov)
+            sector = np.where(mov, np.round(np.asarray(dir_c, float) / (2 * np.pi / N_SECTORS)) % N_SECTORS, -1)
+        else:
+            v_t, sector = 0.0, self._no_sector
 
         self._h_mag.push(np.where(np.isfinite(mag), mag, 0.0))
         self._h_div.push(dv)
@@ -300,33 +308,39 @@ class SceneScorer:
         dvs = self._h_div.values()
         dv_s = float(_nanmedian(dvs)) if np.isfinite(dvs).any() else np.nan
         g = float(x.mean())
-        have_ref = len(self._mag) > 0
+        have_ref = len(self._mag) >= self._smooth  # a distribution needs a few frames
 
-        # -- criteria against the reference (all 0 before the first reference row)
+        # -- criteria against the reference (all 0 before it holds smooth_s of frames)
         e_mag = e_div = e_cp = 0.0
         changed = np.zeros(n, bool)
         crit = np.zeros((3, n))
         if have_ref:
-            e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg)
+            # below the noise threshold nothing moves; with the camera's motion removed, the residual's
+            # flow error grows with the camera's speed: a background cell may be off by INLIER_TOLERANCE of it
+            floor = max(cfg.noise_threshold, INLIER_TOLERANCE * ego.speed if ego_on else 0.0, 1e-9)
+            e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg, floor=floor)
             e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg)
             e_cp = cp_criterion(cp, self._cp.values(), features, cfg)
-            V = float(np.median(self._speed.values()))
             # speed: each window's fastest spot against the scene's normal fastest spot
-            norm = max(float(np.quantile(self._fast.values(), SPEED_QUANTILE)), 1e-6)
+            # (with the camera moving, a spot must outrun the camera's own image speed)
+            norm = max(float(np.quantile(self._fast.values(), SPEED_QUANTILE)), floor,
+                       ego.speed if ego_on else 0.0)
             crit[0] = np.log2(np.maximum(fast, 1e-6) / norm) / np.log2(cfg.speed_ratio)
-            # direction: sectors rare for the neighbourhood, among cells moving at a real speed
-            counts = _box3(self._sector_counts)
-            total = counts.sum(-1)
-            s_idx = np.clip(sector, 0, N_SECTORS - 1).astype(np.int64)
-            freq = (np.take_along_axis(counts, s_idx[..., None], -1)[..., 0] + PRIOR) / (total + N_SECTORS * PRIOR)
-            rare = (sector >= 0) & (m >= DIRECTION_MIN_SPEED * V) & (freq < cfg.rare_frequency)
-            share = _box3(rare.astype(float)) / 9.0
-            crit[1] = share.ravel()[cells].max(1) / cfg.direction_share
-            # portrait type rare for the window
-            tf = (self._type_counts[np.arange(n), typ] + PRIOR) / (len(self._typ) + _N_TYPES * PRIOR)
-            act = mov.ravel()[cells].mean(1)
-            crit[2] = np.where((act >= TYPE_MIN_ACTIVE) & (typ != STILL),
-                               np.log(tf) / np.log(cfg.rare_frequency), 0.0)
+            if "direction" in self._use:  # sectors rare for the neighbourhood, among cells moving at a real speed
+                V = float(np.median(self._speed.values()))
+                counts = _box3(self._sector_counts)
+                total = counts.sum(-1)
+                s_idx = np.clip(sector, 0, N_SECTORS - 1).astype(np.int64)
+                freq = (np.take_along_axis(counts, s_idx[..., None], -1)[..., 0] + PRIOR) / (
+                    total + N_SECTORS * PRIOR)
+                rare = (sector >= 0) & (m >= DIRECTION_MIN_SPEED * V) & (freq < cfg.rare_frequency)
+                share = _box3(rare.astype(float)) / 9.0
+                crit[1] = share.ravel()[cells].max(1) / cfg.direction_share
+            if "type" in self._use:  # portrait type rare for the window
+                tf = (self._type_counts[np.arange(n), typ] + PRIOR) / (len(self._typ) + _N_TYPES * PRIOR)
+                act = mov.ravel()[cells].mean(1)
+                crit[2] = np.where((act >= TYPE_MIN_ACTIVE) & (typ != STILL),
+                                   np.log(tf) / np.log(cfg.rare_frequency), 0.0)
         crit = np.maximum(crit, 0.0)
         # speed: max over the windows, then the median over time (a fast object moves between windows);
         # direction and type: the median over time at each window (the evidence must stay in one place)
@@ -349,12 +363,14 @@ class SceneScorer:
         warming = self._record is not None or len(self._mag) < max(1, self._warmup)
         anomaly = 0
         score = E
+        # frames of scene-wide evidence in this episode (the run-up before the state included)
+        self._strong = self._strong + 1 if (scene_wide > 1.0 and not warming) else (
+            self._strong if self._state or E > 1.0 else 0)
         if warming:
             pass
         elif self._state:
             self._time_in += 1
             self._peak = max(self._peak, E)
-            self._strong += int(scene_wide > 1.0)
             strong = self._strong >= self._hold
             if E >= 1.0:
                 self._quiet = 0.0
@@ -377,7 +393,7 @@ class SceneScorer:
             if self._above >= self._confirm:
                 self._above = 0
                 self._state = True
-                self._peak, self._strong = E, int(scene_wide > 1.0)
+                self._peak = E
                 self._quiet = 0
                 self._time_in = 0
                 anomaly = 1
@@ -413,9 +429,10 @@ class SceneScorer:
         if old is not None:
             self._type_counts[idx, old.astype(np.int64)] -= 1
         old = self._sector.push(sector)
-        self._add_sectors(sector, 1.0)
-        if old is not None:
-            self._add_sectors(old, -1.0)
+        if "direction" in self._use:
+            self._add_sectors(sector, 1.0)
+            if old is not None:
+                self._add_sectors(old, -1.0)
         self._div.push(dv)
         self._cp.push(cp)
         self._gfit.push(float(gfit) if np.isfinite(gfit) else np.nan)
