@@ -68,3 +68,30 @@ def test_a_reference_that_does_not_fit_is_refused(learned, tmp_path):
         load_reference(bad)
     with pytest.raises(InputError, match="does not exist"):
         load_reference(tmp_path / "missing.npz")
+
+
+def _cli(*args):
+    from click.testing import CliRunner
+
+    from flowportrait.cli.main import _register_commands, cli as group
+
+    _register_commands()
+    return CliRunner().invoke(group, [str(a) for a in args], catch_exceptions=True)
+
+
+def test_learn_and_detect_reference_on_the_command_line(learned, tmp_path):
+    out, meta, _ = learned
+    src = meta["inputs"][0]
+    res = _cli("learn", src, "--out", tmp_path / "cli.npz", "--flow", "dis", "--fps", FPS, "--quiet")
+    assert res.exit_code == 0, res.output
+    assert f"learned {meta['frames_kept']} normal frames" in res.output
+    res = _cli("detect", src, "--out", tmp_path / "run", "--flow", "dis", "--fps", FPS, "--quiet", "--no-plots",
+               "--no-report", "--reference", tmp_path / "cli.npz")
+    assert res.exit_code == 0, res.output
+    import json
+
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["parameters"]["reference"]["frames"] == meta["frames_kept"]
+    assert summary["anomalous_frames"] == 0  # the footage it learned from is normal
+    res = _cli("detect", src, "--out", tmp_path / "run2", "--quiet", "--reference", tmp_path / "missing.npz")
+    assert res.exit_code == 2 and "does not exist" in res.output

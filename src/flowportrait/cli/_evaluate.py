@@ -36,9 +36,12 @@ from .main import cli
 @click.option("--continuous", is_flag=True,
               help="Run the sequences of one scene in order as one stream (one detector, its reference "
                    "carried across them, as one camera sees them) instead of each on its own.")
+@click.option("--train", "train_dir", type=click.Path(path_type=Path), default=None,
+              help="Learn the default detector's reference from the normal videos (or frame folders) in this "
+                   "folder first, and start every sequence from it (flowportrait learn).")
 def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, out_dir, sets, masks, resize,
                      only, config_file, cache_dir, no_cache, plots, workers, scheduler, quiet, no_report,
-                     continuous):
+                     continuous, train_dir=None):
     """Evaluate the detector on DATASET (umn, ucsd, csv or kitti) found at ROOT.
 
     Runs the detector over every sequence (UMN: the normal file then the onset
@@ -100,12 +103,16 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
     )
     if out_dir is None:
         out_dir = Path("flowportrait-eval") / dataset
+    reference = None
+    if train_dir is not None:
+        reference = _learn_from(train_dir, Path(out_dir) / "train-reference.npz", cfg, flow_name, fparams,
+                                all_masks, resize, quiet)
     res = evaluate(
         dataset, root, config=cfg, flow=flow_name, flow_params=fparams, labels=labels, masks=all_masks,
         resize=resize, sequences=list(only) or None, out_dir=out_dir, cache_dir=cache_dir,
         use_cache=not no_cache, plots=plots, progress=not quiet,
         echo=None if quiet else (lambda line: click.echo(line, err=True)), workers=workers, scheduler=scheduler,
-        continuous=continuous,
+        continuous=continuous, reference=reference,
     )
     click.echo(format_table(res))
     click.echo(f"results in {out_dir} (metrics.json, scores/, roc.png, timelines/, confusion_K*.png)")
@@ -113,6 +120,25 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
         from ._report import write_run_report
 
         write_run_report(out_dir)
+
+
+def _learn_from(train_dir, out, cfg, flow_name, fparams, masks, resize, quiet):
+    """``--train DIR``: a reference learned from the videos (or frame folders) in DIR."""
+    from ..detect.learn import learn_reference
+    from ..errors import InputError
+
+    d = Path(train_dir)
+    if not d.is_dir():
+        raise InputError(f"--train {str(d)!r} is not a folder")
+    video = {".avi", ".mp4", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".webm"}
+    inputs = sorted(p for p in d.iterdir() if (p.is_file() and p.suffix.lower() in video) or p.is_dir())
+    if not inputs:
+        raise InputError(f"--train {str(d)!r} holds no videos or frame folders")
+    meta = learn_reference(inputs, out, config=cfg, flow=flow_name, flow_params=fparams, masks=masks,
+                           resize=resize, progress=not quiet)
+    click.echo(f"learned {meta['frames_kept']} normal frames from {len(inputs)} input(s) of {d} into {out}",
+               err=True)
+    return out
 
 
 def _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize, config_file, out_dir, plots,

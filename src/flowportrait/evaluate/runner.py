@@ -477,7 +477,7 @@ def _scene_job(group: Seq[Sequence], cfg, run_kw: dict) -> list[tuple[SequenceRe
 
 
 def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize, cache, progress,
-                  cache_blocks=(), det=None):
+                  cache_blocks=(), det=None, reference=None):
     from ..detect.detector import Detector
     from ..flow import get_method
     from ..io.video import open_source
@@ -505,7 +505,7 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
         with open_source(seq.sources[0], resize=resize, kind="frames") as probe:
             fps = probe.fps
     if det is None:  # per-clip protocol: a fresh detector; continuous: the scene's, carried on
-        det = Detector(cfg, flow=fm, masks=list(masks), fps=fps)
+        det = Detector(cfg, flow=fm, masks=list(masks), fps=fps, reference=reference)
     timer0 = dict(det.timer.totals)
     bar = _Progress(progress, n, seq.name)
 
@@ -690,6 +690,7 @@ def evaluate(
     workers: int | None = 1,
     scheduler: str | None = None,
     continuous: bool = False,
+    reference=None,
 ) -> EvaluationResult:
     """Run the detector on every sequence of a labelled dataset and score it.
 
@@ -752,6 +753,11 @@ def evaluate(
         both protocols share the field cache. Results carry ``protocol``.
         With ``workers``, scenes (not sequences) run side by side.
 
+    reference : path, optional
+        A reference learned from normal footage (``flowportrait learn``,
+        :func:`~flowportrait.detect.learn.learn_reference`) every sequence's
+        detector starts from (``evaluate --train DIR``).
+
     Returns
     -------
     EvaluationResult
@@ -801,7 +807,7 @@ def evaluate(
     t_start = time.perf_counter()
     serial = scheduler is None and workers == 1
     run_kw = dict(flow=flow_name, flow_params=fparams, extra_masks=extra_masks, resize=size, cache=cache,
-                  progress=progress and serial, cache_blocks=cache_blocks)
+                  progress=progress and serial, cache_blocks=cache_blocks, reference=reference)
     if continuous:  # one job per scene: its sequences in order through one detector
         groups = _scene_groups(seqs)
         seqs = [s for g in groups for s in g]
