@@ -96,7 +96,8 @@ def _sudden(tex, kind):
 
 @pytest.mark.parametrize("kind", ["translation", "expansion"])
 def test_sudden_motion_after_still_scene_jumps_at_onset_and_stays_high(tex, kind):
-    _, res, s, a = run(_sudden(tex, kind))
+    """The whole view starts to move (preset reference: no ego-motion compensation)."""
+    _, res, s, a = run(_sudden(tex, kind), config="reference")
     assert len(res) == N and [r.frame for r in res] == list(range(N))
     assert s[0] == 0.0 and not a[0]
     # nothing before the onset: the texture is still
@@ -111,6 +112,20 @@ def test_sudden_motion_after_still_scene_jumps_at_onset_and_stays_high(tex, kind
     # ... and the anomaly does not become the new normal: flagged for the whole abnormal span
     assert a[first:].all(), np.flatnonzero(~a[first:]) + first
     assert s[first:].min() >= 1.0
+
+
+@pytest.mark.parametrize("kind", ["translation", "expansion"])
+def test_default_preset_takes_a_camera_that_starts_or_speeds_up_for_ego_motion(tex, kind):
+    """The whole view starting to move, or a pan speeding up 3x, is the camera's own motion:
+    the default preset removes it and flags nothing (the preset reference flags both, tests above)."""
+    _, res, s, a = run(_sudden(tex, kind))
+    assert not a.any(), np.flatnonzero(a)
+    assert max(r.components["ego_motion"] for r in res[ONSET + 40:]) == 1.0
+    v = np.tile([0.8, 0.3], (N - 1, 1))
+    v[ONSET - 1:] *= 3.0
+    _, res, s, a = run(translated(tex, v))
+    assert not a.any(), np.flatnonzero(a)
+    assert all(r.components["ego_motion"] == 1.0 for r in res[5:])
 
 
 def test_thesis_preset_flags_the_first_prediction_after_onset_then_forgets(tex):
@@ -145,10 +160,10 @@ def test_steady_normal_translation_gives_no_alarm(tex):
 
 
 def test_magnitude_only_change_counts(tex):
-    """Same direction, 3x faster from ONSET on: the magnitude criterion alone flags it."""
+    """Same direction, 3x faster from ONSET on: the magnitude criterion alone flags it (preset reference)."""
     v = np.tile([0.8, 0.3], (N - 1, 1))
     v[ONSET - 1:] *= 3.0
-    det, res, s, a = run(translated(tex, v))
+    det, res, s, a = run(translated(tex, v), config="reference")  # the whole view: no ego-motion compensation
     mag = np.array([r.components["magnitude"] for r in res])
     assert mag[:ONSET].max() < 0.5  # the steady slow part is normal for this criterion
     # smoothing over smooth_s (10 frames at 30 fps) delays the decision by at most that

@@ -63,6 +63,7 @@ def run_detection(
     windows: bool = True,
     on_frame=None,
     max_frames: int | None = None,
+    reference=None,
     threads: int | None = None,
 ) -> RunSummary:
     """Run the detector over a video, a folder of frames or flows, or a camera.
@@ -88,6 +89,8 @@ def run_detection(
         Called for every result (e.g. an overlay writer).
     max_frames : int, optional
         Stop after this many input frames.
+    reference : path, optional
+        A learned reference (``flowportrait learn``) to start from.
     threads : int, optional
         Threads for the stream (default :func:`default_threads`). 1 runs every
         stage in turn on one core (OpenCV's own threads too); 2 decodes and
@@ -117,7 +120,7 @@ def run_detection(
     from .vehicle import vehicle_flow_params
 
     det = Detector(config, flow=flow_name, flow_params=vehicle_flow_params(config, flow_name, flow_params),
-                   masks=masks, fps=rate)
+                   masks=masks, fps=rate, reference=reference)
     run_size = list(src.size) if (resize and src.size) else None
     params = {**det.parameters(), "resize": run_size}  # with fps and masks: enough to rerun exactly
     summary: dict[str, Any] = {
