@@ -107,7 +107,7 @@ def test_binary_config_and_labels(tmp_path):
     assert "at most" in _error_line(cli("detect", video, *SMALL, "--labels", labels))
 
 
-@pytest.mark.parametrize("opt, value", [("--mask", "1,2,3"), ("--mask", "0,0,9999,10"), ("--resize", "0x10"),
+@pytest.mark.parametrize("opt, value", [("--mask", "1,2,3"), ("--mask", "0,0,9999,10"), ("--resize", "0x10"), ("--resize", "1000000000x1"),
                                         ("--set", "window=-1"), ("--set", "=3"), ("--set", "nope=1"),
                                         ("--set", 'confirm_s="0.5"'), ("--set", "confirm_s=inf")])
 def test_bad_option_values(tmp_path, opt, value):

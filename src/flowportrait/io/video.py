@@ -58,6 +58,8 @@ IMAGE_EXTENSIONS = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp")
 FLOW_EXTENSIONS = (".flo", ".npy")
 
 _KINDS = ("auto", "frames", "flow")
+#: Largest width or height ``resize`` accepts (twice 8K).
+MAX_SIDE = 16384
 #: A video's stream is taken to have ended after this many failed reads in a row.
 MAX_BAD_READS = 25
 
@@ -101,10 +103,10 @@ def parse_resize(text: str | Sequence[int] | None) -> tuple[int, int] | None:
     if text is None:
         return None
     if isinstance(text, str):
-        m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
-        if not m or int(m.group(1)) <= 0 or int(m.group(2)) <= 0:
+        m = re.fullmatch(r"\s*(\d{1,9})\s*[xX]\s*(\d{1,9})\s*", text)
+        if not m or not (0 < int(m.group(1)) <= MAX_SIDE and 0 < int(m.group(2)) <= MAX_SIDE):
             raise FlowPortraitError(
-                f"`resize` must be WIDTHxHEIGHT with positive integers, e.g. 320x240, got {text!r}"
+                f"`resize` must be WIDTHxHEIGHT with integers from 1 to {MAX_SIDE}, e.g. 320x240, got {text!r}"
             )
         return int(m.group(1)), int(m.group(2))
     try:
@@ -112,9 +114,9 @@ def parse_resize(text: str | Sequence[int] | None) -> tuple[int, int] | None:
         ok = all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in (w, h))
     except (TypeError, ValueError):
         ok = False
-    if not ok or w <= 0 or h <= 0:
+    if not ok or not (0 < w <= MAX_SIDE and 0 < h <= MAX_SIDE):
         raise FlowPortraitError(
-            f"`resize` must be WIDTHxHEIGHT with positive integers, e.g. 320x240 or (320, 240), got {text!r}"
+            f"`resize` must be WIDTHxHEIGHT with integers from 1 to {MAX_SIDE}, e.g. 320x240 or (320, 240), got {text!r}"
         )
     return int(w), int(h)
 
