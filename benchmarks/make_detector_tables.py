@@ -1,6 +1,6 @@
 """The default preset's results, its ablation and its sensitivity, on every scene at hand.
 
-Writes ``docs/results/detector.md``: for each detector variant, one row over
+Writes ``docs/results/detector-tables.md``: for each detector variant, one row over
 
 * UMN sequences 1-8 (onset labels; micro frame AUC and the share of normal frames flagged),
 * ordinary video with nothing abnormal (``avenue-normal`` train10/11, ``ordinary-videos``
@@ -16,7 +16,7 @@ masked orientation fields (Farneback, block 8) are computed once and kept in
 ``--cache`` (default: the flow-field cache folder), so variants and reruns compute
 no flow.
 
-    python benchmarks/make_detector_tables.py [--data ../shared/data] [--out docs/results/detector.md]
+    python benchmarks/make_detector_tables.py [--data ../shared/data] [--out docs/results/detector-tables.md]
         [--only ablation|sensitivity|main]
 """
 
@@ -249,7 +249,7 @@ def table(rows, items):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=Path, default=Path("../shared/data"))
-    ap.add_argument("--out", type=Path, default=Path("docs/results/detector.md"))
+    ap.add_argument("--out", type=Path, default=Path("docs/results/detector-tables.md"))
     ap.add_argument("--cache", type=Path, default=None)
     ap.add_argument("--only", choices=("main", "ablation", "sensitivity"), default=None)
     args = ap.parse_args()
