@@ -295,7 +295,8 @@ class SceneScorer:
 
         # -- this frame's maps
         local = _box3(m) / 9.0  # mean motion of each cell's 3x3 neighbourhood
-        fast = local.ravel()[cells].max(1)  # (n,) the fastest spot of each window
+        picked = local.ravel()[cells]
+        fast = picked.max(1) if picked.shape[-1] else np.zeros(len(picked))  # (n,) the fastest spot of each window
         if "direction" in self._use:
             v_t = _typical_speed(m, mov)
             sector = np.where(mov, np.round(np.asarray(dir_c, float) / (2 * np.pi / N_SECTORS)) % N_SECTORS, -1)
