@@ -208,10 +208,13 @@ def test_windows_jsonl(clip_run):
             assert w["type"] in PORTRAIT_TYPES and w["status"] in STATUS_NAMES.values()
             assert w["critical_point"] is None or len(w["critical_point"]) == 2
             assert w["magnitude"] is None or w["magnitude"] >= 0
-    # the texture moves right at 0.5 then 3 px/frame: window magnitudes follow (dominant-flow magnitude)
-    early = np.median([w["magnitude"] for d in docs[10:50] for w in d["windows"]])
-    late = np.median([w["magnitude"] for d in docs[70:] for w in d["windows"]])
+    # the texture moves right at 0.5 then 3 px/frame: the whole-frame magnitude follows (dominant-flow
+    # magnitude); the whole frame moving as one is the camera's motion, removed before the windows
+    early = np.median([d["global"]["magnitude"] for d in docs[10:50]])
+    late = np.median([d["global"]["magnitude"] for d in docs[70:]])
     assert 0.3 < early < 0.8 and 2.0 < late < 4.0, (early, late)
+    late_windows = np.median([w["magnitude"] for d in docs[70:] for w in d["windows"]])
+    assert late_windows < 0.25 * late, late_windows
 
 
 def test_config_rerun_gives_identical_scores(media, tmp_path):
@@ -269,8 +272,9 @@ def test_mask_covering_the_frame_removes_all_motion(media, tmp_path):
 
 
 def test_mask_on_half_the_frame_changes_only_that_half(media, tmp_path):
+    # the clip's texture moves as a whole, which ego-motion compensation would remove: off, to see the mask
     res = cli("detect", media["clip"], "--out", tmp_path, "--flow", "dis", "--mask", f"0,0,{W // 2},{H}",
-              "--max-frames", 30, "--quiet", "--no-plots")
+              "--max-frames", 30, "--quiet", "--no-plots", "--set", "ego_motion=false")
     assert res.exit_code == 0, res.output
     for line in (tmp_path / "windows.jsonl").read_text().splitlines():
         wins = json.loads(line)["windows"]

@@ -23,6 +23,8 @@ from .main import cli
 @click.option("--labels", "labels_file", type=click.Path(path_type=Path), default=None,
               help="CSV of frame,label to shade labelled spans in the timeline.")
 @click.option("--max-frames", type=int, default=None, help="Stop after this many frames.")
+@click.option("--reference", "reference", type=click.Path(path_type=Path), default=None,
+              help="A reference learned from normal footage of this camera (flowportrait learn).")
 @click.option("--threads", type=int, default=None, metavar="N",
               help="Threads for the stream: 1 = every stage in turn on one core; 2 = decode and flow of the "
                    "next frames overlap the analysis of this one; 3 = decoding in a thread of its own too. "
@@ -30,7 +32,8 @@ from .main import cli
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--no-report", is_flag=True, help="Do not write OUT/report.html (the run's HTML page).")
 def detect_command(input, out_dir, camera, preset, flow, flow_params, method, predict_every, sets, masks,
-                   resize, fps, config_file, overlay, plots, labels_file, max_frames, threads, quiet, no_report):
+                   resize, fps, config_file, overlay, plots, labels_file, max_frames, threads, quiet, no_report,
+                   reference=None):
     """Score every frame of INPUT for motion anomalies.
 
     INPUT is a video file, a folder of frames (png/jpg/tif/bmp, sorted by
@@ -93,7 +96,7 @@ def detect_command(input, out_dir, camera, preset, flow, flow_params, method, pr
         summary = run_detection(
             camera if camera is not None else input, out_dir, config=cfg, flow=flow_name, flow_params=fparams,
             masks=all_masks, resize=resize, camera=camera is not None, fps=fps, progress=not quiet,
-            on_frame=on_frame if hooks else None, max_frames=max_frames, threads=threads,
+            on_frame=on_frame if hooks else None, max_frames=max_frames, threads=threads, reference=reference,
         )
     finally:
         if overlay_writer is not None:
