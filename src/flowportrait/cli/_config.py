@@ -24,7 +24,8 @@ from typing import Any
 
 from ..errors import FlowPortraitError, InputError
 
-__all__ = ["load_config_file", "parse_assignments", "build_run_config", "detector_options"]
+__all__ = ["load_config_file", "parse_assignments", "build_run_config", "run_config_from_options",
+           "detector_options"]
 
 
 def detector_options(func):
@@ -186,3 +187,24 @@ def build_run_config(*, preset=None, config_file=None, overrides=None, flow=None
 
     all_masks = [parse_mask(m) for m in (doc.get("masks") or [])] + [tuple(m) for m in (masks or [])]
     return cfg, flow_name, params, all_masks
+
+
+def run_config_from_options(*, preset, config_file, sets, method, flow, flow_params, masks, **options):
+    """:func:`build_run_config` from the raw options that detect, evaluate and learn share.
+
+    ``sets`` and ``flow_params`` are the ``NAME=VALUE`` strings of ``--set`` and
+    ``--flow-param``, ``masks`` the ``X,Y,W,H`` strings of ``--mask``. ``method``
+    and any further detector option given by keyword (``predict_every=...``)
+    override the ``--set`` values when they are not None.
+    """
+    from ..io.video import parse_mask
+
+    overrides = parse_assignments(sets, "--set")
+    for name, value in {"method": method, **options}.items():
+        if value is not None:
+            overrides[name] = value
+    return build_run_config(
+        preset=preset, config_file=config_file, overrides=overrides, flow=flow,
+        flow_params=parse_assignments(flow_params, "--flow-param"),
+        masks=[parse_mask(m) for m in masks],
+    )

@@ -44,21 +44,14 @@ def detect_command(input, out_dir, camera, preset, flow, flow_params, method, pr
     Ctrl-C stops cleanly and leaves valid files.
     """
     from ..errors import FlowPortraitError
-    from ..io.video import parse_mask
-    from ._config import build_run_config, parse_assignments
+    from ._config import run_config_from_options
     from .report import finish_detect_outputs
 
     if (input is None) == (camera is None):
         raise FlowPortraitError("give either INPUT (a video, frame folder or flow folder) or --camera INDEX")
-    overrides = parse_assignments(sets, "--set")
-    if method is not None:
-        overrides["method"] = method
-    if predict_every is not None:
-        overrides["predict_every"] = predict_every
-    cfg, flow_name, fparams, all_masks = build_run_config(
-        preset=preset, config_file=config_file, overrides=overrides, flow=flow,
-        flow_params=parse_assignments(flow_params, "--flow-param"),
-        masks=[parse_mask(m) for m in masks],
+    cfg, flow_name, fparams, all_masks = run_config_from_options(
+        preset=preset, config_file=config_file, sets=sets, method=method, flow=flow, flow_params=flow_params,
+        masks=masks, predict_every=predict_every,
     )
     if config_file is not None:  # the file's frame rate and size, unless given on the command line
         from ._config import load_config_file

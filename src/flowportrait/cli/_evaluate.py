@@ -73,8 +73,7 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
     from ..errors import FlowPortraitError
     from ..evaluate.datasets import DATASETS
     from ..evaluate.runner import evaluate, format_table
-    from ..io.video import parse_mask
-    from ._config import build_run_config, parse_assignments
+    from ._config import run_config_from_options
 
     if dataset == "kitti":
         if labels is not None or only:
@@ -93,13 +92,9 @@ def evaluate_command(dataset, root, preset, flow, flow_params, method, labels, o
         raise FlowPortraitError(f"--workers must be >= 1, got {workers}")
     if no_cache and cache_dir is not None:
         raise FlowPortraitError("give either --cache DIR or --no-cache, not both")
-    overrides = parse_assignments(sets, "--set")
-    if method is not None:
-        overrides["method"] = method
-    cfg, flow_name, fparams, all_masks = build_run_config(
-        preset=preset, config_file=config_file, overrides=overrides, flow=flow,
-        flow_params=parse_assignments(flow_params, "--flow-param"),
-        masks=[parse_mask(m) for m in masks],
+    cfg, flow_name, fparams, all_masks = run_config_from_options(
+        preset=preset, config_file=config_file, sets=sets, method=method, flow=flow, flow_params=flow_params,
+        masks=masks,
     )
     if out_dir is None:
         out_dir = Path("flowportrait-eval") / dataset
@@ -145,15 +140,12 @@ def _evaluate_kitti(root, preset, flow, flow_params, method, sets, masks, resize
                     quiet):
     """``evaluate kitti``: the vehicle preset over a KITTI odometry sequence, against its poses."""
     from ..evaluate.kitti import evaluate_kitti, format_kitti
-    from ..io.video import parse_mask, parse_resize
-    from ._config import build_run_config, parse_assignments
+    from ..io.video import parse_resize
+    from ._config import run_config_from_options
 
-    overrides = parse_assignments(sets, "--set")
-    if method is not None:
-        overrides["method"] = method
-    cfg, flow_name, fparams, all_masks = build_run_config(
-        preset=preset or "vehicle", config_file=config_file, overrides=overrides, flow=flow,
-        flow_params=parse_assignments(flow_params, "--flow-param"), masks=[parse_mask(m) for m in masks],
+    cfg, flow_name, fparams, all_masks = run_config_from_options(
+        preset=preset or "vehicle", config_file=config_file, sets=sets, method=method, flow=flow,
+        flow_params=flow_params, masks=masks,
     )
     if out_dir is None:
         out_dir = Path("flowportrait-eval") / "kitti"

@@ -27,16 +27,11 @@ def learn_command(inputs, preset, flow, flow_params, method, sets, masks, resize
     from it (no warm-up). Optional: the default needs no training.
     """
     from ..detect.learn import learn_reference
-    from ..io.video import parse_mask
-    from ._config import build_run_config, parse_assignments
+    from ._config import run_config_from_options
 
-    overrides = parse_assignments(sets, "--set")
-    if method is not None:
-        overrides["method"] = method
-    cfg, flow_name, fparams, all_masks = build_run_config(
-        preset=preset, config_file=config_file, overrides=overrides, flow=flow,
-        flow_params=parse_assignments(flow_params, "--flow-param"),
-        masks=[parse_mask(m) for m in masks],
+    cfg, flow_name, fparams, all_masks = run_config_from_options(
+        preset=preset, config_file=config_file, sets=sets, method=method, flow=flow, flow_params=flow_params,
+        masks=masks,
     )
     meta = learn_reference(inputs, out, config=cfg, flow=flow_name, flow_params=fparams, masks=all_masks,
                            resize=resize, fps=fps, progress=not quiet)
