@@ -13,9 +13,12 @@ criterion is 1 at its threshold:
     that starts to run; :func:`~flowportrait.detect.criteria.magnitude_criterion`).
 ``speed``
     The fastest 3x3-cell spot of a window (the speed of the cells that move
-    there) moves ``speed_ratio`` times faster than the scene's normal fastest
-    spot (the reference's median of each frame's fastest spot): a bike among
-    walkers, wherever it is and however few cells it covers.
+    there) moves ``speed_ratio`` times faster than the fastest spot outside
+    its object (outside a window-sized box around it: the fastest other thing
+    in view), the geometric mean of that level in this frame and of the
+    reference's median of it (:mod:`._speed`): a bike among walkers, wherever
+    it is, however few cells it covers, also in view from the first frame.
+    Scored from the first frame (it needs no reference).
 ``direction`` (not in the default score: see docs/detector.md, ablation)
     A ``direction_share`` of a 3x3-cell neighbourhood moves in a direction whose
     frequency in that neighbourhood's reference is below ``rare_frequency``
@@ -60,6 +63,7 @@ from ..classify._types import PORTRAIT_TYPES, STILL
 from .criteria import (
     FrameScore, _located_critical_point, cp_criterion, divergence_criterion, magnitude_criterion,
 )
+from ._speed import second_fastest
 from .ego import INLIER_TOLERANCE
 from .presets import DetectorConfig
 from .reference import RingBuffer, _nanmedian
@@ -73,7 +77,7 @@ N_SECTORS = 8
 PRIOR = 0.5
 #: A window takes part in the type criterion when this share of its cells moves.
 TYPE_MIN_ACTIVE = 0.2
-#: The scene's normal fastest spot: this quantile of the reference frames' fastest spots.
+#: The scene's walking speed: this quantile of the reference frames' walking levels (and this frame's).
 SPEED_QUANTILE = 0.5
 #: A frame whose motion level (0.9 quantile of the cell magnitudes) is this many times both its
 #: neighbours' and the reference's is a shot cut or a codec glitch (no physical motion jumps that way).
@@ -297,6 +301,7 @@ class SceneScorer:
         local = _box3(m) / 9.0  # mean motion of each cell's 3x3 neighbourhood
         picked = local.ravel()[cells]
         fast = picked.max(1) if picked.shape[-1] else np.zeros(len(picked))  # (n,) the fastest spot of each window
+        walk = second_fastest(local, cfg.window)  # the fastest other thing in view
         if "direction" in self._use:
             v_t = _typical_speed(m, mov)
             sector = np.where(mov, np.round(np.asarray(dir_c, float) / (2 * np.pi / N_SECTORS)) % N_SECTORS, -1)
@@ -310,23 +315,23 @@ class SceneScorer:
         dv_s = float(_nanmedian(dvs)) if np.isfinite(dvs).any() else np.nan
         g = float(x.mean())
         have_ref = len(self._mag) >= self._smooth  # a distribution needs a few frames
+        # below the noise threshold nothing moves; with the camera's motion removed, the residual's
+        # flow error grows with the camera's speed: a background cell may be off by INLIER_TOLERANCE of it
+        floor = max(cfg.noise_threshold, INLIER_TOLERANCE * ego.speed if ego_on else 0.0, 1e-9)
 
         # -- criteria against the reference (all 0 before it holds smooth_s of frames)
         e_mag = e_div = e_cp = 0.0
         changed = np.zeros(n, bool)
         crit = np.zeros((3, n))
+        # speed, from the first frame: the fastest spot against the fastest spot outside its object, now
+        # and the reference's median of it (with the camera moving, also against the camera's image speed)
+        low = max(floor, ego.speed if ego_on else 0.0)
+        ref = max(float(np.quantile(np.r_[self._fast.values(), walk], SPEED_QUANTILE)), low)
+        crit[0] = np.log2(np.maximum(fast, 1e-6) ** 2 / (ref * max(walk, low))) / (2 * np.log2(cfg.speed_ratio))
         if have_ref:
-            # below the noise threshold nothing moves; with the camera's motion removed, the residual's
-            # flow error grows with the camera's speed: a background cell may be off by INLIER_TOLERANCE of it
-            floor = max(cfg.noise_threshold, INLIER_TOLERANCE * ego.speed if ego_on else 0.0, 1e-9)
             e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg, floor=floor)
             e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg)
             e_cp = cp_criterion(cp, self._cp.values(), features, cfg)
-            # speed: each window's fastest spot against the scene's normal fastest spot
-            # (with the camera moving, a spot must outrun the camera's own image speed)
-            norm = max(float(np.quantile(self._fast.values(), SPEED_QUANTILE)), floor,
-                       ego.speed if ego_on else 0.0)
-            crit[0] = np.log2(np.maximum(fast, 1e-6) / norm) / np.log2(cfg.speed_ratio)
             if "direction" in self._use:  # sectors rare for the neighbourhood, among cells moving at a real speed
                 V = float(np.median(self._speed.values()))
                 counts = _box3(self._sector_counts)
@@ -399,7 +404,7 @@ class SceneScorer:
                 self._time_in = 0
                 anomaly = 1
         if warming or (not self._state and anomaly == 0 and E <= 1.0):
-            self._push(x, fast, typ, sector, dv_s, cp, g, v_t, features.global_fit)
+            self._push(x, walk, typ, sector, dv_s, cp, g, v_t, features.global_fit)
 
         comps = {
             **{k: float(v) for k, v in values.items()},
@@ -412,7 +417,7 @@ class SceneScorer:
     def _push(self, x, fast, typ, sector, dv, cp, g, v_t, gfit) -> None:
         if self._record is not None and self._seen % self._stride == 0:
             gf = float(gfit) if np.isfinite(gfit) else np.nan
-            row = {"mag": x, "fast": float(fast.max()), "typ": typ, "div": dv, "cp": cp, "gfit": gf, "act": g,
+            row = {"mag": x, "fast": float(fast), "typ": typ, "div": dv, "cp": cp, "gfit": gf, "act": g,
                    "speed": v_t, "sector": sector, "levels": self._last_levels[-1]}
             for k, v in row.items():
                 self._record[k].append(v)
@@ -424,7 +429,7 @@ class SceneScorer:
             self._seen += 1
         idx = np.arange(len(typ))
         self._mag.push(x)
-        self._fast.push(float(fast.max()))
+        self._fast.push(float(fast))
         old = self._typ.push(typ)
         self._type_counts[idx, typ] += 1
         if old is not None:
