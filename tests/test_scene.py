@@ -135,3 +135,27 @@ def test_scene_config_is_validated():
     with pytest.raises(FlowPortraitError):
         get_preset("default", speed_ratio=1.0)
     assert get_preset("default").scorer == "scene" and get_preset("reference").scorer == "reference"
+
+
+def test_fast_object_in_view_from_the_first_frame_is_not_learnt_as_normal():
+    """A bike at 4x the walkers' speed from frame 0 is in every reference frame; it is still flagged."""
+    cfg = get_preset("default", criteria="speed")
+    rng = np.random.default_rng(5)
+    maps = add_object(walkers(300, rng), 0, 300, 4.0)
+    s, a, _ = run(maps, cfg)
+    warm = round(cfg.warmup_s * FPS)
+    assert np.median(s[1:warm]) > 1.0  # scored from the first frames, before any reference exists
+    assert a[warm + round(cfg.confirm_s * FPS) + 3:].all()
+    # the same walkers with the object at 1.5x their speed (a fast walker) raise nothing
+    s, a, _ = run(add_object(walkers(300, np.random.default_rng(5)), 0, 300, 1.5), cfg)
+    assert a.sum() == 0
+
+
+def test_second_fastest_leaves_out_a_box_around_the_fastest_spot():
+    from flowportrait.detect._speed import second_fastest
+
+    local = np.zeros((30, 40))
+    local[10, 10], local[12, 13], local[25, 35] = 5.0, 4.0, 2.0  # (12, 13) is inside the 10-cell box
+    assert second_fastest(local, 10) == 2.0
+    assert second_fastest(local, 3) == 4.0
+    assert second_fastest(np.full((4, 4), 1.0), 10) == 0.0  # the box covers the whole field

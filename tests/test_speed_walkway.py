@@ -88,8 +88,8 @@ def test_patch_at_2_5_walking_speeds_from_the_first_frame_stands_out(footage):
     frames, fps, v, (_, plain) = footage
     _, speed = _run(_with_patch(frames, v, 2.5), fps)
     # from the first frames on (before any reference exists) and throughout
-    assert np.median(speed[1:]) > 1.2 * plain.max()
-    assert np.median(speed[1:]) > 2.0 * np.median(plain[1:])
+    assert np.median(speed[1:]) > plain.max()
+    assert np.median(speed[1:]) > 3.0 * np.median(plain[1:])
 
 
 def test_patch_at_3_5_walking_speeds_from_the_first_frame_is_flagged(footage):

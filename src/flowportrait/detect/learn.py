@@ -154,6 +154,8 @@ def load_reference(path, config=None) -> tuple[dict, dict]:
         with np.load(p, allow_pickle=False) as z:
             meta = json.loads(str(z["meta"]))
             rows = {k: z[k] for k in names}
+            if "walk" in z.files:  # the speed criterion's second level (files learnt before it lack it)
+                rows["walk"] = z["walk"]
     except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError):
         raise InputError(f"{str(p)!r} is not a reference file written by `flowportrait learn`") from None
     if meta.get("format") != REFERENCE_FORMAT:

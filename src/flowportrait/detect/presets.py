@@ -118,9 +118,9 @@ class DetectorConfig:
         Scene scorer: comma-separated criteria in the score (of :data:`CRITERIA`).
     speed_ratio : float
         Speed criterion: the fastest 3x3-cell spot of a window moving this many
-        times faster than the fastest spot outside its object (a window-sized
-        box; the geometric mean of this frame's and the reference's median)
-        counts 1.
+        times faster than the reference's median fastest spot, or than the
+        fastest spot outside its object (a window-sized box; the reference's
+        median, confirmed in this frame), counts 1.
     direction_share : float
         Direction criterion: this share of a 3x3-cell neighbourhood moving in a
         direction rare for it counts 1.

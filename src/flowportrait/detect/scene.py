@@ -13,12 +13,14 @@ criterion is 1 at its threshold:
     that starts to run; :func:`~flowportrait.detect.criteria.magnitude_criterion`).
 ``speed``
     The fastest 3x3-cell spot of a window (the speed of the cells that move
-    there) moves ``speed_ratio`` times faster than the fastest spot outside
-    its object (outside a window-sized box around it: the fastest other thing
-    in view), the geometric mean of that level in this frame and of the
-    reference's median of it (:mod:`._speed`): a bike among walkers, wherever
-    it is, however few cells it covers, also in view from the first frame.
-    Scored from the first frame (it needs no reference).
+    there) moves ``speed_ratio`` times faster than the scene's normal fastest
+    spot (the reference's median of each frame's fastest spot), or, for an
+    object the reference holds in every frame (in view from the first
+    frame), than the fastest spot outside its object (outside a window-sized
+    box around it: the fastest other thing in view, :mod:`._speed`), as the
+    reference's median of that, confirmed by this frame's own: a bike among
+    walkers, wherever it is, however few cells it covers. Scored from the
+    first frame (an empty reference: the frame's own levels).
 ``direction`` (not in the default score: see docs/detector.md, ablation)
     A ``direction_share`` of a 3x3-cell neighbourhood moves in a direction whose
     frequency in that neighbourhood's reference is below ``rare_frequency``
@@ -77,8 +79,11 @@ N_SECTORS = 8
 PRIOR = 0.5
 #: A window takes part in the type criterion when this share of its cells moves.
 TYPE_MIN_ACTIVE = 0.2
-#: The scene's walking speed: this quantile of the reference frames' walking levels (and this frame's).
+#: The speed criterion's levels: this quantile of the reference frames' fastest spots and fastest spots
+#: outside the fastest object (and this frame's).
 SPEED_QUANTILE = 0.5
+#: Without the frame's own confirmation, the speed criterion's other-object part ranks up to this, just below 1.
+SPEED_RANK = 0.99
 #: A frame whose motion level (0.9 quantile of the cell magnitudes) is this many times both its
 #: neighbours' and the reference's is a shot cut or a codec glitch (no physical motion jumps that way).
 CUT_RATIO = 4.0
@@ -116,6 +121,11 @@ def _typical_speed(mag: np.ndarray, moving: np.ndarray) -> float:
     m = np.sort(m)
     c = np.cumsum(m)
     return float(m[np.searchsorted(c, 0.5 * c[-1])])
+
+
+def _level(ref: np.ndarray, now: float, low: float) -> float:
+    """log2 of the reference's ``SPEED_QUANTILE`` together with this frame's value, at least ``low``."""
+    return float(np.log2(max(float(np.quantile(np.r_[ref, now], SPEED_QUANTILE)), low)))
 
 
 class SceneScorer:
@@ -170,6 +180,7 @@ class SceneScorer:
         R = self._R if L is None else max(self._R, len(L["mag"]))
         self._mag = RingBuffer(R, (n,))
         self._fast = RingBuffer(R)
+        self._walk = RingBuffer(R)
         self._typ = RingBuffer(R, (n,))
         self._div = RingBuffer(R)
         self._cp = RingBuffer(R, (2,))
@@ -209,13 +220,14 @@ class SceneScorer:
             self._fill(self._learned)
 
     def _buffers(self) -> dict:
-        return {"mag": self._mag, "fast": self._fast, "typ": self._typ, "div": self._div, "cp": self._cp,
+        return {"mag": self._mag, "fast": self._fast, "walk": self._walk, "typ": self._typ, "div": self._div, "cp": self._cp,
                 "gfit": self._gfit, "act": self._act, "speed": self._speed, "sector": self._sector,
                 "levels": self._levels}
 
     def _fill(self, rows: dict) -> None:
         for name, rb in self._buffers().items():
-            rb.fill(rows[name])
+            if name in rows:  # (a reference learnt before a buffer existed starts that one empty)
+                rb.fill(rows[name])
         n = rows["mag"].shape[1]
         typ = np.clip(np.asarray(self._typ.values()).astype(np.int64), 0, _N_TYPES - 1)
         self._type_counts[:] = 0.0
@@ -229,7 +241,7 @@ class SceneScorer:
     # --------------------------------------------------------- learned reference
     def start_learning(self) -> None:
         """Record every frame from now on as normal (no decisions): see :meth:`learned_rows`."""
-        self._record = {k: [] for k in ("mag", "fast", "typ", "div", "cp", "gfit", "act", "speed", "sector",
+        self._record = {k: [] for k in ("mag", "fast", "walk", "typ", "div", "cp", "gfit", "act", "speed", "sector",
                                         "levels")}
         self._seen, self._stride = 0, 1
 
@@ -323,11 +335,17 @@ class SceneScorer:
         e_mag = e_div = e_cp = 0.0
         changed = np.zeros(n, bool)
         crit = np.zeros((3, n))
-        # speed, from the first frame: the fastest spot against the fastest spot outside its object, now
-        # and the reference's median of it (with the camera moving, also against the camera's image speed)
+        # speed, from the first frame (with the camera moving, every level is at least its image speed):
+        # the fastest spot against the reference's median fastest spot, or, for an object the reference holds
+        # in every frame, against the reference's median of the fastest spot outside its object, confirmed by
+        # this frame's (without the confirmation that part ranks, just below 1, but cannot decide)
         low = max(floor, ego.speed if ego_on else 0.0)
-        ref = max(float(np.quantile(np.r_[self._fast.values(), walk], SPEED_QUANTILE)), low)
-        crit[0] = np.log2(np.maximum(fast, 1e-6) ** 2 / (ref * max(walk, low))) / (2 * np.log2(cfg.speed_ratio))
+        unit = np.log2(cfg.speed_ratio)
+        top = np.log2(np.maximum(fast, 1e-6))
+        normal = _level(self._fast.values(), float(fast.max(initial=0.0)), low)
+        other = np.minimum(top - _level(self._walk.values(), walk, low),
+                           np.maximum(top - np.log2(max(walk, low)), SPEED_RANK * unit))
+        crit[0] = np.maximum(top - normal, other) / unit
         if have_ref:
             e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg, floor=floor)
             e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg)
@@ -404,7 +422,7 @@ class SceneScorer:
                 self._time_in = 0
                 anomaly = 1
         if warming or (not self._state and anomaly == 0 and E <= 1.0):
-            self._push(x, walk, typ, sector, dv_s, cp, g, v_t, features.global_fit)
+            self._push(x, fast, walk, typ, sector, dv_s, cp, g, v_t, features.global_fit)
 
         comps = {
             **{k: float(v) for k, v in values.items()},
@@ -414,10 +432,10 @@ class SceneScorer:
         }
         return FrameScore(float(score), int(anomaly), comps, changed)
 
-    def _push(self, x, fast, typ, sector, dv, cp, g, v_t, gfit) -> None:
+    def _push(self, x, fast, walk, typ, sector, dv, cp, g, v_t, gfit) -> None:
         if self._record is not None and self._seen % self._stride == 0:
             gf = float(gfit) if np.isfinite(gfit) else np.nan
-            row = {"mag": x, "fast": float(fast), "typ": typ, "div": dv, "cp": cp, "gfit": gf, "act": g,
+            row = {"mag": x, "fast": float(fast.max(initial=0.0)), "walk": float(walk), "typ": typ, "div": dv, "cp": cp, "gfit": gf, "act": g,
                    "speed": v_t, "sector": sector, "levels": self._last_levels[-1]}
             for k, v in row.items():
                 self._record[k].append(v)
@@ -429,7 +447,8 @@ class SceneScorer:
             self._seen += 1
         idx = np.arange(len(typ))
         self._mag.push(x)
-        self._fast.push(float(fast))
+        self._fast.push(float(fast.max(initial=0.0)))
+        self._walk.push(float(walk))
         old = self._typ.push(typ)
         self._type_counts[idx, typ] += 1
         if old is not None:
