@@ -105,6 +105,16 @@ def test_orientation_fits_on_real_flow_with_the_critical_point_inside(inside_flo
     assert right >= 0.8 and wrong <= 0.15, list(zip([c.kind for c in cases], got))
 
 
+def test_orientation_fit_keeps_star_and_improper_nodes_on_real_flow(inside_flows):
+    # the whole 64 x 64 px field as one window, as `flowportrait fit FIELD --method linear`
+    cases, flows = inside_flows
+    got = [fit_field(f, method="linear", rng=0).portraits.labels[0] for f in flows["farneback"]]
+    right = np.array([g == c.kind for g, c in zip(got, cases)])
+    assert right.mean() >= 0.85, list(zip([c.kind for c in cases], got))
+    for k in ("star_node", "improper_node"):  # the boundary classes are kept and determined
+        assert sum(r for r, c in zip(right, cases) if c.kind == k) >= 2, list(zip([c.kind for c in cases], got))
+
+
 @pytest.mark.parametrize("critical_point", ["edge", "outside"])
 def test_real_flow_edge_and_far_critical_points_are_mostly_right_or_undetermined(critical_point):
     cases = _cases(critical_point, 2, 21)

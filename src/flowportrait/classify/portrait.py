@@ -141,6 +141,7 @@ def _type_table(*codes) -> np.ndarray:
 _HAS_STABILITY = _type_table(NODE, STAR_NODE, IMPROPER_NODE, SPIRAL)
 _HAS_ROTATION = _type_table(CENTER, SPIRAL)
 _NO_CRITICAL_POINT = _type_table(STILL, UNIFORM, DEGENERATE)
+_EQUALITY = _type_table(STAR_NODE, IMPROPER_NODE, CENTER)
 
 
 @lru_cache(maxsize=8)
@@ -157,9 +158,13 @@ def _se(g: np.ndarray, cov: np.ndarray | None) -> np.ndarray:
     return np.sqrt(v)
 
 
-def _rule(A: np.ndarray, cov, ok: np.ndarray, uni: np.ndarray, tol: "Tolerances"):
-    """Type codes of stacked ``A`` (n, 2, 2) by the rule of :func:`classify_matrices`; also ``p, q, D``."""
+def _rule(A: np.ndarray, cov, ok: np.ndarray, uni: np.ndarray, tol: "Tolerances", z=None):
+    """Type codes of stacked ``A`` (n, 2, 2) by the rule of :func:`classify_matrices`; also ``p, q, D``.
+
+    ``z`` (scalar or (n,)): standard errors of the equality tests, default ``tol.z``.
+    """
     n = A.shape[0]
+    z = np.broadcast_to(np.asarray(tol.z if z is None else z, dtype=np.float64), (n,))
     a, bb, c, d = A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1]
     p = a + d
     q = a * d - bb * c
@@ -178,14 +183,14 @@ def _rule(A: np.ndarray, cov, ok: np.ndarray, uni: np.ndarray, tol: "Tolerances"
         St = np.einsum("ij,njk,lk->nil", J, np.where(np.isfinite(cov), cov, 0.0), J) + 1e-300 * np.eye(3)
         with np.errstate(all="ignore"):
             chi2 = np.einsum("ni,ni->n", t, np.linalg.solve(St, t[..., None])[..., 0])
-        crit = _chi2_crit(tol.z)
+        crit = np.vectorize(_chi2_crit, otypes=[np.float64])(z)
         t_stat = np.isfinite(chi2) & (chi2 <= crit)
     else:
         t_stat = np.zeros(n, bool)
     star = t_rel | t_stat
-    D_zero = np.abs(D) <= np.maximum(tol.equal * nrm2, tol.z * se_D)
+    D_zero = np.abs(D) <= np.maximum(tol.equal * nrm2, z * se_D)
     sq = np.sqrt(np.clip(q, 0.0, None))
-    p_zero = np.abs(p) <= np.maximum(tol.center * 2.0 * sq, tol.z * se_p)
+    p_zero = np.abs(p) <= np.maximum(tol.center * 2.0 * sq, z * se_p)
 
     typ = np.full(n, NODE, dtype=np.int8)
     rest = np.ones(n, bool)
@@ -281,7 +286,18 @@ def classify_matrices(
     points ``A +- r sqrt(l_k) e_k`` (``r = tolerances.determined``, one
     standard error): if any of them gets another type, the window is
     ``undetermined`` (``Portraits.determined`` False, :attr:`Portraits.labels`
-    ``"undetermined"``). An orientation-only fit of a window far from its
+    ``"undetermined"``). An equality type (star node, improper node, center)
+    is the verdict of its test at ``z`` standard errors: a point ``r``
+    standard errors away moves the test statistic by up to ``r``, so there
+    the test's band is taken ``z + r`` wide (otherwise only the estimates
+    within ``z - r`` standard errors of the equality, 68 % of the true ones
+    at ``z = 2, r = 1``, would count as determined). It must also have had
+    power: the window is undetermined where the ``z + r`` acceptance region
+    reaches the rule's next boundary (improper node: ``(z + r) se_D >= p^2``,
+    which would accept every node down to a degenerate one and every spiral
+    up to a center; center: ``(z + r) se_p >= 2 sqrt(q)``, every spiral;
+    star node: ``z + r`` times the largest standard error of the traceless
+    part reaching ``|p| / 2``, every node). An orientation-only fit of a window far from its
     critical point knows the component of ``A`` across the flow direction
     (the orientation's first-order change) much better than the component
     along it (second order), and this check is what turns its wrong types
@@ -355,9 +371,44 @@ def _stable(A, cov, ok, uni, tol, typ) -> np.ndarray:
     k = idx.size
     pts = np.concatenate([a0[:, None, :] + D4[idx], a0[:, None, :] - D4[idx]], 1).reshape(-1, 2, 2)  # (8k, 2, 2)
     rep = np.repeat(np.arange(k), 8)
-    t8, _, _, _ = _rule(pts, C[idx][rep], np.ones(8 * k, bool), np.zeros(8 * k, bool), tol)
+    # An equality type (star node, improper node, center) is the verdict of its
+    # test at z standard errors; a point r standard errors away moves the test
+    # statistic by up to r, so there its band is taken r wider: what is checked
+    # is that no *other* boundary lies within r standard errors.
+    z = np.where(_EQUALITY[typ[idx]], tol.z + tol.determined, tol.z)[rep]
+    t8, _, _, _ = _rule(pts, C[idx][rep], np.ones(8 * k, bool), np.zeros(8 * k, bool), tol, z)
     out[idx] = (t8.reshape(k, 8) == typ[idx, None]).all(1)
+    out[idx] &= _has_power(A[idx], C[idx], typ[idx], tol.z + tol.determined)
     return out
+
+
+def _has_power(A, C, typ, zr) -> np.ndarray:
+    """False where an equality type's acceptance region (``zr`` standard errors) reaches the next boundary.
+
+    An accepted equality is a verdict only if the test could have rejected
+    it: its acceptance region must stop short of the rule's next boundaries.
+    Improper node (``D = 0``, so ``q = p^2 / 4``): ``D`` runs from ``+p^2``
+    (``q = 0``, degenerate, on the node side) to ``-p^2`` (``p = 0``,
+    center, on the spiral side); the test is void when ``zr se_D >= p^2``.
+    Center (``p = 0``): ``|p|`` runs to ``2 sqrt(q)`` (``D = 0``, the
+    spiral's far boundary); void when ``zr se_p >= 2 sqrt(q)``. Star node
+    (traceless part ``t = 0``): ``q = p^2 / 4 - |t|^2``-like terms reach
+    ``q = 0`` at ``|t| ~ |p| / 2``; void when ``zr`` times the largest
+    standard error of ``t`` reaches ``|p| / 2``.
+    """
+    n = A.shape[0]
+    a, bb, c, d = A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1]
+    p = a + d
+    q = a * d - bb * c
+    se_p = _se(np.broadcast_to(np.array([1.0, 0.0, 0.0, 1.0]), (n, 4)), C)
+    se_D = _se(np.stack([2 * (a - d), 4 * c, 4 * bb, -2 * (a - d)], -1), C)
+    J = np.array([[0.5, 0, 0, -0.5], [0, 1.0, 0, 0], [0, 0, 1.0, 0]])
+    se_t = np.sqrt(np.clip(np.linalg.eigvalsh(np.einsum("ij,njk,lk->nil", J, C, J))[:, -1], 0.0, None))
+    ok = np.ones(n, bool)
+    ok[typ == IMPROPER_NODE] = (zr * se_D < p * p)[typ == IMPROPER_NODE]
+    ok[typ == CENTER] = (zr * se_p < 2.0 * np.sqrt(np.clip(q, 0.0, None)))[typ == CENTER]
+    ok[typ == STAR_NODE] = (zr * se_t < np.abs(p) / 2.0)[typ == STAR_NODE]
+    return ok
 
 
 def classify(result: FitResult, tolerances: Tolerances | None = None, undetermined: bool | None = None) -> Portraits:

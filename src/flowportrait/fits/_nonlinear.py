@@ -295,6 +295,7 @@ def fit_cmaes(
     popsize: int | None = None,
     x0: str = "algebraic",
     alpha: float = 0.01,
+    ml_polish: bool = True,
 ) -> FitResult:
     """Rao-Jain orientation fit by a batched CMA-ES over all windows at once.
 
@@ -332,6 +333,13 @@ def fit_cmaes(
     alpha : float
         Significance level of the uniform-vs-affine model selection
         (:func:`flowportrait.fits._objective.uniform_test`).
+    ml_polish : bool
+        **(beyond the thesis)** Finish with batched Gauss-Newton steps on the
+        orientation likelihood under isotropic vector noise (``sum w rho
+        sin^2``, :func:`~flowportrait.fits._objective.polish`) from the CMA-ES
+        optimum of the area sum: the area sum weighs every orientation alike,
+        though the cells near the critical point are the noisiest. False: the
+        area-sum optimum as it is.
 
     Returns
     -------
@@ -420,6 +428,8 @@ def fit_cmaes(
         iters[good] = sum(r["iterations"] for r in runs)
         evals[good] = sum(r["evaluations"] for r in runs)
         stop[good] = np.stack([r["stop"] for r in runs])[pick, cols]
+        if ml_polish:
+            params = polish_best(prep, [params], prep.good)
     status = prep.status.copy()
     status[(status == STATUS_OK) & (stop == 5)] = STATUS_NOT_CONVERGED
     extras = dict(
@@ -478,6 +488,7 @@ def fit_lm(
     ftol: float = 1e-12,
     x0: str = "algebraic",
     alpha: float = 0.01,
+    ml_polish: bool = True,
 ) -> FitResult:
     """Rao-Jain orientation fit by Levenberg-Marquardt, one scipy run per window and start.
 
@@ -498,6 +509,9 @@ def fit_lm(
     max_nfev, xtol, ftol : passed to :func:`scipy.optimize.least_squares`.
     alpha : float
         Significance level of the uniform-vs-affine model selection.
+    ml_polish : bool
+        **(beyond the thesis)** As in ``cmaes``: finish with Gauss-Newton steps
+        on the orientation likelihood (``sum w rho sin^2``) from the kept run.
 
     Returns
     -------
@@ -559,6 +573,8 @@ def fit_lm(
         obj[i] = best_f
         if not conv:
             status[i] = STATUS_NOT_CONVERGED
+    if ml_polish and prep.good.any():
+        params = polish_best(prep, [params], prep.good)
     extras = dict(objective=obj, iterations=nfev, starts=x0s)
     res = orientation_result("lm", prep, params, status=prep.status.copy(), alpha=alpha, extras=extras)
     return _with_status(res, status)

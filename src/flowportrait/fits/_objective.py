@@ -61,6 +61,8 @@ __all__ = [
     "polish",
     "polish_best",
     "translation_start",
+    "noise_weights",
+    "orientation_crb",
     "COLLINEAR_RTOL",
     "ORIENTATION_NOISE_FLOOR",
 ]
@@ -370,7 +372,8 @@ def orientation_result(
     resid = np.divide((prep.w * s).sum(1), sw, out=np.full_like(sw, np.nan), where=sw > 0)
     fit = 1.0 - resid
     cov, infl = orientation_covariance(prep, params, good)
-    uni_test, F = uniform_test(prep, s, alpha, infl)
+    # the affine model's residuals weighted by their precisions (a translation has rho = 1)
+    uni_test, F = uniform_test(prep, s * np.sqrt(noise_weights(params, prep.pn, prep.w)), alpha, infl)
     uniform = uni_test if uniform is None else (uniform | uni_test)
     A[~good] = np.nan
     b[~good] = np.nan
@@ -411,6 +414,39 @@ def _sin_grad(params, pn, c, sn):
     return r, gx, gy
 
 
+def noise_weights(params, pn, w):
+    """(n, M) relative precisions ``rho_i = |v_i|^2 / G`` of the orientations under isotropic vector noise.
+
+    A vector ``v`` seen with isotropic errors of standard deviation ``sigma``
+    has an orientation error of standard deviation ``sigma / |v|``: the cells
+    where the predicted field is slow (near the critical point) carry noisier
+    orientations. The likelihood of the orientations, with ``sigma`` profiled
+    out, is maximised by minimising ``sum w rho sin^2(theta - theta_pred)``
+    with ``rho = |v_pred|^2 / G`` and ``G`` the weighted *geometric* mean of
+    ``|v_pred|^2`` (the log-likelihood is ``-(m/2) log sum w (n_obs . v)^2 +
+    sum w log |v|``, invariant to the arbitrary scale of ``(A, b)``); with
+    ``G`` geometric, ``sum w log rho = 0`` and re-weighting iterations at fixed
+    ``rho`` have the maximum-likelihood estimating equation (the derivative of
+    ``rho`` averages out). ``|v|^2`` is floored at ``1e-12`` of its window
+    maximum.
+    """
+    x, y = pn[..., 0], pn[..., 1]
+    P = params
+    vx = P[:, 0, None] * x + P[:, 1, None] * y + P[:, 4, None]
+    vy = P[:, 2, None] * x + P[:, 3, None] * y + P[:, 5, None]
+    v2 = vx * vx + vy * vy
+    v2 = np.maximum(v2, np.maximum(1e-12 * v2.max(1, keepdims=True), 1e-300))
+    sw = w.sum(1)
+    lg = np.divide((w * np.log(v2)).sum(1), sw, out=np.zeros_like(sw), where=sw > 0)
+    return v2 * np.exp(-lg)[:, None]
+
+
+def _ml_objective(x, pn, c, sn, w):
+    r, gx, gy = _sin_grad(x, pn, c, sn)
+    rho = noise_weights(x, pn, w)
+    return (w * rho * r * r).sum(1), r, gx, gy, rho
+
+
 # (row of J, monomial of (x, y, 1)) of the six parameters; monomials (1, x, y, x^2, xy, y^2)
 _COMP = np.array([0, 0, 1, 1, 0, 1])  # gx or gy
 _MONO = np.array([1, 2, 1, 2, 0, 0])  # x, y or 1 (index into (1, x, y))
@@ -438,14 +474,17 @@ def _normal_equations(w, r, gx, gy, Q):
 
 
 def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int = 8) -> np.ndarray:
-    """Batched Levenberg-Marquardt steps on ``sum w sin^2(theta - theta_pred)`` from ``params``.
+    """Batched Levenberg-Marquardt steps on the orientation likelihood from ``params``.
 
-    The orientation least-squares optimum near a given solution, for all
-    windows at once: each step solves the 6 x 6 damped normal equations on the
-    unit sphere's tangent space (the scale is not a parameter) and is kept
-    only where it lowers the objective (else the damping grows); a window
-    stops when its objective is at the noise floor or no longer falls. Returns
-    unit-norm parameters; windows not ``good`` are returned unchanged.
+    Minimises ``sum w rho sin^2(theta - theta_pred)`` with the precisions
+    ``rho`` of :func:`noise_weights` (recomputed at every iterate: the
+    maximum-likelihood orientation fit under isotropic vector noise), for all
+    windows at once: each step solves the 6 x 6 damped normal equations at
+    fixed ``rho`` on the unit sphere's tangent space (the scale is not a
+    parameter) and is kept only where it lowers the objective (else the
+    damping grows); a window stops when its objective is at the noise floor or
+    no longer falls. Returns unit-norm parameters; windows not ``good`` are
+    returned unchanged.
     """
     pn, w = prep.pn, prep.w
     c, sn = np.cos(prep.theta), np.sin(prep.theta)
@@ -453,8 +492,7 @@ def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int
     x = np.array(params, dtype=np.float64, copy=True)
     nrm = np.linalg.norm(x, axis=1)
     x /= np.where(nrm > 0, nrm, 1.0)[:, None]
-    r, gx, gy = _sin_grad(x, pn, c, sn)
-    f = (w * r * r).sum(1)
+    f, r, gx, gy, rho = _ml_objective(x, pn, c, sn, w)
     floor = prep.n_cells * ORIENTATION_NOISE_FLOOR**2
     live = good & (nrm > 0) & (f > floor)
     lam = np.full(x.shape[0], 1e-3)
@@ -464,7 +502,7 @@ def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int
         if idx.size == 0:
             break
         xi = x[idx]
-        H, g = _normal_equations(w[idx], r[idx], gx[idx], gy[idx], Q[idx])
+        H, g = _normal_equations(w[idx] * rho[idx], r[idx], gx[idx], gy[idx], Q[idx])
         uu = xi[:, :, None] * xi[:, None, :]
         scale = np.maximum(np.trace(H, axis1=1, axis2=2) / 6.0, 1e-12)
         Hd = H + ((lam[idx] + 1e-12) * scale)[:, None, None] * eye + uu * scale[:, None, None]
@@ -473,12 +511,11 @@ def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int
         step -= (step * xi).sum(1)[:, None] * xi
         xn = xi + step
         xn /= np.maximum(np.linalg.norm(xn, axis=1), 1e-300)[:, None]
-        rn, gxn, gyn = _sin_grad(xn, pn[idx], c[idx], sn[idx])
-        fn = (w[idx] * rn * rn).sum(1)
+        fn, rn, gxn, gyn, rhon = _ml_objective(xn, pn[idx], c[idx], sn[idx], w[idx])
         better = np.isfinite(fn) & (fn < f[idx])
         b = idx[better]
         gain = (f[b] - fn[better]) / np.maximum(f[b], 1e-300)
-        x[b], r[b], gx[b], gy[b], f[b] = xn[better], rn[better], gxn[better], gyn[better], fn[better]
+        x[b], r[b], gx[b], gy[b], f[b], rho[b] = xn[better], rn[better], gxn[better], gyn[better], fn[better], rhon[better]
         lam[idx] = np.where(better, lam[idx] / 10.0, lam[idx] * 10.0)
         live[b[(gain < 1e-9) | (fn[better] <= floor[b])]] = False
         live &= lam < 1e8
@@ -500,7 +537,7 @@ def translation_start(prep: Prepared) -> np.ndarray:
 
 
 def polish_best(prep: Prepared, starts, good: np.ndarray, iterations: int = 8) -> np.ndarray:
-    """:func:`polish` from every start in ``starts`` ((n, 6) each); the lowest ``sum w sin^2`` per window.
+    """:func:`polish` from every start in ``starts`` ((n, 6) each); the lowest objective per window.
 
     A window that a start already fits exactly (at the noise floor) is not
     polished from the later starts.
@@ -511,8 +548,7 @@ def polish_best(prep: Prepared, starts, good: np.ndarray, iterations: int = 8) -
     todo = good.copy()
     for x0 in starts:
         x = polish(prep, x0, todo, iterations)
-        r, _, _ = _sin_grad(x, prep.pn, c, sn)
-        f = (prep.w * r * r).sum(1)
+        f = _ml_objective(x, prep.pn, c, sn, prep.w)[0]
         if best is None:
             best, best_f = x, f
         else:
@@ -543,9 +579,10 @@ def orientation_covariance(prep: Prepared, params: np.ndarray, good: np.ndarray)
     Notes
     -----
     Gauss-Newton on the residuals ``r_i = sin(theta_i - theta_pred_i)`` at the
-    solution: with the Jacobian ``J`` (``m x 6``) of ``r`` and ``sigma^2 =
-    sum w r^2 / (m - 5)`` (weights as counts; 5 free parameters, the scale is
-    not one), ``Cov = f sigma^2 (J^T W J)^+``. ``r`` does not change along
+    solution, weighted by their precisions ``rho_i`` (:func:`noise_weights`):
+    with the Jacobian ``J`` (``m x 6``) of ``r``, ``W = diag(w rho)`` and
+    ``sigma^2 = sum w rho r^2 / (m - 5)`` (weights as counts; 5 free
+    parameters, the scale is not one), ``Cov = f sigma^2 (J^T W J)^+``. ``r`` does not change along
     ``params`` itself (the scale), so ``J^T W J`` is singular in that
     direction and the pseudo-inverse is the inverse on the unit sphere's
     tangent space, ``(H + u u^T)^-1 - u u^T``. ``f`` is the variance
@@ -563,13 +600,14 @@ def orientation_covariance(prep: Prepared, params: np.ndarray, good: np.ndarray)
     m = prep.n_cells.astype(np.float64)
     sw = w.sum(1)
     scale = np.divide(m, sw, out=np.zeros_like(sw), where=sw > 0)
-    ws = w * scale[:, None]
+    rho = noise_weights(P, pn, w)
+    ws = w * rho * scale[:, None]
     H, _ = _normal_equations(ws, r, gx, gy, _monomials(pn))
     rss = (ws * r * r).sum(1)
     used = (w > 0) & good[:, None]
     exact = rss <= np.maximum(m, 1) * ORIENTATION_NOISE_FLOOR**2
     _, layout = _layout(prep.data)
-    infl = np.where(good & ~exact, inflation(r[..., None], used, layout), 1.0)
+    infl = np.where(good & ~exact, inflation((r * np.sqrt(rho))[..., None], used, layout), 1.0)
     sigma2 = np.where(exact, 0.0, rss / np.maximum(m - 5, 1))
     uu = P[:, :, None] * P[:, None, :]
     # inverse on the tangent space; a direction the data do not fix (a
@@ -584,3 +622,61 @@ def orientation_covariance(prep: Prepared, params: np.ndarray, good: np.ndarray)
     cov = cov6[:, :4, :4] / (prep.s**2)[:, None, None]
     cov[~good] = np.nan
     return cov, infl
+
+
+def orientation_crb(data: WindowData, A, b, sigma) -> np.ndarray:
+    """Cramer-Rao bound on ``A`` for orientations of ``v = A p + b`` seen with isotropic vector noise.
+
+    Parameters
+    ----------
+    data : WindowData
+        ``n`` windows (positions and weights; the orientations are not used).
+    A : (n, 2, 2), b : (n, 2)
+        The true systems, input pixels.
+    sigma : (n,) or float
+        Standard deviation of the noise of each vector component (px / frame).
+
+    Returns
+    -------
+    (n, 4, 4) float64
+        The smallest covariance of ``A.ravel()`` (pixels) that an unbiased
+        estimator from the orientations alone can reach, in the gauge of the
+        orientation fits (``(A_n, b_n)`` of the window's normalised
+        coordinates known up to scale; the scale direction removed).
+
+    Notes
+    -----
+    The orientation of ``v + e``, ``e ~ N(0, sigma^2 I)``, is ``theta + n . e
+    / |v|`` to first order (``n`` the unit normal of ``v``): its variance is
+    ``sigma^2 / |v|^2``, and its derivative in the parameters ``beta = (a, b,
+    c, d, e, f)`` is ``(n_x x, n_x y, n_y x, n_y y, n_x, n_y) / |v|``. The
+    ``|v|`` cancel in the Fisher information::
+
+        I = (1 / sigma^2) sum_i w_i r_i r_i^T,   r_i = (n_x x, n_x y, n_y x, n_y y, n_x, n_y)_i
+
+    (the normal matrix of the orientation condition at the true
+    orientations). ``I beta = 0`` (the scale is not observable); the bound is
+    the pseudo-inverse of ``I`` on the complement of ``beta``, computed in the
+    window's normalised coordinates and converted to pixels as the fits'
+    covariances are (``Cov(A) = Cov(A_n) / s^2``). Where the critical point is
+    far, ``n`` varies little over the window and the component of ``A`` along
+    the flow is known only through that variation.
+    """
+    prep = prepare(data)
+    A = np.asarray(A, dtype=np.float64).reshape(-1, 2, 2)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 2)
+    n = A.shape[0]
+    sig = np.broadcast_to(np.asarray(sigma, dtype=np.float64), (n,))
+    An = A * prep.s[:, None, None]
+    bn = b + np.einsum("nij,nj->ni", A, prep.c)
+    beta = np.concatenate([An.reshape(n, 4), bn], 1)
+    v = np.einsum("nij,nmj->nmi", An, prep.pn) + bn[:, None, :]
+    th = np.arctan2(v[..., 1], v[..., 0])
+    nx, ny = -np.sin(th), np.cos(th)
+    x, y = prep.pn[..., 0], prep.pn[..., 1]
+    R = np.stack([nx * x, nx * y, ny * x, ny * y, nx, ny], 1)
+    info = np.matmul(R * prep.w[:, None, :], np.swapaxes(R, 1, 2)) / np.maximum(sig * sig, 1e-300)[:, None, None]
+    u = beta / np.maximum(np.linalg.norm(beta, axis=1), 1e-300)[:, None]
+    P = np.eye(6) - u[:, :, None] * u[:, None, :]
+    C = np.linalg.pinv(P @ info @ P, rcond=1e-12, hermitian=True)
+    return C[:, :4, :4] / (prep.s**2)[:, None, None]
