@@ -346,6 +346,7 @@ class SceneScorer:
         other = np.minimum(top - _level(self._walk.values(), walk, low),
                            np.maximum(top - np.log2(max(walk, low)), SPEED_RANK * unit))
         crit[0] = np.maximum(top - normal, other) / unit
+        crit[0][~np.isfinite(crit[0])] = 0.0  # a field of overflowing flow has no speed to compare
         if have_ref:
             e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg, floor=floor)
             e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg)
