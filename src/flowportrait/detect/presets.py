@@ -120,12 +120,26 @@ class DetectorConfig:
         Speed criterion: the fastest 3x3-cell spot of a window moving this many
         times faster than the normal level (the larger of the window's own
         median and the scene's typical moving speed) counts 1.
-    direction_share : float
-        Direction criterion: this share of a 3x3-cell neighbourhood moving in a
-        direction rare for it counts 1.
     rare_frequency : float
-        A direction (of 8 sectors) or a portrait type is rare for a cell or a
-        window when its frequency in the reference is below this.
+        A direction (of 8 sectors) or a portrait type is rare for a spot or a
+        window when its frequency there is below this (its surprise ``-log p``
+        counts 1 at this frequency).
+    direction_coherence : float
+        Direction criterion: a 3x3-cell spot takes part when the mean resultant
+        length of its cells' motion is at least this (one object moving one
+        way, not a walker's limbs or flow noise).
+    direction_prior : float
+        Direction criterion: the whole scene's direction frequencies weigh as
+        much as this many passages of objects through a spot; where a spot has
+        seen fewer, a direction is as rare as it is in the scene.
+    direction_lag_s : float
+        Direction criterion: a frame enters the direction reference this many
+        seconds late, so that an object never makes its own direction normal
+        while it passes.
+    type_evidence_s : float
+        Type criterion: a window must have moved this many seconds in the
+        reference before any portrait type is rare for it (its frequency is
+        taken over the frames in which it moved).
     release_s : float
         Scene scorer: the anomalous state ends after the evidence has stayed
         below 1 for this long (seconds) ...
@@ -175,8 +189,11 @@ class DetectorConfig:
     ego_motion: bool = True
     criteria: str = "magnitude,speed,divergence,cp_shift"
     speed_ratio: float = 2.5
-    direction_share: float = 0.5
     rare_frequency: float = 0.05
+    direction_coherence: float = 0.8
+    direction_prior: float = 2.0
+    direction_lag_s: float = 1.0
+    type_evidence_s: float = 2.0
     release_s: float = 1.0
     hold_s: float = 1.0
     focal: float = 0.0
@@ -218,7 +235,10 @@ class DetectorConfig:
         if not isinstance(self.cover, bool):
             raise FlowPortraitError(f"`cover` must be true or false, got {self.cover!r}")
         check_float_range("speed_ratio", self.speed_ratio, 1.0, float("inf"), lo_open=True, hi_open=True)
-        check_float_range("direction_share", self.direction_share, 0.0, 1.0, lo_open=True)
+        check_float_range("direction_coherence", self.direction_coherence, 0.0, 1.0)
+        check_float_range("direction_prior", self.direction_prior, 0.0, float("inf"), lo_open=True, hi_open=True)
+        check_float_range("direction_lag_s", self.direction_lag_s, 0.0, 3600.0)
+        check_float_range("type_evidence_s", self.type_evidence_s, 0.0, 3600.0)
         check_float_range("rare_frequency", self.rare_frequency, 0.0, 1.0, lo_open=True, hi_open=True)
         check_float_range("release_s", self.release_s, 0.0, float("inf"), lo_open=True)
         check_float_range("hold_s", self.hold_s, 0.0, float("inf"))

@@ -17,14 +17,15 @@ criterion is 1 at its threshold:
     spot (the reference's median of each frame's fastest spot): a bike among
     walkers, wherever it is and however few cells it covers.
 ``direction`` (not in the default score: see docs/detector.md, ablation)
-    A ``direction_share`` of a 3x3-cell neighbourhood moves in a direction whose
-    frequency in that neighbourhood's reference is below ``rare_frequency``
-    (counter-flow, a U-turn, a new path). Only cells moving at least half the
-    typical speed count.
+    A coherently moving 3x3-cell spot (one object, not a walker's limbs) moves
+    in a direction rare for its place: its surprise ``-log p`` in units of
+    ``-log rare_frequency``, with ``p`` from the spot's own lagged history and
+    the whole scene's (counter-flow, a U-turn; :mod:`flowportrait.detect._direction`).
 ``type`` (not in the default score)
     A window with motion in at least a fifth of its cells takes a portrait type
-    whose frequency in that window's reference is below ``rare_frequency``
-    (log scale: 1 at that frequency; a new source, sink or rotation).
+    whose frequency among the frames it moved in is below ``rare_frequency``
+    (log scale: 1 at that frequency; a new source, sink or rotation), once it
+    has moved for ``type_evidence_s``.
 ``divergence``
     The whole-frame divergence of the compensated field as a robust z-score.
 ``cp_shift``
@@ -60,6 +61,8 @@ from ..classify._types import PORTRAIT_TYPES, STILL
 from .criteria import (
     FrameScore, _located_critical_point, cp_criterion, divergence_criterion, magnitude_criterion,
 )
+from ._direction import N_SECTORS, DirectionReference, spot_motion, type_surprise
+from ._direction import box3 as _box3
 from .ego import INLIER_TOLERANCE
 from .presets import DetectorConfig
 from .reference import RingBuffer, _nanmedian
@@ -67,10 +70,6 @@ from .reference import RingBuffer, _nanmedian
 __all__ = ["SceneScorer", "N_SECTORS"]
 
 _N_TYPES = len(PORTRAIT_TYPES)
-#: Direction sectors of the per-cell direction histograms.
-N_SECTORS = 8
-#: Prior count per sector and per type (frequencies of rarely seen cells stay near uniform).
-PRIOR = 0.5
 #: A window takes part in the type criterion when this share of its cells moves.
 TYPE_MIN_ACTIVE = 0.2
 #: The scene's normal fastest spot: this quantile of the reference frames' fastest spots.
@@ -82,15 +81,8 @@ CUT_RATIO = 4.0
 LEARN_MAX_ROWS = 3000
 #: Frame-level criteria are the median of the last this many frames (a one-frame glitch never scores).
 GLITCH_FRAMES = 3
-#: Cells moving at least this fraction of the typical speed take part in the direction criterion.
+#: Spots moving at least this fraction of the typical speed take part in the direction criterion.
 DIRECTION_MIN_SPEED = 0.5
-
-
-def _box3(a: np.ndarray) -> np.ndarray:
-    """Sum over each cell's 3x3 neighbourhood (zero padding), over the first two axes."""
-    p = np.pad(a, ((1, 1), (1, 1)) + ((0, 0),) * (a.ndim - 2))
-    r = p[:-2] + p[1:-1] + p[2:]
-    return r[:, :-2] + r[:, 1:-1] + r[:, 2:]
 
 
 @lru_cache(maxsize=16)
@@ -147,6 +139,8 @@ class SceneScorer:
         self._release = sec(config.release_s)
         self._hold = int(round(config.hold_s * rate))
         self._use = config.criterion_set
+        self._dir_lag = int(round(config.direction_lag_s * rate))
+        self._type_evidence = config.type_evidence_s * rate
         self._key = None
         self._learned: dict | None = None  # a learned reference (fixed base of the reference)
         self._record: dict | None = None  # rows recorded while learning
@@ -174,7 +168,7 @@ class SceneScorer:
         self._speed = RingBuffer(R)
         self._sector = RingBuffer(R, shape)
         self._type_counts = np.zeros((n, _N_TYPES))
-        self._sector_counts = np.zeros((*shape, N_SECTORS))
+        self._dirref = DirectionReference(shape, R, self._dir_lag, 3 * self.config.block)
         self._no_sector = np.full(shape, -1.0)
         self._h_mag = RingBuffer(k, (n,))
         self._h_crit = RingBuffer(GLITCH_FRAMES, (3,))
@@ -200,7 +194,7 @@ class SceneScorer:
         for rb in self._buffers().values():
             rb.clear()
         self._type_counts[:] = 0.0
-        self._sector_counts[:] = 0.0
+        self._dirref.clear()
         if self._learned is not None:  # relearning starts again from the learned reference
             self._fill(self._learned)
 
@@ -216,11 +210,8 @@ class SceneScorer:
         typ = np.clip(np.asarray(self._typ.values()).astype(np.int64), 0, _N_TYPES - 1)
         self._type_counts[:] = 0.0
         np.add.at(self._type_counts, (np.broadcast_to(np.arange(n), typ.shape), typ), 1.0)
-        self._sector_counts[:] = 0.0
         if "direction" in self._use:
-            sec = np.asarray(self._sector.values())
-            t, r, c = np.nonzero(sec >= 0)
-            np.add.at(self._sector_counts, (r, c, sec[t, r, c].astype(np.int64)), 1.0)
+            self._dirref.fill(rows["sector"], float(np.median(rows["speed"])))
 
     # --------------------------------------------------------- learned reference
     def start_learning(self) -> None:
@@ -270,6 +261,8 @@ class SceneScorer:
         mag = np.asarray(features.magnitude, dtype=float)
         typ = np.clip(np.asarray(features.type).astype(np.int64), 0, _N_TYPES - 1)
         mov = np.asarray(mov_c, bool)
+        typ_moving = mov.ravel()[cells].mean(1) >= TYPE_MIN_ACTIVE
+        typ = np.where(typ_moving, typ, STILL)  # a window with too little motion has no portrait to judge
         m = np.where(mov, np.asarray(mag_c, float), 0.0)
         cp = _located_critical_point(features)
         A = features.residual_A if features.residual_A is not None else features.global_A
@@ -299,9 +292,11 @@ class SceneScorer:
         fast = picked.max(1) if picked.shape[-1] else np.zeros(len(picked))  # (n,) the fastest spot of each window
         if "direction" in self._use:
             v_t = _typical_speed(m, mov)
-            sector = np.where(mov, np.round(np.asarray(dir_c, float) / (2 * np.pi / N_SECTORS)) % N_SECTORS, -1)
+            V = float(np.median(self._speed.values())) if len(self._speed) else v_t
+            sector, spot_v = spot_motion(m, np.asarray(dir_c, float),
+                                         max(cfg.noise_threshold, DIRECTION_MIN_SPEED * V), cfg.direction_coherence)
         else:
-            v_t, sector = 0.0, self._no_sector
+            v_t, sector, spot_v = 0.0, self._no_sector, None
 
         self._h_mag.push(np.where(np.isfinite(mag), mag, 0.0))
         self._h_div.push(dv)
@@ -327,21 +322,11 @@ class SceneScorer:
             norm = max(float(np.quantile(self._fast.values(), SPEED_QUANTILE)), floor,
                        ego.speed if ego_on else 0.0)
             crit[0] = np.log2(np.maximum(fast, 1e-6) / norm) / np.log2(cfg.speed_ratio)
-            if "direction" in self._use:  # sectors rare for the neighbourhood, among cells moving at a real speed
-                V = float(np.median(self._speed.values()))
-                counts = _box3(self._sector_counts)
-                total = counts.sum(-1)
-                s_idx = np.clip(sector, 0, N_SECTORS - 1).astype(np.int64)
-                freq = (np.take_along_axis(counts, s_idx[..., None], -1)[..., 0] + PRIOR) / (
-                    total + N_SECTORS * PRIOR)
-                rare = (sector >= 0) & (m >= DIRECTION_MIN_SPEED * V) & (freq < cfg.rare_frequency)
-                share = _box3(rare.astype(float)) / 9.0
-                crit[1] = share.ravel()[cells].max(1) / cfg.direction_share
-            if "type" in self._use:  # portrait type rare for the window
-                tf = (self._type_counts[np.arange(n), typ] + PRIOR) / (len(self._typ) + _N_TYPES * PRIOR)
-                act = mov.ravel()[cells].mean(1)
-                crit[2] = np.where((act >= TYPE_MIN_ACTIVE) & (typ != STILL),
-                                   np.log(tf) / np.log(cfg.rare_frequency), 0.0)
+            if "direction" in self._use:  # coherent spots moving in a direction rare for their place
+                surprise = self._dirref.surprise(sector, cfg.direction_prior, cfg.rare_frequency)
+                crit[1] = surprise.ravel()[cells].max(1)
+            if "type" in self._use:  # portrait type rare for the window, among the frames it moved in
+                crit[2] = type_surprise(self._type_counts, typ, typ_moving, self._type_evidence, cfg.rare_frequency)
         crit = np.maximum(crit, 0.0)
         # speed: max over the windows, then the median over time (a fast object moves between windows);
         # direction and type: the median over time at each window (the evidence must stay in one place)
@@ -398,8 +383,10 @@ class SceneScorer:
                 self._quiet = 0
                 self._time_in = 0
                 anomaly = 1
+        if "direction" in self._use:  # every frame, lagged: what moved there before (see _direction)
+            self._dirref.push(sector, spot_v)
         if warming or (not self._state and anomaly == 0 and E <= 1.0):
-            self._push(x, fast, typ, sector, dv_s, cp, g, v_t, features.global_fit)
+            self._push(x, fast, typ, sector, dv_s, cp, g, v_t, features.global_fit, spot_v)
 
         comps = {
             **{k: float(v) for k, v in values.items()},
@@ -409,7 +396,7 @@ class SceneScorer:
         }
         return FrameScore(float(score), int(anomaly), comps, changed)
 
-    def _push(self, x, fast, typ, sector, dv, cp, g, v_t, gfit) -> None:
+    def _push(self, x, fast, typ, sector, dv, cp, g, v_t, gfit, spot_v=None) -> None:
         if self._record is not None and self._seen % self._stride == 0:
             gf = float(gfit) if np.isfinite(gfit) else np.nan
             row = {"mag": x, "fast": float(fast.max()), "typ": typ, "div": dv, "cp": cp, "gfit": gf, "act": g,
@@ -429,18 +416,10 @@ class SceneScorer:
         self._type_counts[idx, typ] += 1
         if old is not None:
             self._type_counts[idx, old.astype(np.int64)] -= 1
-        old = self._sector.push(sector)
-        if "direction" in self._use:
-            self._add_sectors(sector, 1.0)
-            if old is not None:
-                self._add_sectors(old, -1.0)
+        self._sector.push(sector)
         self._div.push(dv)
         self._cp.push(cp)
         self._gfit.push(float(gfit) if np.isfinite(gfit) else np.nan)
         self._act.push(g)
         self._speed.push(v_t)
         self._levels.push(self._last_levels[-1])
-
-    def _add_sectors(self, sector: np.ndarray, sign: float) -> None:
-        r, c = np.nonzero(sector >= 0)
-        self._sector_counts[r, c, sector[r, c].astype(np.int64)] += sign

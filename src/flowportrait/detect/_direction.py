@@ -1,0 +1,183 @@
+"""Direction criterion of the scene scorer: coherent motion in a direction rare for its place.
+
+The unit is a *spot*, the 3x3-cell neighbourhood of each cell (24x24 pixels at
+``block = 8``, about one person or one vehicle). A spot's motion is the
+magnitude-weighted circular mean of its moving cells' directions, with its
+coherence ``R`` (the mean resultant length, 1 when every cell moves the same
+way). Only coherent spots (``R >= direction_coherence``) moving at a real
+speed take part, so that the swinging limbs of a walker and flow noise never
+count: a spot's direction is the direction of an object, not of its parts.
+
+The reference is, per spot, the histogram of the coherent directions it took
+(8 sectors) in the frames judged normal, pooled over the 3x3 neighbouring
+spots. A direction's probability there is its Dirichlet posterior mean
+``p = (c + a) / (N + 8 a)`` (``a = PRIOR``). It is called rare only where the
+spot has seen ``direction_evidence`` frames of coherent motion or more (before
+that every direction is new: a path seen twice tells nothing). The criterion of
+a spot is the surprise ``-log p`` in units of ``-log rare_frequency`` (1 at
+the rare frequency); of a window, the largest of its spots.
+
+A walkway with walkers going both ways makes both directions normal; a lane
+with one direction makes the opposite rare (counter-flow), and a vehicle that
+turns where traffic goes straight moves in directions no spot there has seen
+(a U-turn).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+__all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "DirectionReference"]
+
+#: Direction sectors of the spot histograms.
+N_SECTORS = 8
+#: Dirichlet prior count per sector.
+PRIOR = 0.5
+
+
+def box3(a: np.ndarray) -> np.ndarray:
+    """Sum over each cell's 3x3 neighbourhood (zero padding), over the first two axes."""
+    p = np.pad(a, ((1, 1), (1, 1)) + ((0, 0),) * (a.ndim - 2))
+    r = p[:-2] + p[1:-1] + p[2:]
+    return r[:, :-2] + r[:, 1:-1] + r[:, 2:]
+
+
+def spot_motion(m: np.ndarray, direction: np.ndarray, min_speed: float, coherence: float):
+    """Each spot's coherent motion: its sector (-1 where it is not coherently moving) and its speed.
+
+    Parameters
+    ----------
+    m : (h, w) float
+        Cell magnitudes, 0 where a cell does not move.
+    direction : (h, w) float
+        Cell directions (radians).
+    min_speed : float
+        A spot moves when the mean motion of its cells is at least this (px / frame).
+    coherence : float
+        ... and its mean resultant length is at least this.
+
+    Returns
+    -------
+    sector : (h, w) int8
+    speed : (h, w) float
+        The spot's mean motion (px / frame), 0 where ``sector`` is -1.
+    """
+    z = box3(np.stack([m * np.cos(direction), m * np.sin(direction), m], -1))
+    vx, vy, mass = z[..., 0], z[..., 1], z[..., 2]
+    res = np.hypot(vx, vy)
+    ok = (res / 9.0 >= min_speed) & (res >= coherence * np.maximum(mass, 1e-12)) & (mass > 0)
+    sec = np.round(np.arctan2(vy, vx) / (2 * np.pi / N_SECTORS)) % N_SECTORS
+    return np.where(ok, sec, -1).astype(np.int8), np.where(ok, res / 9.0, 0.0)
+
+
+class DirectionReference:
+    """Per-spot coherent-direction evidence of the last ``capacity`` normal frames, ``lag`` frames late.
+
+    Evidence is counted in *passages*: a coherent spot-frame adds its speed over
+    the spot's size (an object crossing the spot adds about 1 whatever its speed
+    and the frame rate), pooled over the 3x3 neighbouring spots (divided by 9).
+    A frame enters the counts ``lag`` pushes after it was pushed, so that an
+    object never makes its own direction normal while it passes; frames still
+    waiting are dropped by :meth:`discard_pending` (the run-up of an anomaly is
+    not normal motion).
+
+    Parameters
+    ----------
+    shape : (h, w)
+        The field's cells.
+    capacity : int
+        Frames counted (the reference length).
+    lag : int
+        Pushes a frame waits before it is counted.
+    spot_size : float
+        The spot's size in pixels (3 blocks).
+    """
+
+    def __init__(self, shape: tuple[int, int], capacity: int, lag: int, spot_size: float):
+        self.shape = tuple(shape)
+        self.capacity = max(1, int(capacity))
+        self.lag = max(0, int(lag))
+        self.spot_size = float(spot_size)
+        self.counts = np.zeros((*self.shape, N_SECTORS))
+        self._rows: deque = deque()
+        self._pending: deque = deque()
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def clear(self) -> None:
+        self.counts[:] = 0.0
+        self._rows.clear()
+        self._pending.clear()
+
+    def discard_pending(self) -> None:
+        """Forget the frames not counted yet."""
+        self._pending.clear()
+
+    def push(self, sector: np.ndarray, speed: np.ndarray) -> None:
+        """Add one frame's spot motion (:func:`spot_motion`)."""
+        self._pending.append((np.asarray(sector, np.int8), np.asarray(speed, np.float32) / self.spot_size))
+        while len(self._pending) > self.lag:
+            row = self._pending.popleft()
+            self._add(row, 1.0)
+            self._rows.append(row)
+            if len(self._rows) > self.capacity:
+                self._add(self._rows.popleft(), -1.0)
+
+    def fill(self, sectors, speed: float) -> None:
+        """Count these frames at once (a learned reference; every coherent spot at ``speed``)."""
+        self.clear()
+        w = np.float32(speed / self.spot_size)
+        for row in np.asarray(sectors)[-self.capacity:]:
+            row = np.where(np.isfinite(row), row, -1).astype(np.int8)
+            row = (row, np.where(row >= 0, w, np.float32(0.0)))
+            self._add(row, 1.0)
+            self._rows.append(row)
+
+    def _add(self, row, sign: float) -> None:
+        sector, w = row
+        r, c = np.nonzero(sector >= 0)
+        self.counts[r, c, sector[r, c].astype(np.int64)] += sign * w[r, c]
+
+    def surprise(self, sector: np.ndarray, prior: float, rare_frequency: float) -> np.ndarray:
+        """Each coherent spot's surprise at its direction, 1 at ``rare_frequency`` (0 where not moving).
+
+        The probability of a direction at a spot is the posterior mean of a
+        Dirichlet whose prior is the whole scene's direction frequencies with
+        the weight of ``prior`` passages: where a spot has seen little, a
+        direction is as rare as it is in the scene; where it has seen much,
+        as rare as it is there.
+        """
+        c = box3(self.counts) / 9.0
+        c = 0.5 * c + 0.25 * (np.roll(c, 1, -1) + np.roll(c, -1, -1))  # neighbouring sectors are alike
+        scene = c.sum((0, 1))
+        p_scene = (scene + PRIOR) / (scene.sum() + N_SECTORS * PRIOR)
+        s = np.clip(sector, 0, N_SECTORS - 1).astype(np.int64)
+        p = (np.take_along_axis(c, s[..., None], -1)[..., 0] + prior * p_scene[s]) / (c.sum(-1) + prior)
+        return np.where(sector >= 0, np.log(p) / np.log(rare_frequency), 0.0)
+
+
+def type_surprise(counts: np.ndarray, typ: np.ndarray, moving: np.ndarray, evidence: float,
+                  rare_frequency: float) -> np.ndarray:
+    """Each window's surprise at its portrait type, 1 at ``rare_frequency`` (0 where not decided).
+
+    Parameters
+    ----------
+    counts : (n, n_types) float
+        The reference's portrait-type counts per window, of the frames in which
+        the window moved (type 0, ``still``, counts the frames in which it did not).
+    typ : (n,) int
+        This frame's types, 0 where the window does not move.
+    moving : (n,) bool
+        Windows that move now.
+    evidence : float
+        Moving frames a window must have seen before any type is rare for it.
+    rare_frequency : float
+    """
+    n_types = counts.shape[1]
+    seen = counts[:, 1:].sum(1)
+    p = (counts[np.arange(len(typ)), typ] + PRIOR) / (seen + (n_types - 1) * PRIOR)
+    ok = moving & (typ > 0) & (seen >= evidence)
+    return np.where(ok, np.log(p) / np.log(rare_frequency), 0.0)

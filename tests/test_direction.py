@@ -1,0 +1,137 @@
+"""Direction and portrait-type criteria of the scene scorer (detect/_direction.py).
+
+Truth comes from construction: textured patches cut from a real photograph
+(scikit-image's ``camera``) moved by known whole-pixel steps over another real
+photograph (``brick``), seen through Farneback flow by the full detector; and
+hand-computed Dirichlet frequencies.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from flowportrait.detect import Detector, get_preset
+from flowportrait.detect._direction import N_SECTORS, PRIOR, DirectionReference, spot_motion, type_surprise
+
+FPS = 30.0
+W, H = 256, 128
+LANE_Y = 48  # top row of the lane's patches
+SPEED = 2  # px / frame, whole pixels: the patches move exactly
+
+
+def _images():
+    from skimage import data
+
+    bg = data.brick().astype(np.float32)[:H, :W]
+    src = data.camera().astype(np.float32)
+    return bg, src
+
+
+def _frames(n_frames, movers):
+    """Frames of patches (y, x0, v, t0, t1: visible in [t0, t1)) pasted over the background."""
+    bg, src = _images()
+    out = np.empty((n_frames, H, W), np.uint8)
+    for t in range(n_frames):
+        f = bg.copy()
+        for k, (y, x0, v, t0, t1) in enumerate(movers):
+            if not t0 <= t < t1:
+                continue
+            x = int(x0 + v * (t - t0))
+            if -24 < x < W:
+                patch = src[40 + 30 * k % 400:40 + 30 * k % 400 + 16, 100 + 7 * k % 300:100 + 7 * k % 300 + 24]
+                a, b = max(x, 0), min(x + 24, W)
+                f[y:y + 16, a:b] = patch[:, a - x:b - x]
+        out[t] = np.clip(f, 0, 255)
+    return out
+
+
+def _lane(n_frames, two_way):
+    """A lane of patches every 60 px moving right; with ``two_way`` every other one moves left, 22 px lower."""
+    movers = []
+    for k, t0 in enumerate(range(-150, n_frames, 30)):
+        if two_way and k % 2:
+            movers.append((LANE_Y + 22, W, -SPEED, t0, n_frames))
+        else:
+            movers.append((LANE_Y, -24, SPEED, t0, n_frames))
+    return movers
+
+
+def _run(frames, **over):
+    det = Detector(get_preset("default", criteria="direction", **over), fps=FPS)
+    res = list(det.run(frames))
+    return np.array([r.anomaly for r in res]), np.array([r.components["direction"] for r in res])
+
+
+@pytest.fixture(scope="module")
+def lanes():
+    n = 190
+    counter = (LANE_Y + 22, W, -SPEED, 150, n)  # enters from the right at frame 150, against the lane
+    one_way = _run(_frames(n, _lane(n, False) + [counter]))
+    two_way = _run(_frames(n, _lane(n, True) + [counter]))
+    return one_way, two_way
+
+
+def test_a_patch_against_an_established_lane_is_flagged(lanes):
+    (a, d), _ = lanes
+    assert not a[:150].any() and d[60:150].max() < 1.0, "the lane alone is normal"
+    assert a[170:].all(), "the counter-flow patch is an anomaly while it is there"
+    assert d[165:].min() > 1.5
+
+
+def test_the_same_patch_in_two_way_traffic_is_normal(lanes):
+    _, (a, d) = lanes
+    assert not a.any()
+    assert d[60:].max() < 1.0
+
+
+def test_spot_motion_keeps_coherent_spots_only():
+    m = np.zeros((6, 6))
+    d = np.zeros((6, 6))
+    m[1:4, 1:4] = 1.0  # a 3x3 block moving right
+    sec, v = spot_motion(m, d, 0.1, 0.8)
+    assert sec[2, 2] == 0 and v[2, 2] == pytest.approx(1.0)
+    d[1:4, 1:4] = np.where(np.arange(3) % 2, 0.0, np.pi)[None, :]  # columns alternately right and left: limbs
+    sec, v = spot_motion(m, d, 0.1, 0.8)
+    assert sec[2, 2] == -1 and v[2, 2] == 0.0
+    d[1:4, 1:4] = -np.pi / 2  # up on screen (dy < 0): sector 6 of 8
+    sec, _ = spot_motion(m, d, 0.1, 0.8)
+    assert sec[2, 2] == 6
+
+
+def test_direction_reference_counts_late_and_in_passages():
+    ref = DirectionReference((3, 3), capacity=4, lag=2, spot_size=24.0)
+    sec = np.full((3, 3), -1, np.int8)
+    sec[1, 1] = 2
+    speed = np.zeros((3, 3))
+    speed[1, 1] = 12.0  # half a spot per frame
+    for _ in range(2):
+        ref.push(sec, speed)
+    assert ref.counts.sum() == 0  # still waiting out the lag
+    ref.push(sec, speed)
+    assert ref.counts[1, 1, 2] == pytest.approx(0.5)
+    for _ in range(10):
+        ref.push(sec, speed)
+    assert ref.counts[1, 1, 2] == pytest.approx(4 * 0.5)  # only the last `capacity` counted frames
+    # surprise of the opposite sector at the centre, by hand: own evidence 2 passages / 9 (pooled), the scene's
+    # frequency of sector 6 is PRIOR / (2 + 8 PRIOR), the prior weighs 2 passages
+    s = np.full((3, 3), -1, np.int8)
+    s[1, 1] = 6
+    p_scene = PRIOR / (2.0 + N_SECTORS * PRIOR)
+    p = (0.0 + 2.0 * p_scene) / (2.0 / 9.0 + 2.0)
+    got = ref.surprise(s, 2.0, 0.05)
+    assert got[1, 1] == pytest.approx(np.log(p) / np.log(0.05))
+    assert got[0, 0] == 0.0
+
+
+def test_type_surprise_needs_evidence_and_counts_moving_frames_only():
+    counts = np.zeros((2, 9))
+    counts[:, 0] = 500.0  # many still frames: they say nothing about the portrait of a moving window
+    counts[0, 1] = 40.0  # window 0 moved 40 frames, always uniform
+    counts[1, 1] = 4.0  # window 1 moved 4 frames only
+    typ = np.array([7, 7])  # both take a center now
+    got = type_surprise(counts, typ, np.array([True, True]), evidence=20, rare_frequency=0.05)
+    p = PRIOR / (40.0 + 8 * PRIOR)
+    assert got[0] == pytest.approx(np.log(p) / np.log(0.05)) and got[0] > 1.0
+    assert got[1] == 0.0  # not enough evidence
+    assert type_surprise(counts, np.array([1, 7]), np.array([True, False]), 20, 0.05)[0] < 1.0
