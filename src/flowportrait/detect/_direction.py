@@ -101,8 +101,8 @@ class DirectionReference:
         self.lag = max(0, int(lag))
         self.spot_size = float(spot_size)
         self.counts = np.zeros((*self.shape, N_SECTORS))
-        self._rows: deque = deque()
-        self._pending: deque = deque()
+        self._rows: deque = deque(maxlen=self.capacity)
+        self._pending: deque = deque(maxlen=self.lag + 1)
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -121,10 +121,10 @@ class DirectionReference:
         self._pending.append((np.asarray(sector, np.int8), np.asarray(speed, np.float32) / self.spot_size))
         while len(self._pending) > self.lag:
             row = self._pending.popleft()
+            if len(self._rows) == self.capacity:
+                self._add(self._rows.popleft(), -1.0)
             self._add(row, 1.0)
             self._rows.append(row)
-            if len(self._rows) > self.capacity:
-                self._add(self._rows.popleft(), -1.0)
 
     def fill(self, sectors, speed: float) -> None:
         """Count these frames at once (a learned reference; every coherent spot at ``speed``)."""
