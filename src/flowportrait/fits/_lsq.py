@@ -55,29 +55,33 @@ class _Moments:
     """Weighted first and second moments of every window, in window-local coordinates.
 
     ``q = p - o`` with ``o`` each window's first cell. With a shared cell
-    layout every moment is one matrix product with the layout's monomials;
-    otherwise they are per-cell sums.
+    layout every moment is one matrix product with the layout's monomials
+    (both vector components stacked into one product); otherwise they are
+    per-cell sums.
     """
 
     def __init__(self, data: WindowData, w: np.ndarray):
         self.o, self.L = _layout(data)
         vec = data.vectors
         u, v = vec[..., 0], vec[..., 1]
-        self.u = np.ascontiguousarray(u)
-        self.v = np.ascontiguousarray(v)
+        self.u, self.v = u, v
         uu = u * u
         uu += v * v
         self.uu = uu  # |v|^2 per cell
-        wu, wv = w * u, w * v
+        n, m = w.shape
         if self.L is not None:
             Q, self.X = _monomials(self.L.shape[0], self.L.tobytes())
             self.Mw = w @ Q
-            self.Mu = wu @ Q[:, :3]
-            self.Mv = wv @ Q[:, :3]
+            wuv = np.empty((2, n, m))
+            np.multiply(w, u, out=wuv[0])
+            np.multiply(w, v, out=wuv[1])
+            Muv = wuv.reshape(2 * n, m) @ Q[:, :3]
+            self.Mu, self.Mv = Muv[:n], Muv[n:]
             self.q = None
         else:
             q = data.positions - self.o[:, None, :]
             qx, qy = q[..., 0], q[..., 1]
+            wu, wv = w * u, w * v
             wx, wy = w * qx, w * qy
             self.Mw = np.stack([w.sum(1), wx.sum(1), wy.sum(1), (wx * qx).sum(1), (wx * qy).sum(1), (wy * qy).sum(1)], 1)
             self.Mu = np.stack([wu.sum(1), (wu * qx).sum(1), (wu * qy).sum(1)], 1)
@@ -88,14 +92,13 @@ class _Moments:
 
     def predict(self, G: np.ndarray, e: np.ndarray):
         """``G q + e`` at every cell: two (n, M) arrays."""
+        n = G.shape[0]
         if self.L is not None:
-            X = self.X  # (3, M): x, y, 1
-            C = np.empty((G.shape[0], 2, 3))
-            C[:, :, :2] = G
-            C[:, :, 2] = e
-            px = C[:, 0] @ X
-            py = C[:, 1] @ X
-            return px, py
+            C = np.empty((2, n, 3))  # per component: the coefficients of x, y, 1
+            C[:, :, :2] = np.swapaxes(G, 0, 1)
+            C[:, :, 2] = e.T
+            P = C.reshape(2 * n, 3) @ self.X  # X (3, M): x, y, 1
+            return P[:n], P[n:]
         qx, qy = self.q[..., 0], self.q[..., 1]
         px = G[:, 0, 0, None] * qx + G[:, 0, 1, None] * qy + e[:, 0, None]
         py = G[:, 1, 0, None] * qx + G[:, 1, 1, None] * qy + e[:, 1, None]
@@ -157,28 +160,23 @@ class _Solution:
         self.sw, self.m, self.status, self.rss_a, self.rss_t = sw, m, status, rss_a, rss_t
 
 
-def _fit_quality(data: WindowData, sol: "_Solution", w: np.ndarray, pred=None) -> np.ndarray:
+def _fit_quality(sol: "_Solution", w: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
     """Eq. 4.27 ``C = 1 - sum w |sin(theta_obs - theta_pred)| / sum w``, from the local model.
 
     The observed orientation is that of the cell's vector (the data the fit
     used), so ``|sin| = |v x pred| / (|v| |pred|)`` needs no trigonometry.
-    ``pred``: the per-cell predictions ``(px, py)`` when already computed
-    (overwritten).
+    ``px, py``: the per-cell predictions (overwritten).
     """
     M = sol.M
-    px, py = M.predict(sol.G, sol.e) if pred is None else pred
-    u, v = M.u, M.v
-    cross = u * py
-    cross -= v * px
-    cross *= cross
-    n2 = M.uu.copy()
+    cross = M.u * py
+    cross -= M.v * px
+    np.abs(cross, out=cross)
     px *= px
     py *= py
     px += py
-    n2 *= px
-    np.maximum(n2, np.finfo(np.float64).tiny, out=n2)  # where n2 = 0 the cross product is 0 too
-    cross /= n2
-    np.sqrt(cross, out=cross)
+    px *= M.uu  # |v|^2 |pred|^2
+    np.sqrt(px, out=px)
+    np.divide(cross, px, out=cross, where=px > 0)  # where |v| |pred| = 0 the cross product is 0 too
     sw = w.sum(1)
     return 1.0 - np.einsum("nm,nm->n", w, cross) / np.where(sw > 0, sw, 1.0)
 
@@ -214,10 +212,10 @@ def _finish(name, data, w, sol, alpha, extras, effective_cells=True):
     # Spatially correlated errors: variance inflation f, M_eff = m / f cells.
     if effective_cells:
         used = (w > 0) & good[:, None]
-        res = np.empty(px.shape + (2,))
-        np.subtract(sol.M.u, px, out=res[..., 0])
-        np.subtract(sol.M.v, py, out=res[..., 1])
-        infl = np.where(good & ~exact, inflation(res, used, sol.M.L), 1.0)
+        res = np.empty((2,) + px.shape)  # the components' residuals, as a (n, M, 2) view
+        np.subtract(sol.M.u, px, out=res[0])
+        np.subtract(sol.M.v, py, out=res[1])
+        infl = np.where(good & ~exact, inflation(np.moveaxis(res, 0, -1), used, sol.M.L), 1.0)
     else:
         infl = np.ones(len(status))
     m_eff = m / infl
@@ -231,7 +229,7 @@ def _finish(name, data, w, sol, alpha, extras, effective_cells=True):
     cov[:, 0:2, 0:2] = blk
     cov[:, 2:4, 2:4] = blk
     cov[~good] = np.nan
-    fit = np.where(good, _fit_quality(data, sol, data.weights, (px, py)), np.nan)
+    fit = np.where(good, _fit_quality(sol, data.weights, px, py), np.nan)
     residual = np.where(good, np.sqrt(rss_a / safe_sw), np.nan)
     extras = dict(extras, F=F, rss_affine=rss_a, rss_translation=rss_t, inflation=infl)
     return FitResult(

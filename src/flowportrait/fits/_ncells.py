@@ -94,17 +94,26 @@ def _radial_sum(r1: np.ndarray, r2: np.ndarray, rmax: int) -> np.ndarray:
     return np.where(pos, 1.0 + terms.sum(1), 1.0)
 
 
-def _lag(E, M, axis, h, full):
-    """Mean lag-``h`` product along ``axis`` (1 = rows, 2 = columns) of (n, R, C, k) ``E``, and the pair count."""
-    a = [slice(None)] * 4
-    b = [slice(None)] * 4
-    a[axis], b[axis] = slice(h, None), slice(None, -h)
-    s = np.einsum("nrck,nrck->n", E[tuple(a)], E[tuple(b)])
-    if full:
-        shape = list(E.shape[1:3])
-        shape[axis - 1] -= h
-        return s, float(shape[0] * shape[1])
-    return s, np.einsum("nrc,nrc->n", M[tuple(a[:3])], M[tuple(b[:3])])
+@lru_cache(maxsize=64)
+def _lag_weights(R: int, C: int, h: int) -> np.ndarray:
+    """Over the flat (row-major) cell pairs ``(i, i + h)`` of an ``R x C`` grid: 1 where both lie in one row."""
+    ok = (np.arange(R * C - h) % C) < C - h
+    out = ok.astype(np.float64)
+    out.flags.writeable = False
+    return out
+
+
+def _lag_sums(E: np.ndarray, R: int, C: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sums of the lag-``h`` products of (k, n, R C) row-major ``E`` along columns and along rows, (n,) each.
+
+    A lag along the rows is a shift of ``h C`` of the flat index; a lag along
+    the columns a shift of ``h`` that drops the pairs wrapping into the next row.
+    """
+    k, n, m = E.shape
+    col = (E[:, :, h:] * E[:, :, :-h]).reshape(k * n, m - h) @ _lag_weights(R, C, h)
+    s = h * C
+    row = np.einsum("knm,knm->n", E[:, :, s:], E[:, :, :-s])
+    return col.reshape(k, n).sum(0), row
 
 
 def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None) -> np.ndarray:
@@ -129,27 +138,35 @@ def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None)
     if g is None or n == 0:
         return np.ones(n)
     R, C, flat = g
-    k = residual.shape[-1]
     full = bool(mask.all())
-    E = residual if full else np.where(mask[..., None], residual, 0.0)
+    E = np.moveaxis(residual, -1, 0)  # (k, n, M): each component's residuals contiguous
+    if not full:
+        E = np.where(mask, E, 0.0)
     if not np.array_equal(flat, np.arange(m)):
         order = np.argsort(flat)
-        E = E[:, order]
+        E = E[:, :, order]
         mask = mask[:, order]
-    E = E.reshape(n, R, C, k)
-    M = None if full else mask.reshape(n, R, C).astype(np.float64)
-    g0 = np.einsum("nrck,nrck->n", E, E)
-    cnt0 = float(m) if full else M.sum((1, 2))
+    E = np.ascontiguousarray(E, dtype=np.float64)
+    g0 = np.einsum("knm,knm->n", E, E)
+    lags = {h: _lag_sums(E, R, C, h) for h in (1, 2)}
+    if full:
+        cnt0 = float(m)
+        counts = {h: (np.full(n, float(R * (C - h))), np.full(n, float((R - h) * C))) for h in (1, 2)}
+    else:
+        Mf = mask.astype(np.float64)[None]
+        cnt0 = Mf[0].sum(1)
+        counts = {h: _lag_sums(Mf, R, C, h) for h in (1, 2)}
     ok = g0 > 0
     gam0 = np.where(ok, g0 / np.maximum(cnt0, 1.0), 1.0)
 
-    def rho(axis, h):
-        s, c = _lag(E, M, axis, h, full)
-        c = np.broadcast_to(np.asarray(c, dtype=np.float64), s.shape)
-        return np.divide(s, c, out=np.zeros(n), where=c > 0) / gam0
+    def rho(h):
+        (sc, sr), (cc, cr) = lags[h], counts[h]
+        col = np.divide(sc, cc, out=np.zeros(n), where=cc > 0)
+        row = np.divide(sr, cr, out=np.zeros(n), where=cr > 0)
+        return (col + row) / (2.0 * gam0)
 
     # rows and columns pooled: an isotropic correlation
-    f = _radial_sum((rho(2, 1) + rho(1, 1)) / 2.0, (rho(2, 2) + rho(1, 2)) / 2.0, max(1, min(R, C) // 2))
+    f = _radial_sum(rho(1), rho(2), max(1, min(R, C) // 2))
     m_used = mask.sum(1).astype(np.float64)
     cap = np.maximum(m_used / MIN_EFFECTIVE_CELLS, 1.0)
     return np.where(ok, np.clip(f, 1.0, cap), 1.0)
