@@ -79,6 +79,22 @@ class FrameResult:
     field: OrientationField | None = None
 
 
+def _rows(obj, idx: slice):
+    """The rows ``idx`` of a per-window result (FitResult or Portraits): every array field sliced."""
+    from dataclasses import fields, replace
+
+    n = len(obj.status) if hasattr(obj, "status") else len(obj.type)
+    kw = {}
+    for f in fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == n:
+            kw[f.name] = v[idx]
+        elif isinstance(v, dict):
+            kw[f.name] = {k: (a[idx] if isinstance(a, np.ndarray) and a.ndim and a.shape[0] == n else a)
+                          for k, a in v.items()}
+    return replace(obj, **kw)
+
+
 def _make_scorer(config, fps):
     from .criteria import make_scorer
 
@@ -388,30 +404,60 @@ class Detector:
         """
         from ..pipeline import FieldFit
 
-        cfg = self.config
-        h, w = fld.shape
-        size = (min(cfg.window, h), min(cfg.window, w))
-        data = make_windows(fld, size, cfg.stride, cover=cfg.cover)
-        res = self._fit(data, **self._fit_options)
-        return FieldFit(field=fld, windows=data, result=res, portraits=classify(res))
+        data = self._window_data(fld)
+        res, pt = self._fit_and_classify(data)
+        return FieldFit(field=fld, windows=data, result=res, portraits=pt)
 
     def _whole_frame(self, fld: OrientationField):
         """One fit over the whole field: its window, fit result and portrait (METHOD 7)."""
         whole = make_windows(fld, None)
-        gres = self._fit(whole, **self._fit_options)
-        return whole, gres, classify(gres)
+        return (whole, *self._fit_and_classify(whole))
+
+    def _window_data(self, fld: OrientationField):
+        cfg = self.config
+        h, w = fld.shape
+        return make_windows(fld, (min(cfg.window, h), min(cfg.window, w)), cfg.stride, cover=cfg.cover)
+
+    def _fits(self, fld: OrientationField, raw: OrientationField, residual: bool):
+        """Window fits of ``fld``, the whole-frame fit of ``raw`` and (``residual``) of ``fld``.
+
+        Each as ``(windows, result, portraits)``. With ``lsq`` all of them are
+        one stacked fit and one classification (row for row the numbers of
+        separate calls).
+        """
+        data = self._window_data(fld)
+        groups = [data, make_windows(raw, None)] + ([make_windows(fld, None)] if residual else [])
+        if self.config.method != "lsq":
+            out = [(data, *self._fit_and_classify(data))]
+            out += [(g, *self._fit_and_classify(g)) for g in groups[1:]]
+            return out
+        from ..fits._lsq import fit_lsq_stacked
+
+        res = fit_lsq_stacked(groups, **self._fit_options)
+        pt = classify(res)
+        out, start = [], 0
+        for g in groups:
+            idx = slice(start, start + g.n_windows)
+            start = idx.stop
+            out.append((g, _rows(res, idx), _rows(pt, idx)))
+        return out
+
+    def _fit_and_classify(self, data):
+        res = self._fit(data, **self._fit_options)
+        return res, classify(res)
 
     def _features(self, fld: OrientationField, i: int) -> FrameFeatures:
         ego = None
         raw = fld
         if self._ego is not None:
             fld, ego = self._ego.update(fld)
-        ff = self.field_fit(fld)
-        data, res, pt = ff.windows, ff.result, ff.portraits
-        whole, gres, gpt = self._whole_frame(raw)
+        compensated = ego is not None and ego.applied
+        fits = self._fits(fld, raw, compensated)
+        data, res, pt = fits[0]
+        whole, gres, gpt = fits[1]
         residual_A = gres.A[0]
-        if ego is not None and ego.applied:  # the camera's motion removed: the residual's own whole-frame fit
-            _, rres, rpt = self._whole_frame(fld)
+        if compensated:  # the camera's motion removed: the residual's own whole-frame fit
+            _, rres, rpt = fits[2]
             residual_A = rres.A[0] if int(rpt.type[0]) != STILL else np.zeros((2, 2))
         mag = data.magnitude * (data.weights > 0)
         A = res.A

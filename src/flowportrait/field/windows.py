@@ -99,12 +99,19 @@ def make_windows(field: OrientationField, size=None, stride=None, cover: bool = 
     (12, 100, 80, 80)
     """
     g = _geometry(tuple(field.shape), _key(size), _key(stride), bool(cover), int(field.block))
-    flat = g.flat
+    if g.whole:  # one window of the whole field: views, no gather
+        def take(a, k=()):
+            return a.reshape((1, -1) + k)
+    else:
+        flat = g.flat
+
+        def take(a, k=()):
+            return a.reshape((-1,) + k)[flat]
     return WindowData(
         positions=g.positions,
-        vectors=field.vectors.reshape(-1, 2)[flat],
-        orientation=field.theta.ravel()[flat],
-        weights=field.weights.ravel()[flat],
+        vectors=take(field.vectors, (2,)),
+        orientation=take(field.theta),
+        weights=take(field.weights),
         x=g.x,
         y=g.y,
         width=g.width,
@@ -113,7 +120,6 @@ def make_windows(field: OrientationField, size=None, stride=None, cover: bool = 
         grid_shape=g.grid,
         offsets=g.offsets,
         layout=g.layout,
-        unit_vectors=field.unit.reshape(-1, 2)[flat],
     )
 
 
@@ -124,7 +130,7 @@ def _key(v):
 class _Geometry:
     """Index arrays and rectangles of one window layout (cached: fields repeat their shape)."""
 
-    __slots__ = ("flat", "positions", "x", "y", "width", "height", "grid", "offsets", "layout")
+    __slots__ = ("flat", "whole", "positions", "x", "y", "width", "height", "grid", "offsets", "layout")
 
 
 @lru_cache(maxsize=64)
@@ -139,6 +145,7 @@ def _geometry(shape, size, stride, cover, block) -> _Geometry:
     allpos = _positions(shape, block)
     g = _Geometry()
     g.flat = ri * shape[1] + ci
+    g.whole = g.flat.shape[0] == 1 and np.array_equal(g.flat[0], np.arange(shape[0] * shape[1]))
     g.positions = allpos[ri, ci]
     g.x, g.y = cols * block, rows * block
     g.width = np.full(rows.shape, nc * block, dtype=np.int64)

@@ -21,7 +21,7 @@ from ._data import (
 from ._ncells import inflation
 from .interface import register
 
-__all__ = ["fit_lsq", "fit_irls"]
+__all__ = ["fit_lsq", "fit_irls", "fit_lsq_stacked"]
 
 #: Relative noise floor: residuals below ``NOISE_FLOOR * rms|v|`` count as exact.
 NOISE_FLOOR = 1e-6
@@ -108,7 +108,13 @@ class _Moments:
 def _solve(data: WindowData, w: np.ndarray):
     """Closed-form weighted LSQ of ``v ~ A p + b`` for every window."""
     M = _Moments(data, w)
-    m = (w > 0).sum(1)
+    sol = _solve_moments(M, (w > 0).sum(1))
+    sol.M = M
+    return sol
+
+
+def _solve_moments(M, m: np.ndarray):
+    """The closed-form solution of every window from its moments ``M`` (``Mw, Mu, Mv, vv, o``) and cell counts ``m``."""
     sw = M.Mw[:, 0]
     safe = np.where(sw > 0, sw, 1.0)
     c = M.Mw[:, 1:3] / safe[:, None]
@@ -149,7 +155,16 @@ def _solve(data: WindowData, w: np.ndarray):
     S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1] = Sxx, Sxy, Sxy, Syy
     explained = sw * np.einsum("nij,njk,nik->n", G, S, G)
     rss_a = np.maximum(rss_t - explained, 0.0)
-    return _Solution(M, A, b, G, e, Sinv, sw, m, status, rss_a, rss_t)
+    return _Solution(None, A, b, G, e, Sinv, sw, m, status, rss_a, rss_t)
+
+
+class _Stacked:
+    """The moments of several groups of windows (each with its own cell count), stacked window by window."""
+
+    def __init__(self, parts):
+        for k in ("Mw", "Mu", "Mv", "vv", "o"):
+            setattr(self, k, np.concatenate([getattr(p, k) if k != "o" else np.broadcast_to(p.o, (len(p.vv), 2))
+                                             for p in parts]))
 
 
 class _Solution:
@@ -160,14 +175,13 @@ class _Solution:
         self.sw, self.m, self.status, self.rss_a, self.rss_t = sw, m, status, rss_a, rss_t
 
 
-def _fit_quality(sol: "_Solution", w: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+def _fit_quality(M: _Moments, w: np.ndarray, px: np.ndarray, py: np.ndarray) -> np.ndarray:
     """Eq. 4.27 ``C = 1 - sum w |sin(theta_obs - theta_pred)| / sum w``, from the local model.
 
     The observed orientation is that of the cell's vector (the data the fit
     used), so ``|sin| = |v x pred| / (|v| |pred|)`` needs no trigonometry.
     ``px, py``: the per-cell predictions (overwritten).
     """
-    M = sol.M
     cross = M.u * py
     cross -= M.v * px
     np.abs(cross, out=cross)
@@ -193,12 +207,22 @@ def _f_critical(alpha: float, df2: np.ndarray) -> np.ndarray:
 
 
 def _finish(name, data, w, sol, alpha, extras, effective_cells=True):
-    # ``w``: the weights the solution used; C is measured with the data's own weights.
+    """The :class:`FitResult` of one group of windows from its solution."""
+    return _finish_groups(name, [(data, w, sol.M)], sol, alpha, extras, effective_cells)
+
+
+def _finish_groups(name, groups, sol, alpha, extras, effective_cells=True):
+    """The :class:`FitResult` of the stacked windows of ``groups``, ``(data, w, moments)`` each.
+
+    ``w``: the weights the solution used; C is measured with the data's own weights.
+    """
     status, m, sw = sol.status, sol.m, sol.sw
+    n = len(status)
     good = status == STATUS_OK
     safe_sw = np.where(sw > 0, sw, 1.0)
     rss_a, rss_t = sol.rss_a, sol.rss_t
-    ms_v = sol.M.vv / safe_sw
+    vv = groups[0][2].vv if len(groups) == 1 else np.concatenate([g[2].vv for g in groups])
+    ms_v = vv / safe_sw
     # Weights are normalised to the number of cells so that they act as
     # counts in the F-test (binary weights: exactly the cell counts).
     scale_w = m / safe_sw
@@ -208,28 +232,34 @@ def _finish(name, data, w, sol, alpha, extras, effective_cells=True):
     exact = rss_a_c <= floor
     denom = np.maximum(rss_a_c, floor) / np.maximum(df2, 1)
     denom = np.where(denom > 0, denom, np.finfo(float).tiny)  # windows without motion
-    px, py = sol.M.predict(sol.G, sol.e)
-    # Spatially correlated errors: variance inflation f, M_eff = m / f cells.
-    if effective_cells:
-        used = (w > 0) & good[:, None]
-        res = np.empty((2,) + px.shape)  # the components' residuals, as a (n, M, 2) view
-        np.subtract(sol.M.u, px, out=res[0])
-        np.subtract(sol.M.v, py, out=res[1])
-        infl = np.where(good & ~exact, inflation(np.moveaxis(res, 0, -1), used, sol.M.L), 1.0)
-    else:
-        infl = np.ones(len(status))
+    infl = np.ones(n)
+    fit = np.empty(n)
+    start = 0
+    for data, w, M in groups:
+        sl = slice(start, start + data.n_windows)
+        start = sl.stop
+        px, py = M.predict(sol.G[sl], sol.e[sl])
+        # Spatially correlated errors: variance inflation f, M_eff = m / f cells.
+        if effective_cells:
+            g = good[sl]
+            used = (w > 0) & g[:, None]
+            res = np.empty((2,) + px.shape)  # the components' residuals, as a (n, M, 2) view
+            np.subtract(M.u, px, out=res[0])
+            np.subtract(M.v, py, out=res[1])
+            infl[sl] = np.where(g & ~exact[sl], inflation(np.moveaxis(res, 0, -1), used, M.L), 1.0)
+        fit[sl] = _fit_quality(M, data.weights, px, py)
     m_eff = m / infl
     df2_eff = np.maximum(np.floor(2 * m_eff - 6), 1).astype(np.int64)
     F = np.maximum(rss_t_c - rss_a_c, 0.0) / 4.0 / denom
     fcrit = _f_critical(alpha, df2_eff)
     uniform = good & (F / infl < fcrit)
     sigma2 = denom  # RSS over 2m scalar observations / (2m - 6): per-component variance
-    cov = np.zeros((len(status), 4, 4))
+    cov = np.zeros((n, 4, 4))
     blk = (sigma2 * infl / np.maximum(m, 1))[:, None, None] * sol.Sinv
     cov[:, 0:2, 0:2] = blk
     cov[:, 2:4, 2:4] = blk
     cov[~good] = np.nan
-    fit = np.where(good, _fit_quality(sol, data.weights, px, py), np.nan)
+    fit[~good] = np.nan
     residual = np.where(good, np.sqrt(rss_a / safe_sw), np.nan)
     extras = dict(extras, F=F, rss_affine=rss_a, rss_translation=rss_t, inflation=infl)
     return FitResult(
@@ -246,6 +276,22 @@ def _finish(name, data, w, sol, alpha, extras, effective_cells=True):
         extras=extras,
         n_effective=np.where(good, m_eff, np.nan),
     )
+
+
+def fit_lsq_stacked(datas, *, alpha: float = 1e-3, effective_cells: bool = True) -> FitResult:
+    """:func:`fit_lsq` of several groups of windows (any cell counts) in one pass, rows stacked in order.
+
+    Row for row the numbers of separate :func:`fit_lsq` calls: every
+    per-window step is elementwise, so one stack pays the steps' call
+    overhead once (the streaming detector fits its windows and the whole
+    frame together).
+    """
+    alpha = check_float_range("alpha", alpha, 0.0, 1.0, lo_open=True, hi_open=True)
+    parts = [_Moments(d, d.weights) for d in datas]
+    m = np.concatenate([(d.weights > 0).sum(1) for d in datas])
+    sol = _solve_moments(parts[0] if len(parts) == 1 else _Stacked(parts), m)
+    return _finish_groups("lsq", [(d, d.weights, p) for d, p in zip(datas, parts)], sol, alpha, {},
+                          bool(effective_cells))
 
 
 @register("lsq")
@@ -303,9 +349,7 @@ def fit_lsq(data: WindowData, *, rng=None, alpha: float = 1e-3, effective_cells:
     >>> np.round(r.A[0], 6).tolist(), np.round(r.critical_point[0], 6).tolist()
     ([[0.0, 1.0], [1.0, 0.0]], [-30.0, -30.0])
     """
-    alpha = check_float_range("alpha", alpha, 0.0, 1.0, lo_open=True, hi_open=True)
-    w = data.weights
-    return _finish("lsq", data, w, _solve(data, w), alpha, {}, bool(effective_cells))
+    return fit_lsq_stacked([data], alpha=alpha, effective_cells=effective_cells)
 
 
 @register("irls")

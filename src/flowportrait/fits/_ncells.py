@@ -103,17 +103,17 @@ def _lag_weights(R: int, C: int, h: int) -> np.ndarray:
     return out
 
 
-def _lag_sums(E: np.ndarray, R: int, C: int, h: int) -> tuple[np.ndarray, np.ndarray]:
-    """Sums of the lag-``h`` products of (k, n, R C) row-major ``E`` along columns and along rows, (n,) each.
+def _lag_sums(E: np.ndarray, C: int, h: int) -> tuple[np.ndarray, np.ndarray]:
+    """Sums of the lag-``h`` products of (k, n, R C) row-major ``E`` along columns and along rows, (k, n) each.
 
     A lag along the rows is a shift of ``h C`` of the flat index; a lag along
     the columns a shift of ``h`` that drops the pairs wrapping into the next row.
     """
     k, n, m = E.shape
-    col = (E[:, :, h:] * E[:, :, :-h]).reshape(k * n, m - h) @ _lag_weights(R, C, h)
+    col = (E[:, :, h:] * E[:, :, :-h]).reshape(k * n, m - h) @ _lag_weights(m // C, C, h)
     s = h * C
-    row = np.einsum("knm,knm->n", E[:, :, s:], E[:, :, :-s])
-    return col.reshape(k, n).sum(0), row
+    row = np.einsum("knm,knm->kn", E[:, :, s:], E[:, :, :-s])
+    return col.reshape(k, n), row
 
 
 def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None) -> np.ndarray:
@@ -146,24 +146,24 @@ def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None)
         order = np.argsort(flat)
         E = E[:, :, order]
         mask = mask[:, order]
+    k = E.shape[0]
+    if not full:  # the cell mask rides along as one more component: its lag sums are the pair counts
+        E = np.concatenate([E, mask[None].astype(np.float64)])
     E = np.ascontiguousarray(E, dtype=np.float64)
-    g0 = np.einsum("knm,knm->n", E, E)
-    lags = {h: _lag_sums(E, R, C, h) for h in (1, 2)}
-    if full:
-        cnt0 = float(m)
-        counts = {h: (np.full(n, float(R * (C - h))), np.full(n, float((R - h) * C))) for h in (1, 2)}
-    else:
-        Mf = mask.astype(np.float64)[None]
-        cnt0 = Mf[0].sum(1)
-        counts = {h: _lag_sums(Mf, R, C, h) for h in (1, 2)}
+    sq = np.einsum("knm,knm->kn", E, E)
+    g0 = sq[:k].sum(0)
+    cnt0 = float(m) if full else sq[k]
     ok = g0 > 0
     gam0 = np.where(ok, g0 / np.maximum(cnt0, 1.0), 1.0)
 
     def rho(h):
-        (sc, sr), (cc, cr) = lags[h], counts[h]
-        col = np.divide(sc, cc, out=np.zeros(n), where=cc > 0)
-        row = np.divide(sr, cr, out=np.zeros(n), where=cr > 0)
-        return (col + row) / (2.0 * gam0)
+        col, row = _lag_sums(E, C, h)
+        if full:
+            cc, cr = float(R * (C - h)), float((R - h) * C)
+        else:
+            cc, cr = col[k], row[k]
+        return (np.divide(col[:k].sum(0), cc, out=np.zeros(n), where=cc > 0)
+                + np.divide(row[:k].sum(0), cr, out=np.zeros(n), where=cr > 0)) / (2.0 * gam0)
 
     # rows and columns pooled: an isotropic correlation
     f = _radial_sum(rho(1), rho(2), max(1, min(R, C) // 2))
