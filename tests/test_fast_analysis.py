@@ -186,3 +186,20 @@ def test_detector_features_equal_its_separate_window_and_whole_frame_fits(real_f
         np.testing.assert_array_equal(r.features.type, ff.portraits.type)
         assert r.features.global_fit == gres.fit[0]
         assert r.global_type == gpt.names[0]
+
+
+def test_median_and_quantile_are_numpys_bit_for_bit():
+    from flowportrait._numeric import median, quantile
+
+    rng = np.random.default_rng(7)
+    for trial in range(600):
+        shape = [(int(rng.integers(1, 40)),), (int(rng.integers(1, 30)), int(rng.integers(1, 13)))][trial % 2]
+        a = rng.normal(size=shape) * 10 ** rng.uniform(-3, 3)
+        if trial % 5 == 0:
+            a = np.round(a, 1)  # ties
+        if trial % 7 == 0:
+            a.ravel()[rng.integers(a.size)] = np.nan
+        axis = [None, 0, -1][trial % 3] if a.ndim > 1 else None
+        q = float(rng.choice([0.0, 0.05, 0.5, 0.9, 1.0, rng.random()]))
+        np.testing.assert_array_equal(median(a, axis=axis), np.median(a, axis=axis))
+        np.testing.assert_array_equal(quantile(a, q, axis=axis), np.quantile(a, q, axis=axis))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["norm2"]
+__all__ = ["norm2", "median", "quantile"]
 
 
 def norm2(x, y) -> np.ndarray:
@@ -18,3 +18,52 @@ def norm2(x, y) -> np.ndarray:
     out = x * x
     out += y * y
     return np.sqrt(out, out=out)
+
+
+def median(a, axis=None):
+    """``np.median(a, axis)`` with the same result bit for bit, without its per-call overhead.
+
+    NaN where a slice holds a NaN (as ``np.median``); float input. numpy's
+    median and quantile cost tens of microseconds a call on the small
+    reference buffers of the streaming scorers, most of it bookkeeping; one
+    sort does the work here.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    if axis is None:
+        a = a.ravel()
+        axis = 0
+    n = a.shape[axis]
+    if n == 0:
+        return np.median(a, axis=axis)  # numpy's warning and NaN
+    s = np.sort(a, axis=axis)  # NaN sort last
+    hi = np.take(s, n // 2, axis=axis)
+    out = hi if n % 2 else (np.take(s, n // 2 - 1, axis=axis) + hi) / 2.0
+    return np.where(np.isnan(np.take(s, n - 1, axis=axis)), np.nan, out)[()]
+
+
+def quantile(a, q: float, axis=None):
+    """``np.quantile(a, q, axis)`` (method ``linear``, scalar ``q``) bit for bit, without its per-call overhead."""
+    a = np.asarray(a, dtype=np.float64)
+    if axis is None:
+        a = a.ravel()
+        axis = 0
+    n = a.shape[axis]
+    if n == 0:
+        return np.quantile(a, q, axis=axis)
+    q = float(q)
+    s = np.sort(a, axis=axis)
+    vi = (n - 1) * q  # numpy's virtual index (method linear)
+    if vi >= n - 1:
+        lo = hi = n - 1
+        gamma = vi - (-1.0)
+    elif vi < 0:
+        lo = hi = 0
+        gamma = vi
+    else:
+        lo = int(np.floor(vi))
+        hi = lo + 1
+        gamma = vi - lo
+    x0, x1 = np.take(s, lo, axis=axis), np.take(s, hi, axis=axis)
+    d = x1 - x0
+    out = x1 - d * (1 - gamma) if gamma >= 0.5 else x0 + d * gamma
+    return np.where(np.isnan(np.take(s, n - 1, axis=axis)), np.nan, out)[()]

@@ -53,6 +53,7 @@ import numpy as np
 
 from ..classify._types import PORTRAIT_TYPES, STILL
 from .presets import DetectorConfig
+from .._numeric import median, quantile
 from .reference import RingBuffer, _nanmedian, robust_location_scale
 
 __all__ = ["FrameScore", "ReferenceScorer", "ThesisScorer", "make_scorer"]
@@ -189,8 +190,8 @@ def magnitude_criterion(x, ref, cfg, floor: float = 1e-9) -> tuple[float, np.nda
     move ``magnitude_ratio`` times faster than their normal level), the windows
     that changed, and the scene floor ``S`` of the normal levels.
     """
-    r = np.median(ref, axis=0)  # finite by construction
-    S = max(float(np.quantile(r, cfg.scene_quantile)), floor)
+    r = median(ref, axis=0)  # finite by construction
+    S = max(float(quantile(r, cfg.scene_quantile)), floor)
     t = float(np.log2(cfg.magnitude_ratio))
     d = np.log2(np.maximum(x, S) / np.maximum(r, S))
     k = max(1, int(round(cfg.top_fraction * len(x))))

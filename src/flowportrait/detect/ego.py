@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._numeric import median
 from ..field import OrientationField
 
 __all__ = ["EgoMotion", "EgoCompensator", "estimate_ego_motion", "compensate", "MIN_MOVING", "MIN_INLIERS"]
@@ -116,7 +117,7 @@ def estimate_ego_motion(fld: OrientationField, *, min_moving: float = MIN_MOVING
     for _ in range(ITERATIONS):
         P = _weighted_affine(X, U, w)
         r = np.hypot(*(U - X @ P).T)
-        scale = max(1.4826 * float(np.median(r)), fld.noise_threshold, 1e-6)
+        scale = max(1.4826 * float(median(r)), fld.noise_threshold, 1e-6)
         w = 1.0 / (1.0 + (r / (2.385 * scale)) ** 2)
     P = _weighted_affine(X, U, w)
     model = X @ P
@@ -187,10 +188,10 @@ class EgoCompensator:
         self._shares.push(ego.inliers)
         self._recent = [*self._recent[-(self._on_frames - 1):], ego.inliers] if self._on_frames > 1 else [ego.inliers]
         if self._on:
-            self._on = float(np.median(self._shares.values())) >= MIN_INLIERS_OFF
+            self._on = float(median(self._shares.values())) >= MIN_INLIERS_OFF
             if not self._on:
                 self._recent = []
-        elif float(np.median(self._recent)) >= MIN_INLIERS:
+        elif float(median(self._recent)) >= MIN_INLIERS:
             self._on = True
             self._shares.fill(self._recent)  # the off-decision looks at frames since it came on
         on = self._on

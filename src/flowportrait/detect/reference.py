@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .._numeric import median
+
 __all__ = ["RingBuffer", "robust_location_scale"]
 
 #: Consistency factor of the MAD for a normal distribution.
@@ -85,7 +87,7 @@ def _nanmedian(a, axis=None):
         axis = 0
     nan = np.isnan(a)
     if not nan.any():
-        return np.median(a, axis=axis) if a.shape[axis] else np.full(np.delete(a.shape, axis), np.nan)[()]
+        return median(a, axis=axis) if a.shape[axis] else np.full(np.delete(a.shape, axis), np.nan)[()]
     s = np.sort(a, axis=axis)  # NaN sort last
     n = np.expand_dims((~nan).sum(axis=axis), axis)
     lo = np.take_along_axis(s, np.maximum((n - 1) // 2, 0), axis)

@@ -312,7 +312,8 @@ def _reduce_float32(flow, mask, h, w, block):
         fm = np.ascontiguousarray(crop)
     sq = cv2.multiply(fm, fm)                  # (u^2, v^2)
     g2c2 = cv2.transform(sq, _SUM_DIFF)        # (u^2 + v^2, u^2 - v^2)
-    uv = fm[..., 0] * fm[..., 1]
+    with np.errstate(over="ignore", invalid="ignore"):  # non-finite sums: the general path drops the pixels
+        uv = fm[..., 0] * fm[..., 1]
     m_uv = _area(fm, w, h)                     # mean vector
     m_c2 = _area(g2c2, w, h)[..., 1]           # mean G^2 cos 2theta
     s2 = 2.0 * _area(uv, w, h)                 # mean G^2 sin 2theta

@@ -202,6 +202,8 @@ def _f_crit_one(alpha: float, df2: int) -> float:
 
 def _f_critical(alpha: float, df2: np.ndarray) -> np.ndarray:
     """Upper ``alpha`` quantiles of ``F(4, df2)`` (cached: windows share a few ``df2`` values)."""
+    if df2.size <= 64:  # a few windows: the cached values one by one
+        return np.array([_f_crit_one(alpha, v) for v in df2.tolist()]).reshape(df2.shape)
     values, inverse = np.unique(df2, return_inverse=True)
     return np.array([_f_crit_one(alpha, int(v)) for v in values])[inverse.reshape(df2.shape)]
 
