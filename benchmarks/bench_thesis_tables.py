@@ -263,37 +263,84 @@ def _rows(lines, counts, meths, dists):
     lines.append("")
 
 
+NOISES_D = (0.0, 0.01, 0.02, 0.05)
+
+
+def _bound(fields, d):
+    """Windows that an unbiased efficient orientation estimator could type at one standard error.
+
+    The rule of :func:`flowportrait.classify.classify_matrices` with its
+    ``undetermined`` check, applied at the *true* ``A`` with the Cramer-Rao
+    covariance of the orientation model (:func:`flowportrait.fits._objective.orientation_crb`).
+    Noise-free windows have a zero bound covariance (all typeable).
+    """
+    from flowportrait.classify.portrait import classify_matrices
+    from flowportrait.fits._objective import orientation_crb
+
+    A = np.stack([f.A for f in fields])
+    b = np.stack([f.b for f in fields])
+    sig = np.array([f.noise_sigma for f in fields])
+    cov = np.where((sig > 0)[:, None, None], orientation_crb(d, A, b, np.where(sig > 0, sig, 1.0)), 0.0)
+    pt = classify_matrices(A, b, cov=cov, signed=False, undetermined=True)
+    return pt.determined & (np.array(pt.names) == np.array([f.kind for f in fields]))
+
+
 def per_type(lines, rng, reps):
     meths = [v for v in variants() if v[0] in METHODS]
     dists = ("inside", "edge", "outside")
-    counts = {}
+    counts, by_noise = {}, {}
     for cp in dists:
         for N in (10, 16):
-            for nz in (0.0, 0.05):
+            for nz in NOISES_D:
                 fields = [random_portrait_field(k, rng, size=N, critical_point=cp, noise=nz) for k in KINDS for _ in range(reps)]
                 d = windows([f.flow for f in fields])
                 truth = np.array([f.kind for f in fields])
-                for label, name, opts in meths:
-                    res = get_method(name)(d, rng=0, **opts)
-                    r, u, w = _tally(classify(res).labels, truth)
+                bnd = _bound(fields, d)
+                for label, name, opts in meths + [("bound", None, None)]:
+                    if name is None:
+                        r, u, w = bnd, ~bnd, np.zeros_like(bnd)
+                    else:
+                        res = get_method(name)(d, rng=0, **opts)
+                        r, u, w = _tally(classify(res).labels, truth)
+                    c = by_noise.setdefault((label, cp, nz), [0, 0, 0])
+                    c[0], c[1], c[2] = c[0] + int(r.sum()), c[1] + int(u.sum()), c[2] + int(w.sum())
                     for k in KINDS:
                         sel = truth == k
                         c = counts.setdefault((label, cp, k), [0, 0, 0])
                         c[0] += int(r[sel].sum())
                         c[1] += int(u[sel].sum())
                         c[2] += int(w[sel].sum())
+    nz_txt = ", ".join(f"{int(z * 100)}" for z in NOISES_D)
     lines += [
-        f"## (d) Per type and critical-point distance, analytic fields (N = 10 and 16, noise 0 and 5 %, {reps} per type and cell)",
+        f"## (d) Per type and critical-point distance, analytic fields (N = 10 and 16, noise {nz_txt} %, {reps} per type and cell)",
         "",
-        "Each cell: windows right / `undetermined` / wrong (of "
-        f"{4 * reps}). `undetermined` (orientation-only fits): moving `A` by one standard error changes the type.",
+        "Noise as the generator makes it (`random_portrait_field(..., noise=x)`): i.i.d. Gaussian on each component"
+        " with `sigma = x * mean_cells |v|`, one sigma for the whole window (not relative to each vector). The"
+        " critical point `outside` is at `3 N` cells from the window centre in a random direction. Each cell:"
+        f" windows right / `undetermined` / wrong (of {len(NOISES_D) * 2 * reps}). `undetermined` (orientation-only"
+        " fits): moving `A` by one standard error changes the type (see *Undetermined* above). **bound**: the"
+        " windows that an unbiased efficient orientation estimator could type at one standard error, i.e. the same"
+        " rule and check applied at the *true* `A` with the Cramer-Rao covariance of the orientation model"
+        " (see *The bound* above); its remainder is counted as undetermined.",
         "",
     ]
-    _rows(lines, counts, [m[0] for m in meths], dists)
+    _rows(lines, counts, [m[0] for m in meths] + ["bound"], dists)
+    lines += ["### Pooled over the six types, per noise level: right / undetermined / wrong", "",
+              "| method | critical point | " + " | ".join(f"{int(z * 100)} %" for z in NOISES_D) + " |",
+              "|---|---|" + "---|" * len(NOISES_D)]
+    for label in [m[0] for m in meths] + ["bound"]:
+        for cp in dists:
+            cells = []
+            for nz in NOISES_D:
+                r, u, w = by_noise[label, cp, nz]
+                n = max(r + u + w, 1)
+                cells.append(f"{r / n:.0%} / {u / n:.0%} / {w / n:.0%}")
+            lines.append(f"| {label} | {cp} | " + " | ".join(cells) + " |")
+    lines.append("")
     return counts
 
 
-def real_textures(lines, reps, seed=2025):
+def real_textures(lines, reps, seed=2025, reps_dis=6, reps_lm=6):
     from flowportrait.flow import get_method as flow_method
     from flowportrait.pipeline import fit_field
     from flowportrait.synthetic.warps import TEXTURES, random_warp
@@ -301,39 +348,44 @@ def real_textures(lines, reps, seed=2025):
     rng = np.random.default_rng(seed)
     dists = ("inside", "edge", "outside")
     cases = {cp: [random_warp(k, rng, size=64, critical_point=cp) for k in KINDS for _ in range(reps)] for cp in dists}
+    rep_of = np.tile(np.arange(reps), len(KINDS))
     meths = list(METHODS)
     lines += [
-        f"## (e) Real textures warped by known linear motions ({reps} per type and distance)",
+        f"## (e) Real textures warped by known linear motions ({reps} per type and distance through Farneback;"
+        f" {reps_dis} through DIS; `lm`, one scipy run per window, on the first {reps_lm} of each)",
         "",
         f"Textures: {', '.join(TEXTURES)} (scikit-image), a random crop of 192 px reduced to 64 x 64 px; the second"
         " frame is the first moved by `v = A p + b` through `cv2.remap` with the exact inverse map, the largest"
         " displacement 2 px. The flow of the pair is estimated, and the whole 64 x 64 field is one window"
-        " (`flowportrait fit FIELD --method M`). Each cell: right / `undetermined` / wrong (of "
-        f"{reps}).",
+        " (`flowportrait fit FIELD --method M`). Each cell: right / `undetermined` / wrong.",
         "",
     ]
     summary = {}
-    for flow_name in ("farneback", "dis"):
+    for flow_name, nrep in (("farneback", reps), ("dis", min(reps_dis, reps))):
         fm = flow_method(flow_name)
-        flows = {cp: [fm(c.frames[0], c.frames[1]) for c in cases[cp]] for cp in dists}
-        epe = {cp: float(np.median([np.median(np.linalg.norm(f - c.flow, axis=-1)) for f, c in zip(flows[cp], cases[cp])]))
+        sub = {cp: [c for c, r in zip(cases[cp], rep_of) if r < nrep] for cp in dists}
+        flows = {cp: [fm(c.frames[0], c.frames[1]) for c in sub[cp]] for cp in dists}
+        epe = {cp: float(np.median([np.median(np.linalg.norm(f - c.flow, axis=-1)) for f, c in zip(flows[cp], sub[cp])]))
                for cp in dists}
         counts = {}
-        tsum = {m: 0.0 for m in meths}
+        tsum = {m: [0.0, 0] for m in meths}
         for m in meths:
+            keep = np.tile(np.arange(nrep), len(KINDS)) < (min(reps_lm, nrep) if m == "lm" else nrep)
             for cp in dists:
+                fl = [f for f, k in zip(flows[cp], keep) if k]
                 t = time.perf_counter()
-                labels = [fit_field(f, method=m, rng=0).portraits.labels[0] for f in flows[cp]]
-                tsum[m] += time.perf_counter() - t
-                truth = np.array([c.kind for c in cases[cp]])
+                labels = [fit_field(f, method=m, rng=0).portraits.labels[0] for f in fl]
+                tsum[m][0] += time.perf_counter() - t
+                tsum[m][1] += len(fl)
+                truth = np.array([c.kind for c, k in zip(sub[cp], keep) if k])
                 r, u, w = _tally(labels, truth)
                 for k in KINDS:
                     sel = truth == k
                     counts[m, cp, k] = [int(r[sel].sum()), int(u[sel].sum()), int(w[sel].sum())]
-        lines += [f"### flow: {flow_name} (median endpoint error: "
+        lines += [f"### flow: {flow_name}, {nrep} per type and distance (median endpoint error: "
                   + ", ".join(f"{cp} {epe[cp]:.2f} px" for cp in dists) + ")", ""]
         _rows(lines, counts, meths, dists)
-        lines += ["Time per 64 x 64 window: " + ", ".join(f"{m} {tsum[m] / (3 * len(cases['inside'])) * 1e3:.1f} ms" for m in meths), ""]
+        lines += ["Time per 64 x 64 window: " + ", ".join(f"{m} {t / max(k, 1) * 1e3:.1f} ms" for m, (t, k) in tsum.items()), ""]
         summary[flow_name] = counts
     return summary
 
@@ -357,11 +409,13 @@ def targets(lines, analytic, real):
         ok = r >= 0.95 and rs >= 0.9 and ri >= 0.9
         lines.append(f"- real-texture warps, Farneback, critical point inside, {m}: {r:.1%} right (target >= 95 %),"
                      f" star node {rs:.0%}, improper node {ri:.0%} (>= 90 % each): {'met' if ok else 'NOT met'}")
-    for m in ("linear", "cmaes"):
+    rb, ub, _ = share(analytic, "bound", ("outside",))
+    for m in ("linear", "lm", "cmaes"):
         r, u, w = share(analytic, m, ("outside",))
         lines.append(f"- analytic, critical point 3N outside, noise <= 5 %, {m}: {r:.1%} right, {u:.1%} undetermined,"
                      f" {w:.1%} wrong (target >= 90 % right, the rest undetermined): {'met' if r >= 0.9 and w == 0 else 'NOT met'}"
-                     f"; wrong rarer than undetermined: {'yes' if w < u else 'no'}")
+                     f"; wrong rarer than undetermined: {'yes' if w < u else 'no'}; the bound: {rb:.1%} typeable"
+                     f" ({'90 % right is out of reach of any unbiased orientation estimator' if rb < 0.9 else 'reachable'})")
     r, u, w = share(analytic, "lsq", ("inside", "edge", "outside"))
     lines.append(f"- analytic, lsq (inside, edge, outside; noise <= 5 %): {r:.1%} right (target >= 99.5 %): {'met' if r >= 0.995 else 'NOT met'}")
     lines.append("")
@@ -414,16 +468,50 @@ def main(argv=None):
         " Gauss-Newton covariance `f sigma^2 (J^T W J)^+` of their unit-norm parameters (`J` the Jacobian of the"
         " residuals, the pseudo-inverse on the unit sphere's tangent space).",
         "",
+        "**Orientation likelihood.** A flow vector `v` seen with isotropic errors of standard deviation `sigma`"
+        " (what the generator adds, and roughly what a flow method makes) has an orientation error of standard"
+        " deviation `sigma / |v|`: the cells where the field is slow, near the critical point, carry the noisiest"
+        " orientations. With `sigma` profiled out the log-likelihood of the orientations is"
+        " `-(m/2) log sum w (n_obs . v)^2 + sum w log |v|`, invariant to the arbitrary scale of `(A, b)`; it is"
+        " maximised by re-weighted Gauss-Newton steps on `sum w rho sin^2(theta - theta_pred)` with"
+        " `rho = |v_pred|^2 / G`, `G` the geometric mean of `|v_pred|^2` (with `G` geometric, `sum w log rho = 0`"
+        " and the derivative of `rho` drops out of the estimating equation). `linear` ends with these steps (from"
+        " its isocline solution and from the translation along the mean orientation), `lm` and `cmaes` after"
+        " their own optimum (`ml_polish`), and the covariance `f sigma^2 (J^T W J)^+` and the uniform test use"
+        " the same weights. The unweighted `sum sin^2` (and the thesis's area sum `sum |sin|`) weigh the noisy"
+        " cells at the critical point like the others.",
+        "",
+        "**The bound.** For the orientations of `v = A p + b` with isotropic vector noise the derivative of"
+        " `theta_i` in `beta = (a, b, c, d, e, f)` is `r_i / |v_i|`, `r_i = (n_x x, n_x y, n_y x, n_y y, n_x, n_y)`"
+        " (`n` the unit normal of `v_i`), and its variance `sigma^2 / |v_i|^2`: the `|v_i|` cancel and the Fisher"
+        " information is `I = sigma^-2 sum_i r_i r_i^T` (the normal matrix of the orientation condition at the true"
+        " orientations), singular along `beta` (the scale). The Cramer-Rao bound is its pseudo-inverse on the"
+        " complement of `beta` (`flowportrait.fits._objective.orientation_crb`). When the critical point is far, `n`"
+        " turns little over the window and the component of `A` along the flow is known only through that turn"
+        " (second order). The bound on typing: the classifier's rule and its `undetermined` check applied at the"
+        " *true* `A` with that covariance; the windows still typed are those that an unbiased efficient estimator"
+        " could type at one standard error. On far windows (N = 16, 5 % noise) the fits' own covariance is the"
+        " bound (median trace ratio 1.0-1.07) and their errors lie within it (mean chi^2 1.7-4.2 of 4: the"
+        " maximum-likelihood fit is slightly biased and less spread than the first-order bound; tested in"
+        " `tests/test_orientation_bound.py`).",
+        "",
         "**Undetermined.** Where the data cannot tell the type, the orientation-only fits (and any fit with"
         " `classify(result, undetermined=True)`) say `undetermined` instead of a best guess: the rule is applied"
         " again at `A +- sqrt(l_k) e_k` along the four principal axes of the covariance of `A`; if any of the"
         " eight points gets another type, the window is `undetermined` (`Portraits.determined` false; the best"
-        " guess stays in `Portraits.type`). Far from the critical point the orientation `theta(q) ~ theta_0 +"
-        " n_0 . A q / |v_0| - (n_0 . A q)(u_0 . A q) / |v_0|^2` (`u_0, n_0` along and across the flow at the"
-        " window centre) carries the row `n_0^T A` at first order but `u_0^T A` only at second order, through"
-        " its product with the first: with the critical point 3N away and 5 % noise that row is known to about"
-        " 40 % (N = 16), and the type is undetermined for most windows; an orientation fit cannot do better"
-        " there, a vector fit (`lsq`) can.",
+        " guess stays in `Portraits.type`). The equality types (star node, improper node, center) are verdicts of"
+        " tests at `z = 2` standard errors; at a point `r = 1` standard error away the test statistic has moved by"
+        " up to `r`, so there their band is taken `z + r` wide. Without that, an equality was determined only when"
+        " its estimate lay within `z - r = 1` standard error of it, 68 % of the true ones: this is why the"
+        " orientation fits lost the improper nodes (and some star nodes) of real flow to `undetermined` while"
+        " `lsq`, which the check does not apply to by default, kept them. An equality accepted because the data"
+        " cannot reject anything is no verdict: the window is also `undetermined` where the `z + r` acceptance"
+        " region reaches the rule's next boundary (improper node: `(z + r) se_D >= p^2`, which accepts every node"
+        " down to a degenerate one and every spiral up to a center; center: `(z + r) se_p >= 2 sqrt(q)`, every"
+        " spiral; star node: `z + r` times the largest standard error of the traceless part reaching `|p| / 2`,"
+        " every node). Far from the critical point the orientation fits know the row of `A` across the flow at"
+        " first order but the row along it only at second order, and most noisy far windows are honestly"
+        " undetermined; a vector fit (`lsq`) can type them.",
         "",
     ]
     if not args.only_new:
@@ -431,7 +519,7 @@ def main(argv=None):
         timing(lines, rng)
         accuracy_grid(lines, rng, reps)
     analytic = per_type(lines, rng, 3 if args.quick else 10)
-    real = real_textures(lines, 3 if args.quick else 6)
+    real = real_textures(lines, 6 if args.quick else 20, reps_dis=3 if args.quick else 6, reps_lm=3 if args.quick else 6)
     targets(lines, analytic, real)
     lines.append(f"Total benchmark time: {time.perf_counter() - t0:.0f} s.")
     text = "\n".join(lines) + "\n"

@@ -41,14 +41,13 @@ __all__ = ["fit_linear", "kmeans_orientations", "elbow", "fit_lines", "lines_poi
 # --------------------------------------------------------------------------- k-means
 
 
-def _kmeans_fixed_k(X, w, k, gen, n_iter):
-    """Weighted batched k-means with k-means++ init; X (n, M, 2), w (n, M)."""
+def _kpp_init(X, w, k, gen):
+    """k-means++ centres (n, k, 2): the first drawn with probability ~ w, then ~ w * D^2."""
     n, M, _ = X.shape
     sw = w.sum(1)
     safe = np.where(sw > 0, sw, 1.0)
     cent = np.zeros((n, k, 2))
     rows = np.arange(n)
-    # k-means++: first centre drawn with probability ~ w, then ~ w * D^2
     prob = w / safe[:, None]
     d2 = np.full((n, M), np.inf)
     for j in range(k):
@@ -61,25 +60,38 @@ def _kmeans_fixed_k(X, w, k, gen, n_iter):
         tot = prob.sum(1)
         # all remaining mass at distance 0: fall back to the weights
         prob = np.where(tot[:, None] > 0, prob, w)
-    labels = np.zeros((n, M), dtype=np.int64)
-    X0, X1 = X[..., 0, None], X[..., 1, None]  # (n, M, 1)
-    wr, wx0, wx1 = w.ravel(), (w * X[..., 0]).ravel(), (w * X[..., 1]).ravel()
-    off = (k * rows)[:, None]
+    return cent
+
+
+def _kmeans_fixed_k(X, w, k, gen, n_iter):
+    """Weighted batched k-means with k-means++ init; X (n, M, 2), w (n, M).
+
+    Each window iterates until its labels stop changing (or ``n_iter``).
+    """
+    n, M, _ = X.shape
+    cent = _kpp_init(X, w, k, gen)
+    rows = np.arange(n)
+    labels = np.full((n, M), -1, dtype=np.int64)
+    act = rows  # windows whose labels still change
     for _ in range(n_iter):
-        # |x - c|^2 = |x|^2 - 2 x.c + |c|^2 (|x|^2 is the same for every c)
-        c0, c1 = cent[:, None, :, 0], cent[:, None, :, 1]
-        d = (c0 * c0 + c1 * c1) - 2.0 * (X0 * c0 + X1 * c1)
-        new = d.argmin(-1)
-        flat = (new + off).ravel()
-        cnt = np.bincount(flat, wr, n * k).reshape(n, k)
-        s0 = np.bincount(flat, wx0, n * k).reshape(n, k)
-        s1 = np.bincount(flat, wx1, n * k).reshape(n, k)
-        safe = np.where(cnt > 0, cnt, 1.0)
-        cent = np.where((cnt > 0)[..., None], np.stack([s0 / safe, s1 / safe], -1), cent)
-        if np.array_equal(new, labels):
-            labels = new
+        if act.size == 0:
             break
-        labels = new
+        Xa, ca = X[act], cent[act]
+        # |x - c|^2 = |x|^2 - 2 x.c + |c|^2 (|x|^2 is the same for every c)
+        c0, c1 = ca[:, None, :, 0], ca[:, None, :, 1]
+        d = (c0 * c0 + c1 * c1) - 2.0 * (Xa[..., 0, None] * c0 + Xa[..., 1, None] * c1)
+        new = d.argmin(-1)
+        wa = w[act]
+        flat = (new + (k * np.arange(act.size))[:, None]).ravel()
+        size = act.size * k
+        cnt = np.bincount(flat, wa.ravel(), size).reshape(-1, k)
+        s0 = np.bincount(flat, (wa * Xa[..., 0]).ravel(), size).reshape(-1, k)
+        s1 = np.bincount(flat, (wa * Xa[..., 1]).ravel(), size).reshape(-1, k)
+        safe = np.where(cnt > 0, cnt, 1.0)
+        cent[act] = np.where((cnt > 0)[..., None], np.stack([s0 / safe, s1 / safe], -1), ca)
+        changed = (new != labels[act]).any(1)
+        labels[act] = new
+        act = act[changed]
     d = ((X - cent[rows[:, None], labels]) ** 2).sum(-1)
     J = (w * d).sum(1)
     return labels, cent, J
@@ -120,7 +132,8 @@ def kmeans_orientations(theta, w, k_max=8, rng=None, n_iter=20, n_bins=64):
     Notes
     -----
     Points ``x = (cos 2theta, sin 2theta)``; one Lloyd loop per ``k`` runs on all
-    windows at once (``(n, points, k)`` distance arrays).
+    windows at once (``(n, points, k)`` distance arrays), each window until its
+    labels stop changing.
     """
     gen = _rng(rng)
     th = np.asarray(theta, dtype=np.float64)
@@ -586,9 +599,16 @@ def fit_linear(
     if have.any():
         p0s = np.where(have[:, None], p0n, 0.0)
         An = _A_given_p0(M6, p0s)
+        act = np.flatnonzero(have)  # windows whose critical point still moves
         for _ in range(refine):
-            p0s, moved = _refine_p0(M6, An, p0s)
-            An = np.where(moved[:, None, None], _A_given_p0(M6, p0s), An)
+            if act.size == 0:
+                break
+            p_new, moved = _refine_p0(M6[act], An[act], p0s[act])
+            step = np.abs(p_new - p0s[act]).max(1)
+            p0s[act] = p_new
+            mv = act[moved]
+            An[mv] = _A_given_p0(M6[mv], p0s[mv])
+            act = act[moved & (step > 1e-8 * (1.0 + np.abs(p_new).max(1)))]
         if use_vectors:
             An = _ols_A(prep, p0s)
         bn = -np.einsum("nij,nj->ni", An, p0s)

@@ -32,6 +32,8 @@ The remaining helpers implement the conventions every orientation-only method
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 from scipy import stats
 
@@ -207,14 +209,20 @@ class Prepared:
         used = w > 0
         self.n_cells = used.sum(1).astype(np.int64)
         # normalisation by the extent of the window's finite cells
-        finite = np.isfinite(np.asarray(data.positions, dtype=np.float64)).all(-1)
-        big = np.where(finite[..., None], p, np.nan)
-        with np.errstate(invalid="ignore"):
-            lo = np.nanmin(np.where(np.isnan(big), np.inf, big), axis=1)
-            hi = np.nanmax(np.where(np.isnan(big), -np.inf, big), axis=1)
-        empty = ~finite.any(1)
-        lo[empty] = 0.0
-        hi[empty] = 0.0
+        L, o = data.layout, data.offsets
+        if L is not None and o is not None and np.isfinite(L).all() and np.isfinite(o).all():
+            # one shared layout: positions = offsets + layout, all finite
+            lo = np.asarray(o, dtype=np.float64) + np.asarray(L, dtype=np.float64).min(0)
+            hi = np.asarray(o, dtype=np.float64) + np.asarray(L, dtype=np.float64).max(0)
+        else:
+            finite = np.isfinite(np.asarray(data.positions, dtype=np.float64)).all(-1)
+            big = np.where(finite[..., None], p, np.nan)
+            with np.errstate(invalid="ignore"):
+                lo = np.nanmin(np.where(np.isnan(big), np.inf, big), axis=1)
+                hi = np.nanmax(np.where(np.isnan(big), -np.inf, big), axis=1)
+            empty = ~finite.any(1)
+            lo[empty] = 0.0
+            hi[empty] = 0.0
         self.c = (lo + hi) / 2.0
         half = (hi - lo).max(1) / 2.0
         self.s = np.where(half > 0, half, 1.0)
@@ -234,6 +242,23 @@ class Prepared:
         status[(status == STATUS_OK) & (iso <= COLLINEAR_RTOL)] = STATUS_SINGULAR
         self.status = status
         self.good = status == STATUS_OK
+
+
+    @cached_property
+    def cs(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(cos theta, sin theta)``, each (n, M)."""
+        return np.cos(self.theta), np.sin(self.theta)
+
+    @cached_property
+    def cs2(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(cos 2 theta, sin 2 theta)``, each (n, M)."""
+        c, s = self.cs
+        return c * c - s * s, 2.0 * c * s
+
+    @cached_property
+    def monomials(self) -> np.ndarray:
+        """(n, M, 6) ``(1, x, y, x^2, xy, y^2)`` of the normalised positions."""
+        return _monomials(self.pn)
 
 
 def prepare(data: WindowData) -> Prepared:
@@ -322,14 +347,16 @@ def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01, in
     (Tables 4.1-4.2: the saddle at (-30, -30) seen through a 4x4 window) has
     ``RSS_1 ~ 0 < RSS_0`` and is not uniform.
     """
-    w, th = prep.w, prep.theta
+    w = prep.w
     m = prep.n_cells.astype(np.float64)
     sw = w.sum(1)
     scale = np.divide(m, sw, out=np.zeros_like(sw), where=sw > 0)
-    C2 = (w * np.cos(2 * th)).sum(1)
-    S2 = (w * np.sin(2 * th)).sum(1)
-    thc = 0.5 * np.arctan2(S2, C2)
-    rss0 = (w * np.sin(th - thc[:, None]) ** 2).sum(1) * scale
+    c2, s2 = prep.cs2
+    C2 = (w * c2).sum(1)
+    S2 = (w * s2).sum(1)
+    # sin^2(theta - theta_c) = (1 - cos 2(theta - theta_c)) / 2, cos 2 theta_c = C2 / R, sin 2 theta_c = S2 / R
+    R = np.hypot(C2, S2)
+    rss0 = np.maximum(0.5 * (sw - R), 0.0) * scale
     rss1 = (w * np.asarray(sin_affine) ** 2).sum(1) * scale
     df2 = m - 5
     floor2 = ORIENTATION_NOISE_FLOOR**2
@@ -434,7 +461,11 @@ def noise_weights(params, pn, w):
     P = params
     vx = P[:, 0, None] * x + P[:, 1, None] * y + P[:, 4, None]
     vy = P[:, 2, None] * x + P[:, 3, None] * y + P[:, 5, None]
-    v2 = vx * vx + vy * vy
+    return _rho(vx * vx + vy * vy, w)
+
+
+def _rho(v2, w):
+    """``v2 / G`` with ``G`` the ``w``-weighted geometric mean of ``v2`` (floored at 1e-12 of the maximum)."""
     v2 = np.maximum(v2, np.maximum(1e-12 * v2.max(1, keepdims=True), 1e-300))
     sw = w.sum(1)
     lg = np.divide((w * np.log(v2)).sum(1), sw, out=np.zeros_like(sw), where=sw > 0)
@@ -442,8 +473,16 @@ def noise_weights(params, pn, w):
 
 
 def _ml_objective(x, pn, c, sn, w):
-    r, gx, gy = _sin_grad(x, pn, c, sn)
-    rho = noise_weights(x, pn, w)
+    """``sum w rho r^2``, the residuals ``r``, ``dr/dv`` and ``rho`` (one pass over the predicted field)."""
+    X, Y = pn[..., 0], pn[..., 1]
+    vx = x[:, 0, None] * X + x[:, 1, None] * Y + x[:, 4, None]
+    vy = x[:, 2, None] * X + x[:, 3, None] * Y + x[:, 5, None]
+    v2 = vx * vx + vy * vy
+    nrm = np.sqrt(np.maximum(v2, 1e-300))
+    r = (vx * sn - vy * c) / nrm
+    gx = (sn - r * vx / nrm) / nrm
+    gy = (-c - r * vy / nrm) / nrm
+    rho = _rho(v2, w)
     return (w * rho * r * r).sum(1), r, gx, gy, rho
 
 
@@ -487,8 +526,8 @@ def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int
     returned unchanged.
     """
     pn, w = prep.pn, prep.w
-    c, sn = np.cos(prep.theta), np.sin(prep.theta)
-    Q = _monomials(pn)
+    c, sn = prep.cs
+    Q = prep.monomials
     x = np.array(params, dtype=np.float64, copy=True)
     nrm = np.linalg.norm(x, axis=1)
     x /= np.where(nrm > 0, nrm, 1.0)[:, None]
@@ -529,8 +568,9 @@ def translation_start(prep: Prepared) -> np.ndarray:
     translation and the first Gauss-Newton step from it solves the
     first-order problem ``theta - theta_c ~ n_c . A p`` directly.
     """
-    w, th = prep.w, prep.theta
-    thc = 0.5 * np.arctan2((w * np.sin(2 * th)).sum(1), (w * np.cos(2 * th)).sum(1))
+    w = prep.w
+    c2, s2 = prep.cs2
+    thc = 0.5 * np.arctan2((w * s2).sum(1), (w * c2).sum(1))
     x = np.zeros((w.shape[0], 6))
     x[:, 4], x[:, 5] = np.cos(thc), np.sin(thc)
     return x
@@ -542,7 +582,7 @@ def polish_best(prep: Prepared, starts, good: np.ndarray, iterations: int = 8) -
     A window that a start already fits exactly (at the noise floor) is not
     polished from the later starts.
     """
-    c, sn = np.cos(prep.theta), np.sin(prep.theta)
+    c, sn = prep.cs
     floor = prep.n_cells * ORIENTATION_NOISE_FLOOR**2
     best, best_f = None, None
     todo = good.copy()
@@ -594,15 +634,15 @@ def orientation_covariance(prep: Prepared, params: np.ndarray, good: np.ndarray)
     from ._lsq import _layout
     from ._ncells import inflation
 
-    pn, th, w = prep.pn, prep.theta, prep.w
+    pn, w = prep.pn, prep.w
     P = params
-    r, gx, gy = _sin_grad(P, pn, np.cos(th), np.sin(th))
+    r, gx, gy = _sin_grad(P, pn, *prep.cs)
     m = prep.n_cells.astype(np.float64)
     sw = w.sum(1)
     scale = np.divide(m, sw, out=np.zeros_like(sw), where=sw > 0)
     rho = noise_weights(P, pn, w)
     ws = w * rho * scale[:, None]
-    H, _ = _normal_equations(ws, r, gx, gy, _monomials(pn))
+    H, _ = _normal_equations(ws, r, gx, gy, prep.monomials)
     rss = (ws * r * r).sum(1)
     used = (w > 0) & good[:, None]
     exact = rss <= np.maximum(m, 1) * ORIENTATION_NOISE_FLOOR**2
