@@ -336,10 +336,11 @@ def fit_cmaes(
     ml_polish : bool
         **(beyond the thesis)** Finish with batched Gauss-Newton steps on the
         orientation likelihood under isotropic vector noise (``sum w rho
-        sin^2``, :func:`~flowportrait.fits._objective.polish`) from the CMA-ES
-        optimum of the area sum: the area sum weighs every orientation alike,
-        though the cells near the critical point are the noisiest. False: the
-        area-sum optimum as it is.
+        sin^2``, :func:`~flowportrait.fits._objective.polish_best`) from the
+        CMA-ES optimum of the area sum and from the translation along the mean
+        orientation, the better kept: the area sum weighs every orientation
+        alike, though the cells near the critical point are the noisiest.
+        False: the area-sum optimum as it is.
 
     Returns
     -------
@@ -429,7 +430,7 @@ def fit_cmaes(
         evals[good] = sum(r["evaluations"] for r in runs)
         stop[good] = np.stack([r["stop"] for r in runs])[pick, cols]
         if ml_polish:
-            params = polish_best(prep, [params], prep.good)
+            params = polish_best(prep, [params, translation_start(prep)], prep.good)
     status = prep.status.copy()
     status[(status == STATUS_OK) & (stop == 5)] = STATUS_NOT_CONVERGED
     extras = dict(
@@ -511,7 +512,8 @@ def fit_lm(
         Significance level of the uniform-vs-affine model selection.
     ml_polish : bool
         **(beyond the thesis)** As in ``cmaes``: finish with Gauss-Newton steps
-        on the orientation likelihood (``sum w rho sin^2``) from the kept run.
+        on the orientation likelihood (``sum w rho sin^2``) from the kept run
+        and from the translation along the mean orientation, the better kept.
 
     Returns
     -------
@@ -574,7 +576,7 @@ def fit_lm(
         if not conv:
             status[i] = STATUS_NOT_CONVERGED
     if ml_polish and prep.good.any():
-        params = polish_best(prep, [params], prep.good)
+        params = polish_best(prep, [params, translation_start(prep)], prep.good)
     extras = dict(objective=obj, iterations=nfev, starts=x0s)
     res = orientation_result("lm", prep, params, status=prep.status.copy(), alpha=alpha, extras=extras)
     return _with_status(res, status)

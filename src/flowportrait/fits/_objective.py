@@ -319,8 +319,8 @@ def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01, in
         Significance level.
     inflation : (n,) float, optional
         Variance inflation ``f`` of spatially correlated residuals
-        (:mod:`flowportrait.fits._ncells`): the test then uses ``F / f`` and
-        ``m_eff = m / f`` cells. Default 1 (independent cells).
+        (:mod:`flowportrait.fits._ncells`): the test then uses ``F / f``
+        against ``F(4, 2 m / (f + 1) - 5)``. Default 1 (independent cells).
 
     Returns
     -------
@@ -341,7 +341,14 @@ def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01, in
         F = ((RSS_0 - RSS_1) / 4) / (RSS_1 / (m - 5)) < F_{1 - alpha}(4, m - 5)
 
     i.e. when the affine model does not explain significantly more of the
-    orientation variation than a translation. With ``m <= 5`` cells the
+    orientation variation than a translation. With spatially correlated
+    residuals (inflation ``f``) the numerator's four squared projections each
+    carry ``f`` times the variance, so ``F / f`` is tested; the residual
+    variance in the denominator is estimated from ``m / sum_h rho(h)^2``
+    effective cells, ``sum_h rho^2 = 1 + (f - 1) / 2`` for a Gaussian
+    correlation (``1 + (f - 1) / 4`` for an exponential one: the Gaussian,
+    the fewest degrees of freedom of the family, is taken), so ``df2 = 2 m /
+    (f + 1) - 5`` (``m - 5`` for independent cells). With ``m <= 5`` cells the
     affine model fits exactly and the window is uniform only when ``RSS_0`` is
     itself below the floor. A noise-free window far from its critical point
     (Tables 4.1-4.2: the saddle at (-30, -30) seen through a 4x4 window) has
@@ -363,7 +370,10 @@ def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01, in
     denom = np.maximum(rss1, np.maximum(df2, 1) * floor2) / np.maximum(df2, 1)
     F = np.maximum(rss0 - rss1, 0.0) / 4.0 / denom
     f = np.ones_like(m) if inflation is None else np.asarray(inflation, dtype=np.float64)
-    df2_eff = np.where(df2 >= 1, np.maximum(m / f - 5, 1), 1)
+    # degrees of freedom of the residual variance from correlated cells: m / sum_h rho(h)^2,
+    # with sum_h rho^2 = 1 + (f - 1) / 2 for a Gaussian correlation (the largest of the
+    # exponential-to-Gaussian family of the inflation estimate; 1 + (f - 1) / 4 exponential)
+    df2_eff = np.where(df2 >= 1, np.maximum(2.0 * m / (f + 1.0) - 5, 1), 1)
     fcrit = stats.f.isf(alpha, 4, df2_eff)
     uniform = np.where(df2 >= 1, F / f < fcrit, rss0 <= np.maximum(m, 1) * floor2)
     return uniform & prep.good, F
