@@ -62,12 +62,12 @@ def portrait_mosaic(rng, n=20, N=16):
     return flow.astype(np.float32), kinds
 
 
-def best(fn, repeat):
+def best(fn, repeat, clock=time.perf_counter):
     out, t = None, np.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         out = fn()
-        t = min(t, time.perf_counter() - t0)
+        t = min(t, clock() - t0)
     return out, t
 
 
@@ -91,16 +91,21 @@ def main():
     print(f"field {flow.shape[1]}x{flow.shape[0]} px, {n} windows of 16x16, noise-free, critical points inside;"
           f" {args.threads} thread(s), best of {args.repeat}")
     _, t_lsq = best(lambda: get_method("lsq")(data), max(args.repeat, 5))
-    print(f"  {'method':<8} {'ms/window':>10} {'vs lsq':>8} {'right':>7}  target")
+    _, c_lsq = best(lambda: get_method("lsq")(data), max(args.repeat, 5), time.process_time)
+    print("  (ms/window: wall clock, best of the repeats; cpu: this process's CPU time, less affected by the"
+          " machine's load)")
+    print(f"  {'method':<8} {'ms/window':>10} {'cpu ms':>8} {'vs lsq':>8} {'right':>7}  target")
     results = {}
     for m in args.methods.split(","):
-        res, t = best(lambda m=m: get_method(m)(data, rng=0), args.repeat if m != "lsq" else max(args.repeat, 5))
+        rep = args.repeat if m != "lsq" else max(args.repeat, 5)
+        res, t = best(lambda m=m: get_method(m)(data, rng=0), rep)
+        _, c = best(lambda m=m: get_method(m)(data, rng=0), rep, time.process_time)
         labels = np.array(classify(res).labels)
         ms = t / n * 1e3
         results[m] = ms
         tgt = TARGET_MS.get(m)
         verdict = "" if tgt is None else f"<= {tgt:g} ms: {'met' if ms <= tgt else 'NOT met'}"
-        print(f"  {m:<8} {ms:10.4f} {t / t_lsq:7.1f}x {np.mean(labels == truth):7.1%}  {verdict}")
+        print(f"  {m:<8} {ms:10.4f} {c / n * 1e3:8.4f} {c / c_lsq:7.1f}x {np.mean(labels == truth):7.1%}  {verdict}")
     # lsq on 10 x 10 windows
     ys, xs = np.mgrid[0:240, 0:320].astype(np.float64)
     A = np.array([[0.01, -0.03], [0.03, 0.01]])
