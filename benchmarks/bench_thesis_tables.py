@@ -466,7 +466,9 @@ def main(argv=None):
         " is multiplied by `f`, and the uniform-vs-affine F-test uses `F / f` against `F(4, 2 M_eff - 6)`. The"
         " orientation-only fits get the same from their orientation residuals `sin(theta - theta_pred)`, with the"
         " Gauss-Newton covariance `f sigma^2 (J^T W J)^+` of their unit-norm parameters (`J` the Jacobian of the"
-        " residuals, the pseudo-inverse on the unit sphere's tangent space).",
+        " residuals, the pseudo-inverse on the unit sphere's tangent space);"
+        " their uniform test uses `F / f` against `F(4, 2 m / (f + 1) - 5)`: a residual variance from correlated cells has `m / sum_h rho(h)^2`"
+        " degrees of freedom, and `sum_h rho^2 = 1 + (f - 1) / 2` for a Gaussian correlation (the fewest of the exponential-to-Gaussian family).",
         "",
         "**Orientation likelihood.** A flow vector `v` seen with isotropic errors of standard deviation `sigma`"
         " (what the generator adds, and roughly what a flow method makes) has an orientation error of standard"
