@@ -14,8 +14,13 @@ criterion is 1 at its threshold:
 ``speed``
     The fastest 3x3-cell spot of a window (the speed of the cells that move
     there) moves ``speed_ratio`` times faster than the scene's normal fastest
-    spot (the reference's median of each frame's fastest spot): a bike among
-    walkers, wherever it is and however few cells it covers.
+    spot (the reference's median of each frame's fastest spot), or, for an
+    object the reference holds in every frame (in view from the first
+    frame), than the fastest spot outside its object (outside a window-sized
+    box around it: the fastest other thing in view, :mod:`._speed`), as the
+    reference's median of that, confirmed by this frame's own: a bike among
+    walkers, wherever it is, however few cells it covers. Scored from the
+    first frame (an empty reference: the frame's own levels).
 ``direction`` (not in the default score: see docs/detector.md, ablation)
     A coherently moving 3x3-cell spot (one object, not a walker's limbs) moves
     in a direction rare for its place: its surprise ``-log p`` in units of
@@ -61,6 +66,7 @@ from ..classify._types import PORTRAIT_TYPES, STILL
 from .criteria import (
     FrameScore, _located_critical_point, cp_criterion, divergence_criterion, magnitude_criterion,
 )
+from ._speed import second_fastest
 from ._direction import N_SECTORS, DirectionReference, spot_motion, type_surprise
 from ._direction import box3 as _box3
 from .ego import INLIER_TOLERANCE
@@ -72,8 +78,11 @@ __all__ = ["SceneScorer", "N_SECTORS"]
 _N_TYPES = len(PORTRAIT_TYPES)
 #: A window takes part in the type criterion when this share of its cells moves.
 TYPE_MIN_ACTIVE = 0.2
-#: The scene's normal fastest spot: this quantile of the reference frames' fastest spots.
+#: The speed criterion's levels: this quantile of the reference frames' fastest spots and fastest spots
+#: outside the fastest object (and this frame's).
 SPEED_QUANTILE = 0.5
+#: Without the frame's own confirmation, the speed criterion's other-object part ranks up to this, just below 1.
+SPEED_RANK = 0.99
 #: A frame whose motion level (0.9 quantile of the cell magnitudes) is this many times both its
 #: neighbours' and the reference's is a shot cut or a codec glitch (no physical motion jumps that way).
 CUT_RATIO = 4.0
@@ -104,6 +113,11 @@ def _typical_speed(mag: np.ndarray, moving: np.ndarray) -> float:
     m = np.sort(m)
     c = np.cumsum(m)
     return float(m[np.searchsorted(c, 0.5 * c[-1])])
+
+
+def _level(ref: np.ndarray, now: float, low: float) -> float:
+    """log2 of the reference's ``SPEED_QUANTILE`` together with this frame's value, at least ``low``."""
+    return float(np.log2(max(float(np.quantile(np.r_[ref, now], SPEED_QUANTILE)), low)))
 
 
 class SceneScorer:
@@ -160,6 +174,7 @@ class SceneScorer:
         R = self._R if L is None else max(self._R, len(L["mag"]))
         self._mag = RingBuffer(R, (n,))
         self._fast = RingBuffer(R)
+        self._walk = RingBuffer(R)
         self._typ = RingBuffer(R, (n,))
         self._div = RingBuffer(R)
         self._cp = RingBuffer(R, (2,))
@@ -199,13 +214,14 @@ class SceneScorer:
             self._fill(self._learned)
 
     def _buffers(self) -> dict:
-        return {"mag": self._mag, "fast": self._fast, "typ": self._typ, "div": self._div, "cp": self._cp,
-                "gfit": self._gfit, "act": self._act, "speed": self._speed, "sector": self._sector,
+        return {"mag": self._mag, "fast": self._fast, "walk": self._walk, "typ": self._typ, "div": self._div,
+                "cp": self._cp, "gfit": self._gfit, "act": self._act, "speed": self._speed, "sector": self._sector,
                 "levels": self._levels}
 
     def _fill(self, rows: dict) -> None:
         for name, rb in self._buffers().items():
-            rb.fill(rows[name])
+            if name in rows:  # (a reference learnt before a buffer existed starts that one empty)
+                rb.fill(rows[name])
         n = rows["mag"].shape[1]
         typ = np.clip(np.asarray(self._typ.values()).astype(np.int64), 0, _N_TYPES - 1)
         self._type_counts[:] = 0.0
@@ -216,7 +232,7 @@ class SceneScorer:
     # --------------------------------------------------------- learned reference
     def start_learning(self) -> None:
         """Record every frame from now on as normal (no decisions): see :meth:`learned_rows`."""
-        self._record = {k: [] for k in ("mag", "fast", "typ", "div", "cp", "gfit", "act", "speed", "sector",
+        self._record = {k: [] for k in ("mag", "fast", "walk", "typ", "div", "cp", "gfit", "act", "speed", "sector",
                                         "levels")}
         self._seen, self._stride = 0, 1
 
@@ -290,6 +306,7 @@ class SceneScorer:
         local = _box3(m) / 9.0  # mean motion of each cell's 3x3 neighbourhood
         picked = local.ravel()[cells]
         fast = picked.max(1) if picked.shape[-1] else np.zeros(len(picked))  # (n,) the fastest spot of each window
+        walk = second_fastest(local, cfg.window)  # the fastest other thing in view
         if "direction" in self._use:
             v_t = _typical_speed(m, mov)
             V = float(np.median(self._speed.values())) if len(self._speed) else v_t
@@ -305,23 +322,30 @@ class SceneScorer:
         dv_s = float(_nanmedian(dvs)) if np.isfinite(dvs).any() else np.nan
         g = float(x.mean())
         have_ref = len(self._mag) >= self._smooth  # a distribution needs a few frames
+        # below the noise threshold nothing moves; with the camera's motion removed, the residual's
+        # flow error grows with the camera's speed: a background cell may be off by INLIER_TOLERANCE of it
+        floor = max(cfg.noise_threshold, INLIER_TOLERANCE * ego.speed if ego_on else 0.0, 1e-9)
 
         # -- criteria against the reference (all 0 before it holds smooth_s of frames)
         e_mag = e_div = e_cp = 0.0
         changed = np.zeros(n, bool)
         crit = np.zeros((3, n))
+        # speed, from the first frame (with the camera moving, every level is at least its image speed):
+        # the fastest spot against the reference's median fastest spot, or, for an object the reference holds
+        # in every frame, against the reference's median of the fastest spot outside its object, confirmed by
+        # this frame's (without the confirmation that part ranks, just below 1, but cannot decide)
+        low = max(floor, ego.speed if ego_on else 0.0)
+        unit = np.log2(cfg.speed_ratio)
+        top = np.log2(np.maximum(fast, 1e-6))
+        normal = _level(self._fast.values(), float(fast.max(initial=0.0)), low)
+        other = np.minimum(top - _level(self._walk.values(), walk, low),
+                           np.maximum(top - np.log2(max(walk, low)), SPEED_RANK * unit))
+        crit[0] = np.maximum(top - normal, other) / unit
+        crit[0][~np.isfinite(crit[0])] = 0.0  # a field of overflowing flow has no speed to compare
         if have_ref:
-            # below the noise threshold nothing moves; with the camera's motion removed, the residual's
-            # flow error grows with the camera's speed: a background cell may be off by INLIER_TOLERANCE of it
-            floor = max(cfg.noise_threshold, INLIER_TOLERANCE * ego.speed if ego_on else 0.0, 1e-9)
             e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg, floor=floor)
             e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg)
             e_cp = cp_criterion(cp, self._cp.values(), features, cfg)
-            # speed: each window's fastest spot against the scene's normal fastest spot
-            # (with the camera moving, a spot must outrun the camera's own image speed)
-            norm = max(float(np.quantile(self._fast.values(), SPEED_QUANTILE)), floor,
-                       ego.speed if ego_on else 0.0)
-            crit[0] = np.log2(np.maximum(fast, 1e-6) / norm) / np.log2(cfg.speed_ratio)
             if "direction" in self._use:  # coherent spots moving in a direction rare for their place
                 surprise = self._dirref.surprise(sector, cfg.direction_prior, cfg.rare_frequency)
                 crit[1] = surprise.ravel()[cells].max(1)
@@ -386,7 +410,7 @@ class SceneScorer:
         if "direction" in self._use:  # every frame, lagged: what moved there before (see _direction)
             self._dirref.push(sector, spot_v)
         if warming or (not self._state and anomaly == 0 and E <= 1.0):
-            self._push(x, fast, typ, sector, dv_s, cp, g, v_t, features.global_fit, spot_v)
+            self._push(x, fast, walk, typ, sector, dv_s, cp, g, v_t, features.global_fit, spot_v)
 
         comps = {
             **{k: float(v) for k, v in values.items()},
@@ -396,11 +420,11 @@ class SceneScorer:
         }
         return FrameScore(float(score), int(anomaly), comps, changed)
 
-    def _push(self, x, fast, typ, sector, dv, cp, g, v_t, gfit, spot_v=None) -> None:
+    def _push(self, x, fast, walk, typ, sector, dv, cp, g, v_t, gfit, spot_v=None) -> None:
         if self._record is not None and self._seen % self._stride == 0:
             gf = float(gfit) if np.isfinite(gfit) else np.nan
-            row = {"mag": x, "fast": float(fast.max()), "typ": typ, "div": dv, "cp": cp, "gfit": gf, "act": g,
-                   "speed": v_t, "sector": sector, "levels": self._last_levels[-1]}
+            row = {"mag": x, "fast": float(fast.max(initial=0.0)), "walk": float(walk), "typ": typ, "div": dv,
+                   "cp": cp, "gfit": gf, "act": g, "speed": v_t, "sector": sector, "levels": self._last_levels[-1]}
             for k, v in row.items():
                 self._record[k].append(v)
             if len(self._record["mag"]) >= 2 * LEARN_MAX_ROWS:  # bounded memory: keep every other row
@@ -411,7 +435,8 @@ class SceneScorer:
             self._seen += 1
         idx = np.arange(len(typ))
         self._mag.push(x)
-        self._fast.push(float(fast.max()))
+        self._fast.push(float(fast.max(initial=0.0)))
+        self._walk.push(float(walk))
         old = self._typ.push(typ)
         self._type_counts[idx, typ] += 1
         if old is not None:
