@@ -62,6 +62,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from .._numeric import quantile
 from ..classify._types import PORTRAIT_TYPES, STILL
 from .criteria import (
     FrameScore, _located_critical_point, cp_criterion, divergence_criterion, magnitude_criterion,
@@ -117,7 +118,7 @@ def _typical_speed(mag: np.ndarray, moving: np.ndarray) -> float:
 
 def _level(ref: np.ndarray, now: float, low: float) -> float:
     """log2 of the reference's ``SPEED_QUANTILE`` together with this frame's value, at least ``low``."""
-    return float(np.log2(max(float(np.quantile(np.r_[ref, now], SPEED_QUANTILE)), low)))
+    return float(np.log2(max(float(quantile(np.r_[ref, now], SPEED_QUANTILE)), low)))
 
 
 class SceneScorer:
@@ -337,11 +338,12 @@ class SceneScorer:
         low = max(floor, ego.speed if ego_on else 0.0)
         unit = np.log2(cfg.speed_ratio)
         top = np.log2(np.maximum(fast, 1e-6))
-        normal = _level(self._fast.values(), float(fast.max(initial=0.0)), low)
-        other = np.minimum(top - _level(self._walk.values(), walk, low),
-                           np.maximum(top - np.log2(max(walk, low)), SPEED_RANK * unit))
-        crit[0] = np.maximum(top - normal, other) / unit
-        crit[0][~np.isfinite(crit[0])] = 0.0  # a field of overflowing flow has no speed to compare
+        with np.errstate(invalid="ignore", over="ignore"):  # a field of overflowing flow: no speed to compare
+            normal = _level(self._fast.values(), float(fast.max(initial=0.0)), low)
+            other = np.minimum(top - _level(self._walk.values(), walk, low),
+                               np.maximum(top - np.log2(max(walk, low)), SPEED_RANK * unit))
+            crit[0] = np.maximum(top - normal, other) / unit
+        crit[0][~np.isfinite(crit[0])] = 0.0
         if have_ref:
             e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg, floor=floor)
             e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg)
