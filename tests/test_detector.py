@@ -225,17 +225,19 @@ def test_time_s_and_frame_index(tex):
 
 
 def test_update_flow_equals_update(tex):
-    """Feeding the flows that the backend computes gives the same results as feeding the frames."""
+    """Feeding the flows that the backend computes, with the frames they came from (for the flow's
+    photometric check), gives the same results as feeding the frames."""
     v = np.tile([1.0, 0.5], (79, 1))
     v[60:] *= 4
     frames = translated(tex, v, size=(160, 120))
-    cfg = get_preset("default", warmup_s=1.0)
+    cfg = get_preset("default", warmup_s=1.0, ego_motion=False)  # the pan speeding up scores
     _, res, s, _ = run(frames, config=cfg, flow="farneback")
     det = Detector(cfg, fps=FPS)
     flows = [
         cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0) for a, b in zip(frames[:-1], frames[1:])
     ]
-    res2 = list(det.run(flows, from_flows=True))
+    res2 = [det.zero_frame()] + [det.update_flow(f, frames=(a, b))
+                                 for f, a, b in zip(flows, frames[:-1], frames[1:])]
     assert len(res2) == len(res) == len(flows) + 1
     np.testing.assert_allclose([r.score for r in res2], s, rtol=1e-6, atol=1e-9)
     assert s.max() > 1.0

@@ -197,12 +197,17 @@ def magnitude_criterion(x, ref, cfg, floor: float = 1e-9) -> tuple[float, np.nda
     return float(np.mean(np.partition(d, len(d) - k)[-k:])) / t, d >= t, S
 
 
-def divergence_criterion(dv: float, ref, S: float, features, cfg) -> float:
-    """The whole-frame divergence ``dv`` as a robust z-score against ``ref``, positive part, over ``divergence_z``."""
+def divergence_criterion(dv: float, ref, S: float, features, cfg, noise: float = 0.0) -> float:
+    """The whole-frame divergence ``dv`` as a robust z-score against ``ref``, positive part, over ``divergence_z``.
+
+    ``noise`` is the flow error the field may carry (px / frame; with the camera's motion removed, the
+    error that grows with the camera's speed): the divergence's scale is never taken below
+    ``noise`` over the half diagonal, the divergence such an error spread over the frame makes.
+    """
     if cfg.divergence_z <= 0 or not np.isfinite(dv):
         return 0.0
     L = 0.5 * _diag(features)
-    loc, scale = robust_location_scale(ref, floor=0.1 * S / L)
+    loc, scale = robust_location_scale(ref, floor=max(0.1 * S, float(noise)) / L)
     if not np.isfinite(loc):
         return 0.0
     return max(0.0, (dv - float(loc)) / float(scale)) / cfg.divergence_z

@@ -170,6 +170,7 @@ class Detector:
         self._scorer = _make_scorer(self.config, self.fps)
         if self._reference_rows is not None:
             self._scorer.use_reference(self._reference_rows)
+        self._residual = None  # the photometric check of the flow being analysed (None: no frames)
         self._ego = None
         if self.config.ego_motion:
             from .ego import EgoCompensator
@@ -240,14 +241,16 @@ class Detector:
         t0 = time.perf_counter()
         flow = self.flow_method(self._prev, frame)
         self.timer.add("flow", time.perf_counter() - t0)
-        self._prev = frame
-        return self._process(flow)
+        prev, self._prev = self._prev, frame
+        return self._process(flow, self._check(prev, frame, flow))
 
-    def update_flow(self, flow: np.ndarray) -> FrameResult:
+    def update_flow(self, flow: np.ndarray, frames=None) -> FrameResult:
         """Feed a precomputed flow from the previous frame to the next one.
 
         A flow stream starts with :meth:`zero_frame` (frame 0, no flow yet);
-        each flow then scores the next frame.
+        each flow then scores the next frame. ``frames``, the ``(previous,
+        next)`` frames the flow was computed from, lets the detector check how
+        well the flow explains their change (:mod:`._reliability`).
         """
         flow = np.asarray(flow)
         if flow.ndim != 3 or flow.shape[-1] != 2 or not np.issubdtype(flow.dtype, np.floating):
@@ -255,7 +258,7 @@ class Detector:
         self._check_shape(flow.shape[:2], "flow")
         if self._index == 0:
             raise RuntimeError("call zero_frame() before the first update_flow()")
-        return self._process(flow)
+        return self._process(flow, None if frames is None else self._check(frames[0], frames[1], flow))
 
     def zero_frame(self) -> FrameResult:
         """Emit frame 0 (no flow yet) of a flow stream."""
@@ -314,27 +317,47 @@ class Detector:
         return dominant_orientation(flow, block=self.config.block, noise_threshold=self.config.noise_threshold,
                                     mask=self._mask)
 
-    def update_field(self, field: OrientationField) -> FrameResult:
+    def update_field(self, field: OrientationField, residual=None) -> FrameResult:
         """Feed the next frame's precomputed (masked) orientation field, e.g. from a cache.
 
         The field must come from :meth:`reduce` (same block size and masks);
         its weights are recomputed with this detector's noise threshold. As
         with :meth:`update_flow`, a stream starts with :meth:`zero_frame`.
+        ``residual`` is the flow's photometric check (:meth:`check_flow`), when known.
         """
         if field.block != self.config.block:
             raise InputError(f"the field has block {field.block} but the detector uses block {self.config.block}")
         if self._index == 0:
             raise RuntimeError("call zero_frame() before the first update_field()")
         self._check_shape(tuple(field.input_shape), "field")
-        return self._process_field(field.with_threshold(self.config.noise_threshold))
+        ok = residual is not None and np.isfinite(np.asarray(residual, float)).any()
+        return self._process_field(field.with_threshold(self.config.noise_threshold),
+                                   residual=np.asarray(residual, float) if ok else None)
 
-    def _process(self, flow: np.ndarray) -> FrameResult:
+    def check_flow(self, prev: np.ndarray, nxt: np.ndarray, flow: np.ndarray) -> np.ndarray:
+        """How well ``flow`` explains the change from ``prev`` to ``nxt`` (masks applied; :mod:`._reliability`)."""
+        from ._reliability import flow_residual
+
+        if self._mask is not None:
+            flow = np.where(self._mask[..., None], np.float32(np.nan), flow)
+        return flow_residual(prev, nxt, flow, self.config.block)
+
+    def _check(self, prev, nxt, flow):
+        t0 = time.perf_counter()
+        prev, nxt = np.asarray(prev), np.asarray(nxt)
+        res = self.check_flow(prev, nxt, flow) if (prev.shape == nxt.shape == tuple(np.shape(flow)[:2])
+                                                   and prev.dtype == nxt.dtype == np.uint8) else None
+        self.timer.totals["flow"] += time.perf_counter() - t0  # part of the flow stage (not a call of its own)
+        return res
+
+    def _process(self, flow: np.ndarray, residual=None) -> FrameResult:
         t0 = time.perf_counter()
         fld = self.reduce(flow)
-        return self._process_field(fld, reduce_s=time.perf_counter() - t0)
+        return self._process_field(fld, reduce_s=time.perf_counter() - t0, residual=residual)
 
-    def _process_field(self, fld: OrientationField, reduce_s: float = 0.0) -> FrameResult:
+    def _process_field(self, fld: OrientationField, reduce_s: float = 0.0, residual=None) -> FrameResult:
         cfg = self.config
+        self._residual = residual
         i = self._index
         t0 = time.perf_counter()
         self._accumulate(fld)
@@ -442,6 +465,7 @@ class Detector:
             residual_A=residual_A,
             ego=ego,
             egomotion=self._egomotion(raw),
+            flow_residual=self._residual,
         )
 
     def _egomotion(self, fld: OrientationField):

@@ -70,6 +70,11 @@ class FrameFeatures:
         The camera motion removed from this frame (None: not estimated).
     egomotion : EgoMotion or None
         The camera's rotation and focus of expansion (vehicle preset only).
+    flow_residual : (3,) float64 or None
+        How well the flow explains the image change
+        (:func:`~flowportrait.detect._reliability.flow_residual`: change,
+        unexplained, unexplained share); None for flow and field inputs
+        without their frames.
     """
 
     frame: int
@@ -97,6 +102,7 @@ class FrameFeatures:
     residual_A: np.ndarray | None = None
     ego: object | None = None
     egomotion: Any = None
+    flow_residual: np.ndarray | None = None
 
     @property
     def n_windows(self) -> int:

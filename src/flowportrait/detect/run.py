@@ -265,6 +265,7 @@ def _results(det: Detector, src, from_flows: bool, n_threads: int):
     try:
         if from_flows:
             yield det.zero_frame(), None
+        last = None
         for item, flow, t_decode, t_flow in stage:
             det.timer.add("decode", t_decode)
             if from_flows:
@@ -273,7 +274,8 @@ def _results(det: Detector, src, from_flows: bool, n_threads: int):
                 yield det.update(item), item
             else:
                 det.timer.add("flow", t_flow)
-                yield det.update_flow(flow), item
+                yield det.update_flow(flow, frames=(last, item)), item
+            last = item
     finally:  # stop the threads (outermost first) before the caller closes the source
         for st in stages:
             st.close()

@@ -60,6 +60,7 @@ from ..classify._types import PORTRAIT_TYPES, STILL
 from .criteria import (
     FrameScore, _located_critical_point, cp_criterion, divergence_criterion, magnitude_criterion,
 )
+from ._reliability import CutRule
 from .ego import INLIER_TOLERANCE
 from .presets import DetectorConfig
 from .reference import RingBuffer, _nanmedian
@@ -132,7 +133,7 @@ class SceneScorer:
 
     component_names = (
         "magnitude", "speed", "direction", "type", "divergence", "cp_shift", "windows_changed", "ego_motion",
-        "shot_cut",
+        "shot_cut", "flow_unexplained",
     )
 
     def __init__(self, config: DetectorConfig, fps: float | None = None):
@@ -148,6 +149,7 @@ class SceneScorer:
         self._hold = int(round(config.hold_s * rate))
         self._use = config.criterion_set
         self._key = None
+        self._cuts = CutRule()
         self._learned: dict | None = None  # a learned reference (fixed base of the reference)
         self._record: dict | None = None  # rows recorded while learning
 
@@ -288,6 +290,9 @@ class SceneScorer:
         cut = bool(len(prev) == 2 and prev[1] > CUT_RATIO * max(prev[0], level,
                                                                  float(np.median(self._levels.values()))
                                                                  if len(self._levels) else 0.0))
+        residual = getattr(features, "flow_residual", None)
+        if residual is not None:  # the frames are known: the cut rule on how much change the flow leaves unexplained
+            cut = self._cuts.update(residual)
         if cut:
             self._allocate(n, shape)
             self._ego_on = ego_on
@@ -320,7 +325,8 @@ class SceneScorer:
             # flow error grows with the camera's speed: a background cell may be off by INLIER_TOLERANCE of it
             floor = max(cfg.noise_threshold, INLIER_TOLERANCE * ego.speed if ego_on else 0.0, 1e-9)
             e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg, floor=floor)
-            e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg)
+            e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg,
+                                         noise=INLIER_TOLERANCE * ego.speed if ego_on else 0.0)
             e_cp = cp_criterion(cp, self._cp.values(), features, cfg)
             # speed: each window's fastest spot against the scene's normal fastest spot
             # (with the camera moving, a spot must outrun the camera's own image speed)
@@ -406,6 +412,7 @@ class SceneScorer:
             "windows_changed": float(changed.sum()),
             "ego_motion": float(ego_on),
             "shot_cut": float(cut),
+            "flow_unexplained": float(residual[2]) if residual is not None else float("nan"),
         }
         return FrameScore(float(score), int(anomaly), comps, changed)
 

@@ -6,7 +6,10 @@ orientation field at its block size (METHOD 2), which is 1/64 of that at
 ``B = 8`` and compresses well. :class:`FieldCache` stores, per frame of a
 sequence, that field's ``theta``, ``direction``, ``magnitude`` and
 ``coherence`` (float16) and ``valid`` (bool), plus the plain baseline's mean
-flow magnitude over the unmasked pixels (float32), in one compressed ``.npz``.
+flow magnitude over the unmasked pixels (float32) and the flow's photometric
+check (``residual``, :mod:`flowportrait.detect._reliability`), in one
+compressed ``.npz``. A file without ``residual`` (an older layout) counts as
+absent.
 
 A file is found by :func:`cache_key`, a hash of everything the stored arrays
 depend on: the source files (resolved path, size, modification time), the flow
@@ -152,6 +155,8 @@ class CachedFields:
     valid : (n_frames - 1, h, w) bool
     flow_mean : (n_frames,) float32
         Mean flow magnitude over the unmasked pixels per frame (0 for frame 0): the plain baseline.
+    residual : (n_frames, 3) float32 or None
+        The flow's photometric check per frame (NaN for frame 0 and where unknown).
     segments : tuple of int
         Frames read from each source.
     block : int
@@ -170,6 +175,7 @@ class CachedFields:
     block: int
     input_shape: tuple[int, int]
     fps: float | None = None
+    residual: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -200,12 +206,15 @@ class FieldRecorder:
         self.input_shape = tuple(int(v) for v in input_shape)
         self._parts: dict[str, list[np.ndarray]] = {k: [] for k in (*_ARRAYS, "valid")}
         self.flow_mean: list[float] = [0.0]
+        self.residual: list[np.ndarray] = [np.full(3, np.nan, np.float32)]
 
-    def add(self, fld: OrientationField, flow_mean: float) -> OrientationField:
+    def add(self, fld: OrientationField, flow_mean: float, residual=None) -> OrientationField:
         for k in _ARRAYS:
             self._parts[k].append(np.asarray(getattr(fld, k), dtype=np.float16))
         self._parts["valid"].append(np.asarray(fld.valid, dtype=bool))
         self.flow_mean.append(float(flow_mean))
+        self.residual.append(np.full(3, np.nan, np.float32) if residual is None
+                             else np.asarray(residual, np.float32).reshape(3))
         k = len(self._parts["valid"])
         return self._view(k)
 
@@ -232,6 +241,7 @@ class FieldRecorder:
             block=self.block,
             input_shape=self.input_shape,
             fps=fps,
+            residual=np.stack(self.residual).astype(np.float32).reshape(n, 3),
         )
 
 
@@ -270,10 +280,11 @@ class FieldCache:
                 arrays = {k: z[k] for k in _ARRAYS}
                 valid = z["valid"].astype(bool)
                 flow_mean = z["flow_mean"].astype(np.float32)
+                residual = z["residual"].astype(np.float32)
         except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError):
             return None
         n = flow_mean.shape[0]
-        if any(a.shape[0] != n - 1 for a in (*arrays.values(), valid)):
+        if any(a.shape[0] != n - 1 for a in (*arrays.values(), valid)) or residual.shape != (n, 3):
             return None
         return CachedFields(
             **arrays,
@@ -283,6 +294,7 @@ class FieldCache:
             block=int(meta["block"]),
             input_shape=tuple(int(v) for v in meta["input_shape"]),
             fps=meta.get("fps"),
+            residual=residual,
         )
 
     def save(self, name: str, key: str, fields: CachedFields, identity: dict | None = None) -> Path:
@@ -307,6 +319,8 @@ class FieldCache:
                         meta=np.array(json.dumps(meta)),
                         valid=fields.valid,
                         flow_mean=fields.flow_mean,
+                        residual=(fields.residual if fields.residual is not None
+                                  else np.full((fields.n_frames, 3), np.nan, np.float32)),
                         **{k: getattr(fields, k) for k in _ARRAYS},
                     )
                 os.chmod(tmp, 0o644)  # mkstemp makes 0600

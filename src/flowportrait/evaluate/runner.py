@@ -519,7 +519,7 @@ def _run_sequence(seq: Sequence, cfg, *, flow, flow_params, extra_masks, resize,
         if cached is not None:
             record(det.zero_frame(), 0)
             for i in range(1, n):
-                record(det.update_field(cached.field(i)), i)
+                record(det.update_field(cached.field(i), None if cached.residual is None else cached.residual[i]), i)
             baseline = cached.flow_mean.astype(np.float64)
             baselines = baseline_scores(cached)
             flow_source, flow_frames = "cache", 0
@@ -648,11 +648,12 @@ def _compute_stream(seq, det, fm, masks, resize, stages, record, fps, extra_redu
                     mag = norm2(flow[..., 0], flow[..., 1])
                     ok = np.isfinite(mag)
                     mean = float(mag[ok].mean()) if ok.any() else 0.0
-                    fld = recorder.add(det.reduce(flow), mean)
+                    residual = det.check_flow(prev, frame, flow)
+                    fld = recorder.add(det.reduce(flow), mean, residual)
                     for b, red in extra_reducers.items():
-                        extra_rec[b].add(red.reduce(flow), mean)
+                        extra_rec[b].add(red.reduce(flow), mean, red.check_flow(prev, frame, flow))
                     det.timer.add("field", time.perf_counter() - t0)
-                    record(det.update_field(fld), i)
+                    record(det.update_field(fld, residual), i)
                 prev = frame
                 i += 1
         finally:
