@@ -14,17 +14,23 @@ criterion is 1 at its threshold:
 ``speed``
     The fastest 3x3-cell spot of a window (the speed of the cells that move
     there) moves ``speed_ratio`` times faster than the scene's normal fastest
-    spot (the reference's median of each frame's fastest spot): a bike among
-    walkers, wherever it is and however few cells it covers.
+    spot (the reference's median of each frame's fastest spot), or, for an
+    object the reference holds in every frame (in view from the first
+    frame), than the fastest spot outside its object (outside a window-sized
+    box around it: the fastest other thing in view, :mod:`._speed`), as the
+    reference's median of that, confirmed by this frame's own: a bike among
+    walkers, wherever it is, however few cells it covers. Scored from the
+    first frame (an empty reference: the frame's own levels).
 ``direction`` (not in the default score: see docs/detector.md, ablation)
-    A ``direction_share`` of a 3x3-cell neighbourhood moves in a direction whose
-    frequency in that neighbourhood's reference is below ``rare_frequency``
-    (counter-flow, a U-turn, a new path). Only cells moving at least half the
-    typical speed count.
+    A coherently moving 3x3-cell spot (one object, not a walker's limbs) moves
+    in a direction rare for its place: its surprise ``-log p`` in units of
+    ``-log rare_frequency``, with ``p`` from the spot's own lagged history and
+    the whole scene's (counter-flow, a U-turn; :mod:`flowportrait.detect._direction`).
 ``type`` (not in the default score)
     A window with motion in at least a fifth of its cells takes a portrait type
-    whose frequency in that window's reference is below ``rare_frequency``
-    (log scale: 1 at that frequency; a new source, sink or rotation).
+    whose frequency among the frames it moved in is below ``rare_frequency``
+    (log scale: 1 at that frequency; a new source, sink or rotation), once it
+    has moved for ``type_evidence_s``.
 ``divergence``
     The whole-frame divergence of the compensated field as a robust z-score.
 ``cp_shift``
@@ -45,9 +51,11 @@ evidence (the divergence, or the magnitude with a quarter of the windows
 changed each) stayed above 1 for ``hold_s`` or longer (an escape): that state ends only after as much normal motion at its normal level
 as the reference holds (an emptied scene is no evidence that normal activity
 resumed), or after ``relearn_s``, when the reference is cleared and relearnt. When the camera starts or stops moving (the ego-motion decision
-changes), or at a shot cut (one frame whose motion level jumps ``CUT_RATIO``
-times above both neighbours and the reference, detected one frame later), the
-reference no longer describes the view: it is relearnt.
+changes), or at a shot cut (one frame whose flow leaves a large change unexplained,
+:class:`~flowportrait.detect._reliability.CutRule`; for flow inputs without their
+frames, one frame whose motion level jumps ``CUT_RATIO`` times above both
+neighbours and the reference; detected one frame later), the reference no longer
+describes the view: it is relearnt.
 """
 
 from __future__ import annotations
@@ -61,6 +69,9 @@ from .criteria import (
     FrameScore, _located_critical_point, cp_criterion, divergence_criterion, magnitude_criterion,
 )
 from ._reliability import CutRule
+from ._speed import second_fastest
+from ._direction import N_SECTORS, DirectionReference, spot_motion, type_surprise
+from ._direction import box3 as _box3
 from .ego import INLIER_TOLERANCE
 from .presets import DetectorConfig
 from .reference import RingBuffer, _nanmedian
@@ -68,14 +79,13 @@ from .reference import RingBuffer, _nanmedian
 __all__ = ["SceneScorer", "N_SECTORS"]
 
 _N_TYPES = len(PORTRAIT_TYPES)
-#: Direction sectors of the per-cell direction histograms.
-N_SECTORS = 8
-#: Prior count per sector and per type (frequencies of rarely seen cells stay near uniform).
-PRIOR = 0.5
 #: A window takes part in the type criterion when this share of its cells moves.
 TYPE_MIN_ACTIVE = 0.2
-#: The scene's normal fastest spot: this quantile of the reference frames' fastest spots.
+#: The speed criterion's levels: this quantile of the reference frames' fastest spots and fastest spots
+#: outside the fastest object (and this frame's).
 SPEED_QUANTILE = 0.5
+#: Without the frame's own confirmation, the speed criterion's other-object part ranks up to this, just below 1.
+SPEED_RANK = 0.99
 #: A frame whose motion level (0.9 quantile of the cell magnitudes) is this many times both its
 #: neighbours' and the reference's is a shot cut or a codec glitch (no physical motion jumps that way).
 CUT_RATIO = 4.0
@@ -83,15 +93,8 @@ CUT_RATIO = 4.0
 LEARN_MAX_ROWS = 3000
 #: Frame-level criteria are the median of the last this many frames (a one-frame glitch never scores).
 GLITCH_FRAMES = 3
-#: Cells moving at least this fraction of the typical speed take part in the direction criterion.
+#: Spots moving at least this fraction of the typical speed take part in the direction criterion.
 DIRECTION_MIN_SPEED = 0.5
-
-
-def _box3(a: np.ndarray) -> np.ndarray:
-    """Sum over each cell's 3x3 neighbourhood (zero padding), over the first two axes."""
-    p = np.pad(a, ((1, 1), (1, 1)) + ((0, 0),) * (a.ndim - 2))
-    r = p[:-2] + p[1:-1] + p[2:]
-    return r[:, :-2] + r[:, 1:-1] + r[:, 2:]
 
 
 @lru_cache(maxsize=16)
@@ -113,6 +116,11 @@ def _typical_speed(mag: np.ndarray, moving: np.ndarray) -> float:
     m = np.sort(m)
     c = np.cumsum(m)
     return float(m[np.searchsorted(c, 0.5 * c[-1])])
+
+
+def _level(ref: np.ndarray, now: float, low: float) -> float:
+    """log2 of the reference's ``SPEED_QUANTILE`` together with this frame's value, at least ``low``."""
+    return float(np.log2(max(float(np.quantile(np.r_[ref, now], SPEED_QUANTILE)), low)))
 
 
 class SceneScorer:
@@ -148,6 +156,8 @@ class SceneScorer:
         self._release = sec(config.release_s)
         self._hold = int(round(config.hold_s * rate))
         self._use = config.criterion_set
+        self._dir_lag = int(round(config.direction_lag_s * rate))
+        self._type_evidence = config.type_evidence_s * rate
         self._key = None
         self._cuts = CutRule()
         self._learned: dict | None = None  # a learned reference (fixed base of the reference)
@@ -168,6 +178,7 @@ class SceneScorer:
         R = self._R if L is None else max(self._R, len(L["mag"]))
         self._mag = RingBuffer(R, (n,))
         self._fast = RingBuffer(R)
+        self._walk = RingBuffer(R)
         self._typ = RingBuffer(R, (n,))
         self._div = RingBuffer(R)
         self._cp = RingBuffer(R, (2,))
@@ -176,7 +187,7 @@ class SceneScorer:
         self._speed = RingBuffer(R)
         self._sector = RingBuffer(R, shape)
         self._type_counts = np.zeros((n, _N_TYPES))
-        self._sector_counts = np.zeros((*shape, N_SECTORS))
+        self._dirref = DirectionReference(shape, R, self._dir_lag, 3 * self.config.block)
         self._no_sector = np.full(shape, -1.0)
         self._h_mag = RingBuffer(k, (n,))
         self._h_crit = RingBuffer(GLITCH_FRAMES, (3,))
@@ -202,32 +213,30 @@ class SceneScorer:
         for rb in self._buffers().values():
             rb.clear()
         self._type_counts[:] = 0.0
-        self._sector_counts[:] = 0.0
+        self._dirref.clear()
         if self._learned is not None:  # relearning starts again from the learned reference
             self._fill(self._learned)
 
     def _buffers(self) -> dict:
-        return {"mag": self._mag, "fast": self._fast, "typ": self._typ, "div": self._div, "cp": self._cp,
-                "gfit": self._gfit, "act": self._act, "speed": self._speed, "sector": self._sector,
+        return {"mag": self._mag, "fast": self._fast, "walk": self._walk, "typ": self._typ, "div": self._div,
+                "cp": self._cp, "gfit": self._gfit, "act": self._act, "speed": self._speed, "sector": self._sector,
                 "levels": self._levels}
 
     def _fill(self, rows: dict) -> None:
         for name, rb in self._buffers().items():
-            rb.fill(rows[name])
+            if name in rows:  # (a reference learnt before a buffer existed starts that one empty)
+                rb.fill(rows[name])
         n = rows["mag"].shape[1]
         typ = np.clip(np.asarray(self._typ.values()).astype(np.int64), 0, _N_TYPES - 1)
         self._type_counts[:] = 0.0
         np.add.at(self._type_counts, (np.broadcast_to(np.arange(n), typ.shape), typ), 1.0)
-        self._sector_counts[:] = 0.0
         if "direction" in self._use:
-            sec = np.asarray(self._sector.values())
-            t, r, c = np.nonzero(sec >= 0)
-            np.add.at(self._sector_counts, (r, c, sec[t, r, c].astype(np.int64)), 1.0)
+            self._dirref.fill(rows["sector"], float(np.median(rows["speed"])))
 
     # --------------------------------------------------------- learned reference
     def start_learning(self) -> None:
         """Record every frame from now on as normal (no decisions): see :meth:`learned_rows`."""
-        self._record = {k: [] for k in ("mag", "fast", "typ", "div", "cp", "gfit", "act", "speed", "sector",
+        self._record = {k: [] for k in ("mag", "fast", "walk", "typ", "div", "cp", "gfit", "act", "speed", "sector",
                                         "levels")}
         self._seen, self._stride = 0, 1
 
@@ -272,6 +281,8 @@ class SceneScorer:
         mag = np.asarray(features.magnitude, dtype=float)
         typ = np.clip(np.asarray(features.type).astype(np.int64), 0, _N_TYPES - 1)
         mov = np.asarray(mov_c, bool)
+        typ_moving = mov.ravel()[cells].mean(1) >= TYPE_MIN_ACTIVE
+        typ = np.where(typ_moving, typ, STILL)  # a window with too little motion has no portrait to judge
         m = np.where(mov, np.asarray(mag_c, float), 0.0)
         cp = _located_critical_point(features)
         A = features.residual_A if features.residual_A is not None else features.global_A
@@ -302,11 +313,14 @@ class SceneScorer:
         local = _box3(m) / 9.0  # mean motion of each cell's 3x3 neighbourhood
         picked = local.ravel()[cells]
         fast = picked.max(1) if picked.shape[-1] else np.zeros(len(picked))  # (n,) the fastest spot of each window
+        walk = second_fastest(local, cfg.window)  # the fastest other thing in view
         if "direction" in self._use:
             v_t = _typical_speed(m, mov)
-            sector = np.where(mov, np.round(np.asarray(dir_c, float) / (2 * np.pi / N_SECTORS)) % N_SECTORS, -1)
+            V = float(np.median(self._speed.values())) if len(self._speed) else v_t
+            sector, spot_v = spot_motion(m, np.asarray(dir_c, float),
+                                         max(cfg.noise_threshold, DIRECTION_MIN_SPEED * V), cfg.direction_coherence)
         else:
-            v_t, sector = 0.0, self._no_sector
+            v_t, sector, spot_v = 0.0, self._no_sector, None
 
         self._h_mag.push(np.where(np.isfinite(mag), mag, 0.0))
         self._h_div.push(dv)
@@ -315,39 +329,36 @@ class SceneScorer:
         dv_s = float(_nanmedian(dvs)) if np.isfinite(dvs).any() else np.nan
         g = float(x.mean())
         have_ref = len(self._mag) >= self._smooth  # a distribution needs a few frames
+        # below the noise threshold nothing moves; with the camera's motion removed, the residual's
+        # flow error grows with the camera's speed: a background cell may be off by INLIER_TOLERANCE of it
+        floor = max(cfg.noise_threshold, INLIER_TOLERANCE * ego.speed if ego_on else 0.0, 1e-9)
 
         # -- criteria against the reference (all 0 before it holds smooth_s of frames)
         e_mag = e_div = e_cp = 0.0
         changed = np.zeros(n, bool)
         crit = np.zeros((3, n))
+        # speed, from the first frame (with the camera moving, every level is at least its image speed):
+        # the fastest spot against the reference's median fastest spot, or, for an object the reference holds
+        # in every frame, against the reference's median of the fastest spot outside its object, confirmed by
+        # this frame's (without the confirmation that part ranks, just below 1, but cannot decide)
+        low = max(floor, ego.speed if ego_on else 0.0)
+        unit = np.log2(cfg.speed_ratio)
+        top = np.log2(np.maximum(fast, 1e-6))
+        normal = _level(self._fast.values(), float(fast.max(initial=0.0)), low)
+        other = np.minimum(top - _level(self._walk.values(), walk, low),
+                           np.maximum(top - np.log2(max(walk, low)), SPEED_RANK * unit))
+        crit[0] = np.maximum(top - normal, other) / unit
+        crit[0][~np.isfinite(crit[0])] = 0.0  # a field of overflowing flow has no speed to compare
         if have_ref:
-            # below the noise threshold nothing moves; with the camera's motion removed, the residual's
-            # flow error grows with the camera's speed: a background cell may be off by INLIER_TOLERANCE of it
-            floor = max(cfg.noise_threshold, INLIER_TOLERANCE * ego.speed if ego_on else 0.0, 1e-9)
             e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg, floor=floor)
             e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg,
                                          noise=INLIER_TOLERANCE * ego.speed if ego_on else 0.0)
             e_cp = cp_criterion(cp, self._cp.values(), features, cfg)
-            # speed: each window's fastest spot against the scene's normal fastest spot
-            # (with the camera moving, a spot must outrun the camera's own image speed)
-            norm = max(float(np.quantile(self._fast.values(), SPEED_QUANTILE)), floor,
-                       ego.speed if ego_on else 0.0)
-            crit[0] = np.log2(np.maximum(fast, 1e-6) / norm) / np.log2(cfg.speed_ratio)
-            if "direction" in self._use:  # sectors rare for the neighbourhood, among cells moving at a real speed
-                V = float(np.median(self._speed.values()))
-                counts = _box3(self._sector_counts)
-                total = counts.sum(-1)
-                s_idx = np.clip(sector, 0, N_SECTORS - 1).astype(np.int64)
-                freq = (np.take_along_axis(counts, s_idx[..., None], -1)[..., 0] + PRIOR) / (
-                    total + N_SECTORS * PRIOR)
-                rare = (sector >= 0) & (m >= DIRECTION_MIN_SPEED * V) & (freq < cfg.rare_frequency)
-                share = _box3(rare.astype(float)) / 9.0
-                crit[1] = share.ravel()[cells].max(1) / cfg.direction_share
-            if "type" in self._use:  # portrait type rare for the window
-                tf = (self._type_counts[np.arange(n), typ] + PRIOR) / (len(self._typ) + _N_TYPES * PRIOR)
-                act = mov.ravel()[cells].mean(1)
-                crit[2] = np.where((act >= TYPE_MIN_ACTIVE) & (typ != STILL),
-                                   np.log(tf) / np.log(cfg.rare_frequency), 0.0)
+            if "direction" in self._use:  # coherent spots moving in a direction rare for their place
+                surprise = self._dirref.surprise(sector, cfg.direction_prior, cfg.rare_frequency)
+                crit[1] = surprise.ravel()[cells].max(1)
+            if "type" in self._use:  # portrait type rare for the window, among the frames it moved in
+                crit[2] = type_surprise(self._type_counts, typ, typ_moving, self._type_evidence, cfg.rare_frequency)
         crit = np.maximum(crit, 0.0)
         # speed: max over the windows, then the median over time (a fast object moves between windows);
         # direction and type: the median over time at each window (the evidence must stay in one place)
@@ -404,8 +415,10 @@ class SceneScorer:
                 self._quiet = 0
                 self._time_in = 0
                 anomaly = 1
+        if "direction" in self._use:  # every frame, lagged: what moved there before (see _direction)
+            self._dirref.push(sector, spot_v)
         if warming or (not self._state and anomaly == 0 and E <= 1.0):
-            self._push(x, fast, typ, sector, dv_s, cp, g, v_t, features.global_fit)
+            self._push(x, fast, walk, typ, sector, dv_s, cp, g, v_t, features.global_fit, spot_v)
 
         comps = {
             **{k: float(v) for k, v in values.items()},
@@ -416,11 +429,11 @@ class SceneScorer:
         }
         return FrameScore(float(score), int(anomaly), comps, changed)
 
-    def _push(self, x, fast, typ, sector, dv, cp, g, v_t, gfit) -> None:
+    def _push(self, x, fast, walk, typ, sector, dv, cp, g, v_t, gfit, spot_v=None) -> None:
         if self._record is not None and self._seen % self._stride == 0:
             gf = float(gfit) if np.isfinite(gfit) else np.nan
-            row = {"mag": x, "fast": float(fast.max()), "typ": typ, "div": dv, "cp": cp, "gfit": gf, "act": g,
-                   "speed": v_t, "sector": sector, "levels": self._last_levels[-1]}
+            row = {"mag": x, "fast": float(fast.max(initial=0.0)), "walk": float(walk), "typ": typ, "div": dv,
+                   "cp": cp, "gfit": gf, "act": g, "speed": v_t, "sector": sector, "levels": self._last_levels[-1]}
             for k, v in row.items():
                 self._record[k].append(v)
             if len(self._record["mag"]) >= 2 * LEARN_MAX_ROWS:  # bounded memory: keep every other row
@@ -431,23 +444,16 @@ class SceneScorer:
             self._seen += 1
         idx = np.arange(len(typ))
         self._mag.push(x)
-        self._fast.push(float(fast.max()))
+        self._fast.push(float(fast.max(initial=0.0)))
+        self._walk.push(float(walk))
         old = self._typ.push(typ)
         self._type_counts[idx, typ] += 1
         if old is not None:
             self._type_counts[idx, old.astype(np.int64)] -= 1
-        old = self._sector.push(sector)
-        if "direction" in self._use:
-            self._add_sectors(sector, 1.0)
-            if old is not None:
-                self._add_sectors(old, -1.0)
+        self._sector.push(sector)
         self._div.push(dv)
         self._cp.push(cp)
         self._gfit.push(float(gfit) if np.isfinite(gfit) else np.nan)
         self._act.push(g)
         self._speed.push(v_t)
         self._levels.push(self._last_levels[-1])
-
-    def _add_sectors(self, sector: np.ndarray, sign: float) -> None:
-        r, c = np.nonzero(sector >= 0)
-        self._sector_counts[r, c, sector[r, c].astype(np.int64)] += sign
