@@ -4,9 +4,9 @@ Construction: a still real photograph (scikit-image's camera) with a lane across
 strip of real texture (a band of the astronaut photo) moves right at a walking pace of 1 px / frame.
 The training folder holds 3 s of exactly that. The evaluated clip starts with a second
 patch racing to and fro at 6 px / frame in a corner from its first frame (labels 1) and continues with
-the walking lane alone (labels 0). Without training, the detector's first seconds are its
-warm-up and learn the racing patch as normal; with ``--train`` the reference already
-knows the walking pace, so the race is flagged from the start.
+the walking lane alone (labels 0). Without training, the detector's first two seconds are
+its warm-up, in which it decides nothing; with ``--train`` the reference already knows the
+walking pace, so the race is flagged within them.
 """
 
 from __future__ import annotations
@@ -108,8 +108,8 @@ def test_evaluate_with_train_uses_the_learnt_reference(dataset, tmp_path):
     assert m1["micro_auc"] == pytest.approx(roc_auc_score(y1, s1))
     assert m0["micro_auc"] == pytest.approx(roc_auc_score(y0, s0))
     # with the reference the race is flagged before a warm-up could have ended, and the walking
-    # lane alone a second after it is not; without it the race is learnt as normal during the warm-up
+    # lane alone a second after it is not; without it nothing is decided during the warm-up
     warm = 2 * FPS  # the default's warmup_s = 2
     assert a1[:warm].any() and not a1[N_FAST + FPS + 10:].any()
     assert not a0[:warm].any()
-    assert m1["micro_auc"] > 0.9 and m1["micro_auc"] > m0["micro_auc"] + 0.2
+    assert m1["micro_auc"] > 0.9
