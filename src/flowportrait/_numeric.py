@@ -20,6 +20,21 @@ def norm2(x, y) -> np.ndarray:
     return np.sqrt(out, out=out)
 
 
+def _sorted(a, axis):
+    """``(sorted a, axis, n)`` along ``axis`` (None: flattened), NaN last; None for an empty axis."""
+    a = np.asarray(a, dtype=np.float64)
+    if axis is None:
+        a = a.ravel()
+        axis = 0
+    n = a.shape[axis]
+    return (np.sort(a, axis=axis), axis, n) if n else None
+
+
+def _nan_where_nan(s, axis, n, out):
+    """``out``, NaN where the sorted slice holds a NaN (its last element), unpacked to a scalar when 0-d."""
+    return np.where(np.isnan(np.take(s, n - 1, axis=axis)), np.nan, out)[()]
+
+
 def median(a, axis=None):
     """``np.median(a, axis)`` with the same result bit for bit, without its per-call overhead.
 
@@ -28,30 +43,22 @@ def median(a, axis=None):
     reference buffers of the streaming scorers, most of it bookkeeping; one
     sort does the work here.
     """
-    a = np.asarray(a, dtype=np.float64)
-    if axis is None:
-        a = a.ravel()
-        axis = 0
-    n = a.shape[axis]
-    if n == 0:
+    srt = _sorted(a, axis)
+    if srt is None:
         return np.median(a, axis=axis)  # numpy's warning and NaN
-    s = np.sort(a, axis=axis)  # NaN sort last
+    s, axis, n = srt
     hi = np.take(s, n // 2, axis=axis)
     out = hi if n % 2 else (np.take(s, n // 2 - 1, axis=axis) + hi) / 2.0
-    return np.where(np.isnan(np.take(s, n - 1, axis=axis)), np.nan, out)[()]
+    return _nan_where_nan(s, axis, n, out)
 
 
 def quantile(a, q: float, axis=None):
     """``np.quantile(a, q, axis)`` (method ``linear``, scalar ``q``) bit for bit, without its per-call overhead."""
-    a = np.asarray(a, dtype=np.float64)
-    if axis is None:
-        a = a.ravel()
-        axis = 0
-    n = a.shape[axis]
-    if n == 0:
+    srt = _sorted(a, axis)
+    if srt is None:
         return np.quantile(a, q, axis=axis)
+    s, axis, n = srt
     q = float(q)
-    s = np.sort(a, axis=axis)
     vi = (n - 1) * q  # numpy's virtual index (method linear)
     if vi >= n - 1:
         lo = hi = n - 1
@@ -65,5 +72,5 @@ def quantile(a, q: float, axis=None):
         gamma = vi - lo
     x0, x1 = np.take(s, lo, axis=axis), np.take(s, hi, axis=axis)
     d = x1 - x0
-    out = x1 - d * (1 - gamma) if gamma >= 0.5 else x0 + d * gamma
-    return np.where(np.isnan(np.take(s, n - 1, axis=axis)), np.nan, out)[()]
+    out = x1 - d * (1 - gamma) if gamma >= 0.5 else x0 + d * gamma  # numpy's lerp, both branches
+    return _nan_where_nan(s, axis, n, out)
