@@ -183,7 +183,8 @@ def _rule(A: np.ndarray, cov, ok: np.ndarray, uni: np.ndarray, tol: "Tolerances"
         St = np.einsum("ij,njk,lk->nil", J, np.where(np.isfinite(cov), cov, 0.0), J) + 1e-300 * np.eye(3)
         with np.errstate(all="ignore"):
             chi2 = np.einsum("ni,ni->n", t, np.linalg.solve(St, t[..., None])[..., 0])
-        crit = np.vectorize(_chi2_crit, otypes=[np.float64])(z)
+        one_z = n == 0 or bool((z == z[0]).all())  # one level for all (the usual case): one cached quantile
+        crit = _chi2_crit(float(z[0])) if one_z and n else np.vectorize(_chi2_crit, otypes=[np.float64])(z)
         t_stat = np.isfinite(chi2) & (chi2 <= crit)
     else:
         t_stat = np.zeros(n, bool)

@@ -79,20 +79,27 @@ class FrameResult:
     field: OrientationField | None = None
 
 
-def _rows(obj, idx: slice):
-    """The rows ``idx`` of a per-window result (FitResult or Portraits): every array field sliced."""
-    from dataclasses import fields, replace
+_FIELD_NAMES: dict = {}
 
-    n = len(obj.status) if hasattr(obj, "status") else len(obj.type)
+
+def _rows(obj, idx: slice):
+    """The rows ``idx`` of a per-window result (FitResult or Portraits): every per-window array sliced."""
+    cls = type(obj)
+    names = _FIELD_NAMES.get(cls)
+    if names is None:
+        from dataclasses import fields
+
+        names = _FIELD_NAMES[cls] = tuple(f.name for f in fields(cls))
+    n = len(obj.type) if hasattr(obj, "type") else len(obj.status)
+
+    def cut(v):
+        return v[idx] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == n else v
+
     kw = {}
-    for f in fields(obj):
-        v = getattr(obj, f.name)
-        if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == n:
-            kw[f.name] = v[idx]
-        elif isinstance(v, dict):
-            kw[f.name] = {k: (a[idx] if isinstance(a, np.ndarray) and a.ndim and a.shape[0] == n else a)
-                          for k, a in v.items()}
-    return replace(obj, **kw)
+    for name in names:
+        v = getattr(obj, name)
+        kw[name] = {k: cut(a) for k, a in v.items()} if isinstance(v, dict) else cut(v)
+    return cls(**kw)
 
 
 def _make_scorer(config, fps):
