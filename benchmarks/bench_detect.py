@@ -15,7 +15,8 @@ Every figure is the median of ``--reps`` alternating runs (range in brackets),
 then RSS after 1,000 and ``--long`` frames (memory must stay flat in video
 length; ``--long 0`` skips it).
 
-    python benchmarks/bench_detect.py [--frames 300] [--reps 3] [--long 10000]
+    python benchmarks/bench_detect.py [--frames 300] [--reps 3] [--long 10000] [--presets default,thesis]
+        [--backends farneback,dis-ultrafast,dis-fast,dis-medium]
 
 Targets (issue 12): default analysis <= 5 % of Farneback's time per frame;
 end to end >= 75 fps with Farneback and >= 300 fps with DIS ultrafast (default
@@ -88,6 +89,8 @@ def main() -> None:
     ap.add_argument("--reps", type=int, default=3)
     ap.add_argument("--long", type=int, default=10000)
     ap.add_argument("--presets", default="default,thesis")
+    ap.add_argument("--backends", default="farneback,dis-ultrafast,dis-fast,dis-medium",
+                    help="flow backends to run (farneback and dis-ultrafast carry the targets)")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     frames = list(make_scene("escape", n_frames=args.frames, seed=1).frames)
@@ -96,9 +99,12 @@ def main() -> None:
 
     rows: dict = {}
     bare: dict = {}
+    wanted = set(args.backends.split(",")) | {"farneback", "dis-ultrafast"}
     for _ in range(args.reps):
         for flow, params in BACKENDS:
             label = flow if not params else f"dis-{params['preset']}"
+            if label not in wanted:
+                continue
             if label in ("farneback", "dis-ultrafast"):
                 bare.setdefault(label, []).append(bare_flow_ms(frames, flow, params))
             for preset in presets:

@@ -69,6 +69,21 @@ def _grid(m: int, layout_bytes: bytes):
     return R, C, flat
 
 
+_ORDERS: dict = {}
+
+
+def _order(flat: np.ndarray):
+    """The permutation putting the cells in row-major grid order; None when they already are (cached per grid)."""
+    key = id(flat)
+    hit = _ORDERS.get(key)
+    if hit is None or hit[0] is not flat:
+        order = None if np.array_equal(flat, np.arange(flat.size)) else np.argsort(flat)
+        if len(_ORDERS) >= 128:  # bounded: the grids come from a bounded cache too
+            _ORDERS.clear()
+        hit = _ORDERS[key] = (flat, order)
+    return hit[1]
+
+
 def grid_of(layout: np.ndarray | None):
     """``(R, C, flat_index)`` when the shared layout is a regular grid, else None."""
     if layout is None:
@@ -142,8 +157,8 @@ def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None)
     E = np.moveaxis(residual, -1, 0)  # (k, n, M): each component's residuals contiguous
     if not full:
         E = np.where(mask, E, 0.0)
-    if not np.array_equal(flat, np.arange(m)):
-        order = np.argsort(flat)
+    order = _order(flat)
+    if order is not None:
         E = E[:, :, order]
         mask = mask[:, order]
     k = E.shape[0]
