@@ -17,7 +17,6 @@ pytest.importorskip("skimage")
 
 from flowportrait.detect import Detector  # noqa: E402
 from flowportrait.field import dominant_orientation, make_windows  # noqa: E402
-from flowportrait.field import orientation as orientation_mod  # noqa: E402
 from flowportrait.fits import get_method  # noqa: E402
 from flowportrait.fits._lsq import fit_lsq_stacked  # noqa: E402
 from flowportrait.fits._ncells import MIN_EFFECTIVE_CELLS, inflation  # noqa: E402
@@ -70,15 +69,6 @@ def test_float32_field_matches_the_plain_per_block_computation(real_flows):
         moving = rho > 0.05
         dd = np.angle(np.exp(1j * (fld.direction - direction)))[moving]
         assert np.abs(dd).max() < 1e-3
-
-
-def test_float32_field_is_bit_identical_to_the_general_reduction(real_flows, monkeypatch):
-    fast = [dominant_orientation(f, 8, 0.05, m) for f in real_flows for m in (None, MASK)]
-    monkeypatch.setattr(orientation_mod, "_reduce_float32", lambda *a: None)  # force the general path
-    slow = [dominant_orientation(f, 8, 0.05, m) for f in real_flows for m in (None, MASK)]
-    for a, b in zip(fast, slow):
-        for k in ("theta", "direction", "magnitude", "coherence", "weights", "valid"):
-            np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
 
 
 def _lstsq_windows(data):

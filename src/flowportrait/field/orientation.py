@@ -214,10 +214,6 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
         mask = np.asarray(mask, dtype=bool)
         if mask.shape != (H, W):
             raise InputError(f"`mask` must have the flow's shape {(H, W)}, got {mask.shape}")
-    if flow.dtype == np.float32:
-        fast = _reduce_float32(flow, mask, h, w, block)
-        if fast is not None:
-            return _finish(*fast, block=block, input_shape=(H, W), noise_threshold=noise_threshold)
     # Contiguous components in the input's precision: float32 flow (all of OpenCV's)
     # is reduced in float32, float64 fields (analytic ones) in float64.
     dt = np.float64 if flow.dtype == np.float64 else np.float32
@@ -229,7 +225,7 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
         # the B x B mean (and far faster than numpy reductions over short axes);
         # it scales by a float32 1/B^2, so float64 input takes numpy's exact sums.
         if dt == np.float32:
-            return _area(a, w, h)
+            return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA).astype(np.float64)
         return a.reshape(h, block, w, block).sum(axis=(1, 3)) / (block * block)
 
     def moments():
@@ -265,82 +261,13 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
     uu += vv
     np.sqrt(uu, out=uu)
     mean_g = bmean(uu)                         # mean G
+    signed = ct * mu + st * mv                 # mean G cos(theta - theta_hat)
     if bad is None:
         frac = np.ones((h, w))
     elif bad is mk:  # the mask alone: its share per block is the same every frame
         frac = _mask_share(mask, mk, bmean, (h, w, block, dt))
     else:
         frac = bmean((~bad).astype(dt))
-    return _finish(theta, ct, st, mu, mv, mean_abs, mean_g, frac, block=block, input_shape=(H, W),
-                   noise_threshold=noise_threshold)
-
-
-def _area(a, w, h) -> np.ndarray:
-    """``B x B`` block means of a float32 image (OpenCV's INTER_AREA by an integer factor), as float64."""
-    return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA).astype(np.float64)
-
-
-#: (mask, a copy of it, crop, the (H, W, 2) float32 keep-factor 1 - mask): the stream's one mask
-_KEEP: list = [None]
-
-
-def _keep2(mask, mk) -> np.ndarray:
-    c = _KEEP[0]
-    if c is not None and c[0] is mask and c[2] == mk.shape and np.array_equal(c[1], mask):
-        return c[3]
-    keep = np.repeat((~mk).astype(np.float32)[..., None], 2, axis=-1)
-    keep.flags.writeable = False
-    _KEEP[0] = (mask, mask.copy(), mk.shape, keep)
-    return keep
-
-
-_SUM_DIFF = np.array([[1.0, 1.0], [1.0, -1.0]], np.float32)  # (a, b) -> (a + b, a - b) per pixel
-
-
-def _reduce_float32(flow, mask, h, w, block):
-    """The block moments of a float32 flow in a few two-channel passes, or None when it holds non-finite vectors.
-
-    Exactly the numbers of the general float32 reduction (same float32
-    operations, same INTER_AREA means), in about a third of its passes.
-    """
-    crop = flow[: h * block, : w * block]
-    mk = None
-    if mask is not None:
-        mk = mask[: h * block, : w * block]
-        fm = crop * _keep2(mask, mk)           # masked pixels -> 0 (and a contiguous copy)
-    else:
-        fm = np.ascontiguousarray(crop)
-    sq = cv2.multiply(fm, fm)                  # (u^2, v^2)
-    g2c2 = cv2.transform(sq, _SUM_DIFF)        # (u^2 + v^2, u^2 - v^2)
-    with np.errstate(over="ignore", invalid="ignore"):  # non-finite sums: the general path drops the pixels
-        uv = fm[..., 0] * fm[..., 1]
-    m_uv = _area(fm, w, h)                     # mean vector
-    m_c2 = _area(g2c2, w, h)[..., 1]           # mean G^2 cos 2theta
-    s2 = 2.0 * _area(uv, w, h)                 # mean G^2 sin 2theta
-    mu, mv = m_uv[..., 0], m_uv[..., 1]
-    if not (np.isfinite(m_c2).all() and np.isfinite(m_uv).all() and np.isfinite(s2).all()):
-        return None
-    theta = 0.5 * np.arctan2(s2, m_c2)
-    ct, st = np.cos(theta), np.sin(theta)
-    cs = np.empty((h, w, 2), np.float32)
-    cs[..., 0], cs[..., 1] = ct, st
-    CS = cv2.resize(cs, (w * block, h * block), interpolation=cv2.INTER_NEAREST)
-    pg = np.empty_like(fm)
-    np.multiply(fm, CS, out=CS)
-    np.add(CS[..., 0], CS[..., 1], out=pg[..., 0])  # G cos(theta - theta_hat)
-    np.sqrt(g2c2[..., 0], out=pg[..., 1])      # G
-    np.abs(pg, out=pg)
-    m_pg = _area(pg, w, h)
-    if mk is None:
-        frac = np.ones((h, w))
-    else:
-        frac = _mask_share(mask, mk, lambda a: _area(a, w, h), (h, w, block, np.float32))
-    return theta, ct, st, mu, mv, m_pg[..., 0], m_pg[..., 1], frac
-
-
-def _finish(theta, ct, st, mu, mv, mean_abs, mean_g, frac, *, block, input_shape, noise_threshold):
-    """The field from its block moments (``frac``: share of valid pixels per block)."""
-    signed = ct * mu + st * mv                 # mean G cos(theta - theta_hat)
     valid = frac > 0
     rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
     coherence = np.where(mean_g > 0, mean_abs / np.where(mean_g > 0, mean_g, 1.0), 0.0)
@@ -357,6 +284,6 @@ def _finish(theta, ct, st, mu, mv, mean_abs, mean_g, frac, *, block, input_shape
         weights=weights,
         valid=valid,
         block=block,
-        input_shape=tuple(input_shape),
+        input_shape=(H, W),
         noise_threshold=noise_threshold,
     )
