@@ -118,8 +118,9 @@ class DetectorConfig:
         Scene scorer: comma-separated criteria in the score (of :data:`CRITERIA`).
     speed_ratio : float
         Speed criterion: the fastest 3x3-cell spot of a window moving this many
-        times faster than the normal level (the larger of the window's own
-        median and the scene's typical moving speed) counts 1.
+        times faster than the reference's median fastest spot, or than the
+        fastest spot outside its object (a window-sized box; the reference's
+        median, confirmed in this frame), counts 1.
     rare_frequency : float
         A direction (of 8 sectors) or a portrait type is rare for a spot or a
         window when its frequency there is below this (its surprise ``-log p``
