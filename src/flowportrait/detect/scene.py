@@ -64,6 +64,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from .._numeric import median, quantile
 from ..classify._types import PORTRAIT_TYPES, STILL
 from .criteria import (
     FrameScore, _located_critical_point, cp_criterion, divergence_criterion, magnitude_criterion,
@@ -120,7 +121,7 @@ def _typical_speed(mag: np.ndarray, moving: np.ndarray) -> float:
 
 def _level(ref: np.ndarray, now: float, low: float) -> float:
     """log2 of the reference's ``SPEED_QUANTILE`` together with this frame's value, at least ``low``."""
-    return float(np.log2(max(float(np.quantile(np.r_[ref, now], SPEED_QUANTILE)), low)))
+    return float(np.log2(max(float(quantile(np.r_[ref, now], SPEED_QUANTILE)), low)))
 
 
 class SceneScorer:
@@ -231,7 +232,7 @@ class SceneScorer:
         self._type_counts[:] = 0.0
         np.add.at(self._type_counts, (np.broadcast_to(np.arange(n), typ.shape), typ), 1.0)
         if "direction" in self._use:
-            self._dirref.fill(rows["sector"], float(np.median(rows["speed"])))
+            self._dirref.fill(rows["sector"], float(median(rows["speed"])))
 
     # --------------------------------------------------------- learned reference
     def start_learning(self) -> None:
@@ -296,10 +297,10 @@ class SceneScorer:
             self._ego_on = ego_on
 
         # -- a shot cut (one frame of nonsense flow between two views): start again from the new view
-        level = float(np.quantile(m, 0.9))
+        level = float(quantile(m, 0.9))
         prev = self._last_levels
         cut = bool(len(prev) == 2 and prev[1] > CUT_RATIO * max(prev[0], level,
-                                                                 float(np.median(self._levels.values()))
+                                                                 float(median(self._levels.values()))
                                                                  if len(self._levels) else 0.0))
         residual = getattr(features, "flow_residual", None)
         if residual is not None:  # the frames are known: the cut rule on how much change the flow leaves unexplained
@@ -316,7 +317,7 @@ class SceneScorer:
         walk = second_fastest(local, cfg.window)  # the fastest other thing in view
         if "direction" in self._use:
             v_t = _typical_speed(m, mov)
-            V = float(np.median(self._speed.values())) if len(self._speed) else v_t
+            V = float(median(self._speed.values())) if len(self._speed) else v_t
             sector, spot_v = spot_motion(m, np.asarray(dir_c, float),
                                          max(cfg.noise_threshold, DIRECTION_MIN_SPEED * V), cfg.direction_coherence)
         else:
@@ -324,7 +325,7 @@ class SceneScorer:
 
         self._h_mag.push(np.where(np.isfinite(mag), mag, 0.0))
         self._h_div.push(dv)
-        x = np.median(self._h_mag.values(), axis=0)
+        x = median(self._h_mag.values(), axis=0)
         dvs = self._h_div.values()
         dv_s = float(_nanmedian(dvs)) if np.isfinite(dvs).any() else np.nan
         g = float(x.mean())
@@ -364,8 +365,8 @@ class SceneScorer:
         # direction and type: the median over time at each window (the evidence must stay in one place)
         self._h_crit.push(np.array([crit[0].max(), 0.0, 0.0]))
         self._h_win.push(crit[1:])
-        e_speed = float(np.median(self._h_crit.values()[:, 0]))
-        e_dir, e_type = (float(v) for v in np.median(self._h_win.values(), axis=0).max(1))
+        e_speed = float(median(self._h_crit.values()[:, 0]))
+        e_dir, e_type = (float(v) for v in median(self._h_win.values(), axis=0).max(1))
 
         gf = self._gfit.values()
         one_portrait = bool(len(gf) and np.isfinite(gf).any() and float(_nanmedian(gf)) >= cfg.cp_min_fit)
@@ -393,7 +394,7 @@ class SceneScorer:
             if E >= 1.0:
                 self._quiet = 0.0
             elif strong:  # an escape: only normal motion at its normal level ends it, an emptied scene does not
-                gref = float(np.median(self._act.values()))
+                gref = float(median(self._act.values()))
                 self._quiet += 1.0 if gref <= 1e-9 else float(
                     np.clip(1.0 + np.log2(max(g, 1e-12) / gref) / np.log2(cfg.activity_band), 0.0, 1.0))
             else:
