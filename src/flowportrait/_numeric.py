@@ -47,6 +47,10 @@ def median(a, axis=None):
     if srt is None:
         return np.median(a, axis=axis)  # numpy's warning and NaN
     s, axis, n = srt
+    if s.ndim == 1:  # one slice: scalar indexing
+        if np.isnan(s[n - 1]):
+            return np.float64(np.nan)
+        return s[n // 2] if n % 2 else (s[n // 2 - 1] + s[n // 2]) / 2.0
     hi = np.take(s, n // 2, axis=axis)
     out = hi if n % 2 else (np.take(s, n // 2 - 1, axis=axis) + hi) / 2.0
     return _nan_where_nan(s, axis, n, out)
@@ -70,7 +74,10 @@ def quantile(a, q: float, axis=None):
         lo = int(np.floor(vi))
         hi = lo + 1
         gamma = vi - lo
-    x0, x1 = np.take(s, lo, axis=axis), np.take(s, hi, axis=axis)
+    one = s.ndim == 1  # one slice: scalar indexing
+    x0, x1 = (s[lo], s[hi]) if one else (np.take(s, lo, axis=axis), np.take(s, hi, axis=axis))
     d = x1 - x0
     out = x1 - d * (1 - gamma) if gamma >= 0.5 else x0 + d * gamma  # numpy's lerp, both branches
+    if one:
+        return np.float64(np.nan) if np.isnan(s[n - 1]) else out
     return _nan_where_nan(s, axis, n, out)
