@@ -49,6 +49,7 @@ ABLATION = [
     ("without cp_shift", {"criteria": "magnitude,speed,divergence"}),
     ("with direction", {"criteria": "magnitude,speed,divergence,cp_shift,direction"}),
     ("with type", {"criteria": "magnitude,speed,divergence,cp_shift,type"}),
+    ("with turn", {"criteria": "magnitude,speed,divergence,cp_shift,turn"}),
     ("without ego-motion compensation", {"ego_motion": False}),
     ("earlier default (preset reference)", {"preset": "reference"}),
 ]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from flowportrait.detect import Detector, get_preset
-from flowportrait.detect._direction import N_SECTORS, PRIOR, DirectionReference, spot_motion, type_surprise
+from flowportrait.detect._direction import N_SECTORS, PRIOR, DirectionReference, TurnTracker, spot_motion, type_surprise
 
 FPS = 30.0
 W, H = 256, 128
@@ -135,3 +135,33 @@ def test_type_surprise_needs_evidence_and_counts_moving_frames_only():
     assert got[0] == pytest.approx(np.log(p) / np.log(0.05)) and got[0] > 1.0
     assert got[1] == 0.0  # not enough evidence
     assert type_surprise(counts, np.array([1, 7]), np.array([True, False]), 20, 0.05)[0] < 1.0
+
+
+def _blob_stream(headings, speed=1.5, shape=(20, 20)):
+    """Cell maps of a 4x4-cell object at the centre moving with the given heading (radians) in each frame."""
+    for th in headings:
+        m = np.zeros(shape)
+        m[8:12, 8:12] = speed
+        yield m, np.full(shape, th)
+
+
+@pytest.mark.parametrize("rate_deg, expected", [(0.0, 0.0), (4.0, 4.0 * 12)])
+def test_turn_tracker_measures_a_steady_turn(rate_deg, expected):
+    """An object whose heading turns 4 degrees a frame turned 48 degrees over 12 frames; a straight one 0."""
+    tr = TurnTracker((20, 20), 12)
+    for m, d in _blob_stream(np.radians(rate_deg) * np.arange(40)):
+        out = tr.update(m, d, 0.5, 0.8)
+    assert np.degrees(out.max()) == pytest.approx(expected, abs=0.5)
+
+
+def test_turn_tracker_ignores_jitter_and_a_change_of_object():
+    rng = np.random.default_rng(0)
+    tr = TurnTracker((20, 20), 12)
+    jitter = np.radians(20.0) * rng.standard_normal(60)  # a walker's gait: the heading swings, not steadily
+    assert max(tr.update(m, d, 0.5, 0.8).max() for m, d in _blob_stream(jitter)) < np.radians(1.0)
+    tr = TurnTracker((20, 20), 12)
+    jump = np.where(np.arange(60) < 30, 0.0, np.pi / 2)  # one object going east, then another going north
+    assert max(tr.update(m, d, 0.5, 0.8).max() for m, d in _blob_stream(jump)) < np.radians(1.0)
+    tr = TurnTracker((20, 20), 12)
+    slow = [(m * 0.1, d) for m, d in _blob_stream(np.radians(4.0) * np.arange(40))]  # below the speed floor
+    assert max(tr.update(m, d, 0.5, 0.8).max() for m, d in slow) < np.radians(1.0)

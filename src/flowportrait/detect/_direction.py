@@ -29,7 +29,7 @@ from collections import deque
 
 import numpy as np
 
-__all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "DirectionReference"]
+__all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "DirectionReference", "type_surprise", "TurnTracker"]
 
 #: Direction sectors of the spot histograms.
 N_SECTORS = 8
@@ -181,3 +181,68 @@ def type_surprise(counts: np.ndarray, typ: np.ndarray, moving: np.ndarray, evide
     p = (counts[np.arange(len(typ)), typ] + PRIOR) / (seen + (n_types - 1) * PRIOR)
     ok = moving & (typ > 0) & (seen >= evidence)
     return np.where(ok, np.log(p) / np.log(rare_frequency), 0.0)
+
+
+#: Cells (per side) of the neighbourhood whose dominant motion the turn criterion follows (56 px at block 8).
+TURN_SPOT = 7
+#: A turn is steady when the direction's residual about its straight-line fit in time stays below this (radians).
+TURN_STEADY = np.radians(5.0)
+#: Between two frames the dominant direction of one object turns by less than this (radians); more: another object.
+TURN_STEP = np.pi / 4
+
+
+def _box(a: np.ndarray, k: int) -> np.ndarray:
+    """Sum over each cell's k x k neighbourhood (zero padding, k odd), over the first two axes."""
+    r = k // 2
+    p = np.pad(a, ((r + 1, r), (r + 1, r)) + ((0, 0),) * (a.ndim - 2))
+    c = p.cumsum(0).cumsum(1)
+    return c[k:, k:] - c[:-k, k:] - c[k:, :-k] + c[:-k, :-k]
+
+
+class TurnTracker:
+    """How far the dominant motion of each neighbourhood turned, steadily, over the last ``frames`` frames.
+
+    The dominant motion of a cell's ``TURN_SPOT`` x ``TURN_SPOT`` neighbourhood
+    is the magnitude-weighted mean of its moving cells' motion; it is followed
+    from frame to frame while it stays coherent (mean resultant length at least
+    ``coherence``) and fast (magnitude-weighted speed at least ``min_speed``) and
+    turns by less than ``TURN_STEP`` per frame (one object). Where it has been
+    followed for ``frames`` frames, the turn is the slope of a straight-line
+    fit of its unwrapped direction against time, times the duration, counted
+    only where the fit's residual is below ``TURN_STEADY``: an object turning
+    at a steady rate (a vehicle making a U-turn), not a walker's gait or two
+    objects in turn. No look-ahead.
+    """
+
+    def __init__(self, shape: tuple[int, int], frames: int):
+        self.frames = max(2, int(frames))
+        self.shape = tuple(shape)
+        self._prev = np.zeros(self.shape, complex)
+        self._acc = np.zeros(self.shape)
+        self._run = np.zeros(self.shape, np.int64)
+        self._hist: deque = deque(maxlen=self.frames + 1)
+        t = np.arange(self.frames + 1) - self.frames / 2.0
+        self._t = t / (t ** 2).sum()
+
+    def update(self, m: np.ndarray, direction: np.ndarray, min_speed: float, coherence: float) -> np.ndarray:
+        """The steady turn (radians, >= 0) of each cell's neighbourhood over the last ``frames`` frames."""
+        k = TURN_SPOT
+        z = _box(np.stack([m * np.cos(direction), m * np.sin(direction), m, m * m], -1), k)
+        Z = z[..., 0] + 1j * z[..., 1]
+        res = np.abs(Z)
+        # coherent, and its magnitude-weighted speed (slow flow-noise cells weigh little) a real speed
+        ok = (z[..., 2] > 0) & (res >= coherence * z[..., 2]) & (z[..., 3] >= min_speed * z[..., 2])
+        step = np.angle(Z * np.conj(self._prev))
+        follow = ok & (self._prev != 0) & (np.abs(step) < TURN_STEP)
+        self._acc = np.where(follow, self._acc + step, 0.0)
+        self._run = np.where(follow, self._run + 1, 0)
+        self._prev = np.where(ok, Z, 0)
+        self._hist.append(self._acc)
+        if len(self._hist) <= self.frames:
+            return np.zeros(self.shape)
+        h = np.asarray(self._hist)
+        h = h - h.mean(0)
+        slope = np.tensordot(self._t, h, 1)  # radians per frame
+        fit = slope * (np.arange(self.frames + 1) - self.frames / 2.0)[:, None, None]
+        steady = np.sqrt(((h - fit) ** 2).mean(0)) < TURN_STEADY
+        return np.where((self._run >= self.frames) & steady, np.abs(slope) * self.frames, 0.0)

@@ -27,7 +27,7 @@ __all__ = ["DetectorConfig", "PRESETS", "get_preset", "SCORERS", "CRITERIA"]
 SCORERS = ("scene", "reference", "thesis", "vehicle")
 
 #: Criteria of the ``scene`` scorer (``criteria`` lists the ones in the score).
-CRITERIA = ("magnitude", "speed", "direction", "type", "divergence", "cp_shift")
+CRITERIA = ("magnitude", "speed", "direction", "type", "turn", "divergence", "cp_shift")
 
 
 @dataclass(frozen=True)
@@ -140,6 +140,10 @@ class DetectorConfig:
         Type criterion: a window must have moved this many seconds in the
         reference before any portrait type is rare for it (its frequency is
         taken over the frames in which it moved).
+    turn_s, turn_angle : float
+        Turn criterion: the dominant motion of a 7x7-cell neighbourhood
+        turning steadily by ``turn_angle`` degrees within ``turn_s`` seconds
+        counts 1 (a vehicle making a U-turn; a walker's gait is not steady).
     release_s : float
         Scene scorer: the anomalous state ends after the evidence has stayed
         below 1 for this long (seconds) ...
@@ -194,6 +198,8 @@ class DetectorConfig:
     direction_prior: float = 2.0
     direction_lag_s: float = 1.0
     type_evidence_s: float = 2.0
+    turn_s: float = 0.4
+    turn_angle: float = 60.0
     release_s: float = 1.0
     hold_s: float = 1.0
     focal: float = 0.0
@@ -239,6 +245,8 @@ class DetectorConfig:
         check_float_range("direction_prior", self.direction_prior, 0.0, float("inf"), lo_open=True, hi_open=True)
         check_float_range("direction_lag_s", self.direction_lag_s, 0.0, 3600.0)
         check_float_range("type_evidence_s", self.type_evidence_s, 0.0, 3600.0)
+        check_float_range("turn_s", self.turn_s, 0.0, 60.0, lo_open=True)
+        check_float_range("turn_angle", self.turn_angle, 0.0, 360.0, lo_open=True)
         check_float_range("rare_frequency", self.rare_frequency, 0.0, 1.0, lo_open=True, hi_open=True)
         check_float_range("release_s", self.release_s, 0.0, float("inf"), lo_open=True)
         check_float_range("hold_s", self.hold_s, 0.0, float("inf"))

@@ -26,6 +26,10 @@ criterion is 1 at its threshold:
     whose frequency among the frames it moved in is below ``rare_frequency``
     (log scale: 1 at that frequency; a new source, sink or rotation), once it
     has moved for ``type_evidence_s``.
+``turn`` (not in the default score)
+    The dominant motion of a 7x7-cell neighbourhood turns steadily by
+    ``turn_angle`` degrees within ``turn_s`` (one object turning, a U-turn;
+    :class:`~flowportrait.detect._direction.TurnTracker`).
 ``divergence``
     The whole-frame divergence of the compensated field as a robust z-score.
 ``cp_shift``
@@ -61,7 +65,7 @@ from ..classify._types import PORTRAIT_TYPES, STILL
 from .criteria import (
     FrameScore, _located_critical_point, cp_criterion, divergence_criterion, magnitude_criterion,
 )
-from ._direction import N_SECTORS, DirectionReference, spot_motion, type_surprise
+from ._direction import N_SECTORS, DirectionReference, TurnTracker, spot_motion, type_surprise
 from ._direction import box3 as _box3
 from .ego import INLIER_TOLERANCE
 from .presets import DetectorConfig
@@ -123,7 +127,7 @@ class SceneScorer:
     """
 
     component_names = (
-        "magnitude", "speed", "direction", "type", "divergence", "cp_shift", "windows_changed", "ego_motion",
+        "magnitude", "speed", "direction", "type", "turn", "divergence", "cp_shift", "windows_changed", "ego_motion",
         "shot_cut",
     )
 
@@ -141,6 +145,7 @@ class SceneScorer:
         self._use = config.criterion_set
         self._dir_lag = int(round(config.direction_lag_s * rate))
         self._type_evidence = config.type_evidence_s * rate
+        self._turn_frames = max(2, int(round(config.turn_s * rate)))
         self._key = None
         self._learned: dict | None = None  # a learned reference (fixed base of the reference)
         self._record: dict | None = None  # rows recorded while learning
@@ -172,7 +177,9 @@ class SceneScorer:
         self._no_sector = np.full(shape, -1.0)
         self._h_mag = RingBuffer(k, (n,))
         self._h_crit = RingBuffer(GLITCH_FRAMES, (3,))
-        self._h_win = RingBuffer(k, (2, n))
+        self._h_win = RingBuffer(k, (3, n))
+        self._turn = TurnTracker(shape, self._turn_frames)
+        self._h_turn = RingBuffer(GLITCH_FRAMES, (n,))
         self._h_div = RingBuffer(k)
         self._state = False
         self._above = 0
@@ -290,13 +297,15 @@ class SceneScorer:
         local = _box3(m) / 9.0  # mean motion of each cell's 3x3 neighbourhood
         picked = local.ravel()[cells]
         fast = picked.max(1) if picked.shape[-1] else np.zeros(len(picked))  # (n,) the fastest spot of each window
-        if "direction" in self._use:
+        v_t, sector, spot_v, turned = 0.0, self._no_sector, None, None
+        if "direction" in self._use or "turn" in self._use:
             v_t = _typical_speed(m, mov)
             V = float(np.median(self._speed.values())) if len(self._speed) else v_t
-            sector, spot_v = spot_motion(m, np.asarray(dir_c, float),
-                                         max(cfg.noise_threshold, DIRECTION_MIN_SPEED * V), cfg.direction_coherence)
-        else:
-            v_t, sector, spot_v = 0.0, self._no_sector, None
+            v_min = max(cfg.noise_threshold, DIRECTION_MIN_SPEED * V)
+            if "direction" in self._use:
+                sector, spot_v = spot_motion(m, np.asarray(dir_c, float), v_min, cfg.direction_coherence)
+            if "turn" in self._use:  # followed every frame: an object's turn needs no reference
+                turned = self._turn.update(m, np.asarray(dir_c, float), v_min, cfg.direction_coherence)
 
         self._h_mag.push(np.where(np.isfinite(mag), mag, 0.0))
         self._h_div.push(dv)
@@ -309,7 +318,7 @@ class SceneScorer:
         # -- criteria against the reference (all 0 before it holds smooth_s of frames)
         e_mag = e_div = e_cp = 0.0
         changed = np.zeros(n, bool)
-        crit = np.zeros((3, n))
+        crit = np.zeros((4, n))
         if have_ref:
             # below the noise threshold nothing moves; with the camera's motion removed, the residual's
             # flow error grows with the camera's speed: a background cell may be off by INLIER_TOLERANCE of it
@@ -327,17 +336,23 @@ class SceneScorer:
                 crit[1] = surprise.ravel()[cells].max(1)
             if "type" in self._use:  # portrait type rare for the window, among the frames it moved in
                 crit[2] = type_surprise(self._type_counts, typ, typ_moving, self._type_evidence, cfg.rare_frequency)
+        if turned is not None and have_ref:  # the steady turn of a neighbourhood's dominant motion, 1 at turn_angle
+            crit[3] = turned.ravel()[cells].max(1) / np.radians(cfg.turn_angle)
         crit = np.maximum(crit, 0.0)
         # speed: max over the windows, then the median over time (a fast object moves between windows);
         # direction and type: the median over time at each window (the evidence must stay in one place)
         self._h_crit.push(np.array([crit[0].max(), 0.0, 0.0]))
         self._h_win.push(crit[1:])
         e_speed = float(np.median(self._h_crit.values()[:, 0]))
-        e_dir, e_type = (float(v) for v in np.median(self._h_win.values(), axis=0).max(1))
+        e_dir, e_type, _ = (float(v) for v in np.median(self._h_win.values(), axis=0).max(1))
+        # the turn is already a steady change over turn_s: only a one-frame glitch is filtered
+        self._h_turn.push(crit[3])
+        e_turn = float(np.median(self._h_turn.values(), axis=0).max())
 
         gf = self._gfit.values()
         one_portrait = bool(len(gf) and np.isfinite(gf).any() and float(_nanmedian(gf)) >= cfg.cp_min_fit)
-        values = {"magnitude": e_mag, "speed": e_speed, "direction": e_dir, "type": e_type, "divergence": e_div,
+        values = {"magnitude": e_mag, "speed": e_speed, "direction": e_dir, "type": e_type, "turn": e_turn,
+                  "divergence": e_div,
                   "cp_shift": e_cp if (cfg.use_cp_shift or one_portrait) else 0.0}
         E = max([values[c] for c in self._use] or [0.0])
         # scene-wide evidence: the divergence, or the magnitude where a quarter of the windows changed each
