@@ -178,3 +178,18 @@ def test_fit_command_json_carries_undetermined(tmp_path):
     # a vector fit reports every window as determined
     out = CliRunner().invoke(cli, ["fit", str(path), "--method", "lsq", "--window", "16", "--json"])
     assert all(w["determined"] for w in json.loads(out.output)["windows"])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["cmaes", "lm"])
+def test_searching_fits_keep_improper_and_star_nodes_of_real_flow(method):
+    # the inside warps of the real-texture benchmark (seed 2025, 20 per type): improper nodes 13 and 17
+    # lay, for the likelihood, outside the basin of the area sum's optimum (cmaes typed them uniform and
+    # undetermined); the whole 64 x 64 px field is one window, as `flowportrait fit FIELD --method M`
+    rng = np.random.default_rng(2025)
+    cases = [random_warp(k, rng, size=64, critical_point="inside") for k in KINDS[:4] for _ in range(20)]
+    pick = [cases[KINDS.index(k) * 20 + i] for k, i in
+            (("improper_node", 13), ("improper_node", 17), ("improper_node", 0), ("star_node", 0), ("star_node", 1))]
+    fm = flow_method("farneback")
+    got = [fit_field(fm(c.frames[0], c.frames[1]), method=method, rng=0).portraits.labels[0] for c in pick]
+    assert got == [c.kind for c in pick]

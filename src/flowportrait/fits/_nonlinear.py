@@ -337,8 +337,11 @@ def fit_cmaes(
         **(beyond the thesis)** Finish with batched Gauss-Newton steps on the
         orientation likelihood under isotropic vector noise (``sum w rho
         sin^2``, :func:`~flowportrait.fits._objective.polish_best`) from the
-        CMA-ES optimum of the area sum and from the translation along the mean
-        orientation, the better kept: the area sum weighs every orientation
+        CMA-ES optimum of the area sum and from the polished start (``x0 =
+        "algebraic"``: the algebraic solution or the translation along the
+        mean orientation; ``"random"``: the translation), the lowest
+        likelihood objective kept (the likelihood's optimum need not lie in
+        the area sum's basin): the area sum weighs every orientation
         alike, though the cells near the critical point are the noisiest.
         False: the area-sum optimum as it is.
 
@@ -401,7 +404,8 @@ def fit_cmaes(
             alg[good] = algebraic_solution(prep.pn[good], prep.theta[good], prep.w[good])
             # Gauss-Newton polish of the algebraic solution and of the translation
             # along the mean orientation (far critical points), the better kept
-            first = polish_best(prep, [alg, translation_start(prep)], prep.good)[good]
+            first_all = polish_best(prep, [alg, translation_start(prep)], prep.good)
+            first = first_all[good]
         else:
             first = _random_unit(gen, (good.size, N_PARAMS))
         kw = dict(sigma0=sigma0, maxiter=maxiter, tolfun=tolfun, tolx=tolx, popsize=popsize, tolfun_rel=tolfun_rel)
@@ -430,7 +434,10 @@ def fit_cmaes(
         evals[good] = sum(r["evaluations"] for r in runs)
         stop[good] = np.stack([r["stop"] for r in runs])[pick, cols]
         if ml_polish:
-            params = polish_best(prep, [params, translation_start(prep)], prep.good)
+            # the likelihood's optimum need not lie in the area sum's basin: the
+            # polished algebraic start competes by the same objective
+            starts = [params, first_all] if x0 == "algebraic" else [params, translation_start(prep)]
+            params = polish_best(prep, starts, prep.good)
     status = prep.status.copy()
     status[(status == STATUS_OK) & (stop == 5)] = STATUS_NOT_CONVERGED
     extras = dict(
@@ -512,8 +519,9 @@ def fit_lm(
         Significance level of the uniform-vs-affine model selection.
     ml_polish : bool
         **(beyond the thesis)** As in ``cmaes``: finish with Gauss-Newton steps
-        on the orientation likelihood (``sum w rho sin^2``) from the kept run
-        and from the translation along the mean orientation, the better kept.
+        on the orientation likelihood (``sum w rho sin^2``) from the kept run,
+        from the algebraic start (``x0="algebraic"``) and from the translation
+        along the mean orientation, the lowest likelihood objective kept.
 
     Returns
     -------
@@ -576,7 +584,10 @@ def fit_lm(
         if not conv:
             status[i] = STATUS_NOT_CONVERGED
     if ml_polish and prep.good.any():
-        params = polish_best(prep, [params, translation_start(prep)], prep.good)
+        starts = [params, translation_start(prep)]
+        if x0 == "algebraic":  # the algebraic start too (as in ``cmaes``): the best by the likelihood
+            starts.insert(1, x0s[:, 0])
+        params = polish_best(prep, starts, prep.good)
     extras = dict(objective=obj, iterations=nfev, starts=x0s)
     res = orientation_result("lm", prep, params, status=prep.status.copy(), alpha=alpha, extras=extras)
     return _with_status(res, status)
