@@ -51,9 +51,11 @@ evidence (the divergence, or the magnitude with a quarter of the windows
 changed each) stayed above 1 for ``hold_s`` or longer (an escape): that state ends only after as much normal motion at its normal level
 as the reference holds (an emptied scene is no evidence that normal activity
 resumed), or after ``relearn_s``, when the reference is cleared and relearnt. When the camera starts or stops moving (the ego-motion decision
-changes), or at a shot cut (one frame whose motion level jumps ``CUT_RATIO``
-times above both neighbours and the reference, detected one frame later), the
-reference no longer describes the view: it is relearnt.
+changes), or at a shot cut (one frame whose flow leaves a large change unexplained,
+:class:`~flowportrait.detect._reliability.CutRule`; for flow inputs without their
+frames, one frame whose motion level jumps ``CUT_RATIO`` times above both
+neighbours and the reference; detected one frame later), the reference no longer
+describes the view: it is relearnt.
 """
 
 from __future__ import annotations
@@ -66,6 +68,7 @@ from ..classify._types import PORTRAIT_TYPES, STILL
 from .criteria import (
     FrameScore, _located_critical_point, cp_criterion, divergence_criterion, magnitude_criterion,
 )
+from ._reliability import CutRule
 from ._speed import second_fastest
 from ._direction import N_SECTORS, DirectionReference, spot_motion, type_surprise
 from ._direction import box3 as _box3
@@ -138,7 +141,7 @@ class SceneScorer:
 
     component_names = (
         "magnitude", "speed", "direction", "type", "divergence", "cp_shift", "windows_changed", "ego_motion",
-        "shot_cut",
+        "shot_cut", "flow_unexplained",
     )
 
     def __init__(self, config: DetectorConfig, fps: float | None = None):
@@ -156,6 +159,7 @@ class SceneScorer:
         self._dir_lag = int(round(config.direction_lag_s * rate))
         self._type_evidence = config.type_evidence_s * rate
         self._key = None
+        self._cuts = CutRule()
         self._learned: dict | None = None  # a learned reference (fixed base of the reference)
         self._record: dict | None = None  # rows recorded while learning
 
@@ -297,6 +301,9 @@ class SceneScorer:
         cut = bool(len(prev) == 2 and prev[1] > CUT_RATIO * max(prev[0], level,
                                                                  float(np.median(self._levels.values()))
                                                                  if len(self._levels) else 0.0))
+        residual = getattr(features, "flow_residual", None)
+        if residual is not None:  # the frames are known: the cut rule on how much change the flow leaves unexplained
+            cut = self._cuts.update(residual)
         if cut:
             self._allocate(n, shape)
             self._ego_on = ego_on
@@ -344,7 +351,8 @@ class SceneScorer:
         crit[0][~np.isfinite(crit[0])] = 0.0  # a field of overflowing flow has no speed to compare
         if have_ref:
             e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg, floor=floor)
-            e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg)
+            e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg,
+                                         noise=INLIER_TOLERANCE * ego.speed if ego_on else 0.0)
             e_cp = cp_criterion(cp, self._cp.values(), features, cfg)
             if "direction" in self._use:  # coherent spots moving in a direction rare for their place
                 surprise = self._dirref.surprise(sector, cfg.direction_prior, cfg.rare_frequency)
@@ -417,6 +425,7 @@ class SceneScorer:
             "windows_changed": float(changed.sum()),
             "ego_motion": float(ego_on),
             "shot_cut": float(cut),
+            "flow_unexplained": float(residual[2]) if residual is not None else float("nan"),
         }
         return FrameScore(float(score), int(anomaly), comps, changed)
 
