@@ -31,6 +31,10 @@ criterion is 1 at its threshold:
     whose frequency among the frames it moved in is below ``rare_frequency``
     (log scale: 1 at that frequency; a new source, sink or rotation), once it
     has moved for ``type_evidence_s``.
+``turn`` (not in the default score)
+    The dominant motion of a 7x7-cell neighbourhood turns steadily by
+    ``turn_angle`` degrees within ``turn_s`` (one object turning, a U-turn;
+    :class:`~flowportrait.detect._direction.TurnTracker`).
 ``divergence``
     The whole-frame divergence of the compensated field as a robust z-score.
 ``cp_shift``
@@ -64,14 +68,14 @@ from functools import lru_cache
 
 import numpy as np
 
-from .._numeric import quantile
+from .._numeric import median, quantile
 from ..classify._types import PORTRAIT_TYPES, STILL
 from .criteria import (
     FrameScore, _located_critical_point, cp_criterion, divergence_criterion, magnitude_criterion,
 )
 from ._reliability import CutRule
 from ._speed import second_fastest
-from ._direction import N_SECTORS, DirectionReference, spot_motion, type_surprise
+from ._direction import N_SECTORS, DirectionReference, TurnTracker, spot_motion, type_surprise
 from ._direction import box3 as _box3
 from .ego import INLIER_TOLERANCE
 from .presets import DetectorConfig
@@ -141,7 +145,7 @@ class SceneScorer:
     """
 
     component_names = (
-        "magnitude", "speed", "direction", "type", "divergence", "cp_shift", "windows_changed", "ego_motion",
+        "magnitude", "speed", "direction", "type", "turn", "divergence", "cp_shift", "windows_changed", "ego_motion",
         "shot_cut", "flow_unexplained",
     )
 
@@ -159,6 +163,7 @@ class SceneScorer:
         self._use = config.criterion_set
         self._dir_lag = int(round(config.direction_lag_s * rate))
         self._type_evidence = config.type_evidence_s * rate
+        self._turn_frames = max(2, int(round(config.turn_s * rate)))
         self._key = None
         self._cuts = CutRule()
         self._learned: dict | None = None  # a learned reference (fixed base of the reference)
@@ -192,7 +197,9 @@ class SceneScorer:
         self._no_sector = np.full(shape, -1.0)
         self._h_mag = RingBuffer(k, (n,))
         self._h_crit = RingBuffer(GLITCH_FRAMES, (3,))
-        self._h_win = RingBuffer(k, (2, n))
+        self._h_win = RingBuffer(k, (3, n))
+        self._turn = TurnTracker(shape, self._turn_frames)
+        self._h_turn = RingBuffer(GLITCH_FRAMES, (n,))
         self._h_div = RingBuffer(k)
         self._state = False
         self._above = 0
@@ -232,7 +239,7 @@ class SceneScorer:
         self._type_counts[:] = 0.0
         np.add.at(self._type_counts, (np.broadcast_to(np.arange(n), typ.shape), typ), 1.0)
         if "direction" in self._use:
-            self._dirref.fill(rows["sector"], float(np.median(rows["speed"])))
+            self._dirref.fill(rows["sector"], float(median(rows["speed"])))
 
     # --------------------------------------------------------- learned reference
     def start_learning(self) -> None:
@@ -297,10 +304,10 @@ class SceneScorer:
             self._ego_on = ego_on
 
         # -- a shot cut (one frame of nonsense flow between two views): start again from the new view
-        level = float(np.quantile(m, 0.9))
+        level = float(quantile(m, 0.9))
         prev = self._last_levels
         cut = bool(len(prev) == 2 and prev[1] > CUT_RATIO * max(prev[0], level,
-                                                                 float(np.median(self._levels.values()))
+                                                                 float(median(self._levels.values()))
                                                                  if len(self._levels) else 0.0))
         residual = getattr(features, "flow_residual", None)
         if residual is not None:  # the frames are known: the cut rule on how much change the flow leaves unexplained
@@ -315,17 +322,19 @@ class SceneScorer:
         picked = local.ravel()[cells]
         fast = picked.max(1) if picked.shape[-1] else np.zeros(len(picked))  # (n,) the fastest spot of each window
         walk = second_fastest(local, cfg.window)  # the fastest other thing in view
-        if "direction" in self._use:
+        v_t, sector, spot_v, turned = 0.0, self._no_sector, None, None
+        if "direction" in self._use or "turn" in self._use:
             v_t = _typical_speed(m, mov)
-            V = float(np.median(self._speed.values())) if len(self._speed) else v_t
-            sector, spot_v = spot_motion(m, np.asarray(dir_c, float),
-                                         max(cfg.noise_threshold, DIRECTION_MIN_SPEED * V), cfg.direction_coherence)
-        else:
-            v_t, sector, spot_v = 0.0, self._no_sector, None
+            V = float(median(self._speed.values())) if len(self._speed) else v_t
+            v_min = max(cfg.noise_threshold, DIRECTION_MIN_SPEED * V)
+            if "direction" in self._use:
+                sector, spot_v = spot_motion(m, np.asarray(dir_c, float), v_min, cfg.direction_coherence)
+            if "turn" in self._use:  # followed every frame: an object's turn needs no reference
+                turned = self._turn.update(m, np.asarray(dir_c, float), v_min, cfg.direction_coherence)
 
         self._h_mag.push(np.where(np.isfinite(mag), mag, 0.0))
         self._h_div.push(dv)
-        x = np.median(self._h_mag.values(), axis=0)
+        x = median(self._h_mag.values(), axis=0)
         dvs = self._h_div.values()
         dv_s = float(_nanmedian(dvs)) if np.isfinite(dvs).any() else np.nan
         g = float(x.mean())
@@ -337,7 +346,7 @@ class SceneScorer:
         # -- criteria against the reference (all 0 before it holds smooth_s of frames)
         e_mag = e_div = e_cp = 0.0
         changed = np.zeros(n, bool)
-        crit = np.zeros((3, n))
+        crit = np.zeros((4, n))
         # speed, from the first frame (with the camera moving, every level is at least its image speed):
         # the fastest spot against the reference's median fastest spot, or, for an object the reference holds
         # in every frame, against the reference's median of the fastest spot outside its object, confirmed by
@@ -361,17 +370,23 @@ class SceneScorer:
                 crit[1] = surprise.ravel()[cells].max(1)
             if "type" in self._use:  # portrait type rare for the window, among the frames it moved in
                 crit[2] = type_surprise(self._type_counts, typ, typ_moving, self._type_evidence, cfg.rare_frequency)
+        if turned is not None and have_ref:  # the steady turn of a neighbourhood's dominant motion, 1 at turn_angle
+            crit[3] = turned.ravel()[cells].max(1) / np.radians(cfg.turn_angle)
         crit = np.maximum(crit, 0.0)
         # speed: max over the windows, then the median over time (a fast object moves between windows);
         # direction and type: the median over time at each window (the evidence must stay in one place)
         self._h_crit.push(np.array([crit[0].max(), 0.0, 0.0]))
         self._h_win.push(crit[1:])
-        e_speed = float(np.median(self._h_crit.values()[:, 0]))
-        e_dir, e_type = (float(v) for v in np.median(self._h_win.values(), axis=0).max(1))
+        e_speed = float(median(self._h_crit.values()[:, 0]))
+        e_dir, e_type, _ = (float(v) for v in median(self._h_win.values(), axis=0).max(1))
+        # the turn is already a steady change over turn_s: only a one-frame glitch is filtered
+        self._h_turn.push(crit[3])
+        e_turn = float(median(self._h_turn.values(), axis=0).max())
 
         gf = self._gfit.values()
         one_portrait = bool(len(gf) and np.isfinite(gf).any() and float(_nanmedian(gf)) >= cfg.cp_min_fit)
-        values = {"magnitude": e_mag, "speed": e_speed, "direction": e_dir, "type": e_type, "divergence": e_div,
+        values = {"magnitude": e_mag, "speed": e_speed, "direction": e_dir, "type": e_type, "turn": e_turn,
+                  "divergence": e_div,
                   "cp_shift": e_cp if (cfg.use_cp_shift or one_portrait) else 0.0}
         E = max([values[c] for c in self._use] or [0.0])
         # scene-wide evidence: the divergence, or the magnitude where a quarter of the windows changed each
@@ -395,7 +410,7 @@ class SceneScorer:
             if E >= 1.0:
                 self._quiet = 0.0
             elif strong:  # an escape: only normal motion at its normal level ends it, an emptied scene does not
-                gref = float(np.median(self._act.values()))
+                gref = float(median(self._act.values()))
                 self._quiet += 1.0 if gref <= 1e-9 else float(
                     np.clip(1.0 + np.log2(max(g, 1e-12) / gref) / np.log2(cfg.activity_band), 0.0, 1.0))
             else:
