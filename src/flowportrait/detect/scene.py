@@ -54,7 +54,10 @@ once ``E`` stayed below 1 for ``release_s``, except when the scene-wide
 evidence (the divergence, or the magnitude with a quarter of the windows
 changed each) stayed above 1 for ``hold_s`` or longer (an escape): that state ends only after as much normal motion at its normal level
 as the reference holds (an emptied scene is no evidence that normal activity
-resumed), or after ``relearn_s``, when the reference is cleared and relearnt. When the camera starts or stops moving (the ego-motion decision
+resumed), or after ``relearn_s``, when the reference is cleared and relearnt. The frame
+score is the evidence ``E``; only inside such a held escape does it stay at least 1 (decaying
+from the event's peak) while the scene is empty. ``anomaly`` is the decision, with its
+hysteresis both ways (``confirm_s`` on entry, ``release_s`` on exit). When the camera starts or stops moving (the ego-motion decision
 changes), or at a shot cut (one frame whose flow leaves a large change unexplained,
 :class:`~flowportrait.detect._reliability.CutRule`; for flow inputs without their
 frames, one frame whose motion level jumps ``CUT_RATIO`` times above both
@@ -416,7 +419,10 @@ class SceneScorer:
             else:
                 self._quiet += 1.0
             release = self._R if strong else self._release
-            score = max(E, 1.0 + (self._peak - 1.0) * max(0.0, 1.0 - self._quiet / release))
+            # the score is the evidence; only an escape's emptied scene keeps it (its decision rests on
+            # scene-wide evidence already seen). A plain event's release is hysteresis of the decision,
+            # as confirm_s is on entry: the frames after the evidence has gone do not score above it.
+            score = max(E, 1.0 + (self._peak - 1.0) * max(0.0, 1.0 - self._quiet / release)) if strong else E
             anomaly = 1
             if self._quiet >= release:
                 self._state = False
