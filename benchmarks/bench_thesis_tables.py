@@ -538,7 +538,7 @@ def main(argv=None):
         analytic = per_type(lines, np.random.default_rng(2026), 3 if args.quick else 10)
     if "e" in sections:
         real = real_textures(lines, 6 if args.quick else 20, reps_dis=3 if args.quick else 6,
-                             reps_lm=3 if args.quick else 6)
+                             reps_lm=3 if args.quick else 20)
     if analytic is not None and real is not None:
         targets(lines, analytic, real)
     lines.append(f"Total benchmark time: {time.perf_counter() - t0:.0f} s.")
