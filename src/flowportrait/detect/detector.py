@@ -366,6 +366,9 @@ class Detector:
         return flow_residual(prev, nxt, flow, self.config.block)
 
     def _check(self, prev, nxt, flow):
+        """The photometric check when the scorer reads it (the scene scorer's cut rule), else None."""
+        if self.config.scorer != "scene":
+            return None
         t0 = time.perf_counter()
         prev, nxt = np.asarray(prev), np.asarray(nxt)
         res = self.check_flow(prev, nxt, flow) if (prev.shape == nxt.shape == tuple(np.shape(flow)[:2])
