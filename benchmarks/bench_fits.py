@@ -9,7 +9,9 @@ the same process (``lsq`` on the same windows, and for ``lsq`` itself a plain
 per-window ``np.linalg.lstsq`` loop), and the share of types right.
 
 Also times ``lsq`` on 10 x 10 windows (a 240 x 320 flow with ``B = 8``: 40 x 30
-cells, windows of 10 x 10 cells at stride 1, 651 windows).
+cells, windows of 10 x 10 cells at stride 1, 651 windows), beside the
+pure-numpy path in the same process when the compiled kernels (numba, the
+``fast`` extra) are in use.
 
 Targets: cmaes <= 5 ms, linear <= 0.1 ms per 16 x 16 window; lsq <= 1 us per
 10 x 10 window.
@@ -39,6 +41,7 @@ if ARGS is not None:
 
 import numpy as np  # noqa: E402
 
+from flowportrait import _jit  # noqa: E402
 from flowportrait.classify import classify  # noqa: E402
 from flowportrait.field import dominant_orientation, make_windows  # noqa: E402
 from flowportrait.fits import get_method  # noqa: E402
@@ -119,8 +122,17 @@ def main():
     _, t_loop = best(lambda: lstsq_loop(sub), 3)
     us = t10 / d10.n_windows * 1e6
     loop_us = t_loop / sub.n_windows * 1e6
-    print(f"  lsq on {d10.n_windows} windows of 10x10 cells: {us:.2f} us/window; np.linalg.lstsq loop {loop_us:.1f} us/window"
-          f" ({loop_us / us:.0f}x); <= {LSQ_TARGET_US:g} us: {'met' if us <= LSQ_TARGET_US else 'NOT met'}")
+    path = "compiled (numba)" if _jit.use(d10.weights.size) else "numpy"
+    numpy_note = ""
+    if path != "numpy":
+        _jit.USE = False
+        _, t_np = best(lambda: lsq(d10), 20)
+        _jit.USE = True
+        np_us = t_np / d10.n_windows * 1e6
+        numpy_note = f"; numpy path {np_us:.2f} us/window ({np_us / us:.1f}x)"
+    print(f"  lsq on {d10.n_windows} windows of 10x10 cells, {path}: {us:.2f} us/window; np.linalg.lstsq loop"
+          f" {loop_us:.1f} us/window ({loop_us / us:.0f}x){numpy_note}; <= {LSQ_TARGET_US:g} us:"
+          f" {'met' if us <= LSQ_TARGET_US else 'NOT met'}")
 
 
 if __name__ == "__main__":

@@ -18,7 +18,9 @@ from ._data import (
     FitResult,
     WindowData,
 )
-from ._ncells import inflation
+from .. import _jit
+from .._jit import njit
+from ._ncells import N_LAG_STATS, _lag_weights_padded, _lag_window, grid_of, grid_positions, inflation
 from .interface import register
 
 __all__ = ["fit_lsq", "fit_irls", "fit_lsq_stacked"]
@@ -280,6 +282,255 @@ def _finish_groups(name, groups, sol, alpha, extras, effective_cells=True):
     )
 
 
+# --------------------------------------------------------------------------- compiled path
+#
+# The same numbers as ``_Moments`` -> ``_solve_moments`` -> ``_finish_groups``
+# (up to the order of summation), window by window in two passes over the
+# cells: the moments, then the predictions (fit quality, residual lag sums).
+
+
+@njit
+def _lsq_kernel(vec, w, wd, Lx, Ly, o, pos, ident, lw, C, rmax, infl_on, min_cells, collinear, floor2,
+                min_eff, A, b, cov, Sinv, status, m_out, fl):  # pragma: no cover - compiled
+    """Direct LSQ of every window of a shared layout; ``fl`` (n, 8): fit, residual, F, rss_a, rss_t, f, m_eff, df2_eff."""
+    n, m = w.shape
+    res = np.zeros((2, m + 2 * C))  # zero-padded: see _lag_window
+    mk = np.zeros(m + 2 * C)
+    buf = np.zeros((2, m + 2 * C))
+    mb = np.zeros(m + 2 * C)
+    lag = np.empty(10)
+    ub = np.empty(m)
+    vb = np.empty(m)
+    for i in range(n):
+        for j in range(m):  # the components apart: the loops below vectorise
+            ub[j] = vec[i, j, 0]
+            vb[j] = vec[i, j, 1]
+        # moments in window-local coordinates
+        s0 = s1 = s2 = s3 = s4 = s5 = s6 = s7 = s8 = s9 = s10 = s11 = vv = 0.0
+        cnt = 0.0
+        for j in range(m):
+            wj = w[i, j]
+            x = Lx[j]
+            y = Ly[j]
+            u = ub[j]
+            v = vb[j]
+            s0 += wj
+            s1 += wj * x
+            s2 += wj * y
+            s3 += wj * (x * x)
+            s4 += wj * (x * y)
+            s5 += wj * (y * y)
+            s6 += wj * u
+            s7 += wj * u * x
+            s8 += wj * u * y
+            s9 += wj * v
+            s10 += wj * v * x
+            s11 += wj * v * y
+            vv += wj * (u * u + v * v)
+            cnt += 1.0 if wj > 0 else 0.0
+        sw = s0
+        safe = sw if sw > 0 else 1.0
+        cx = s1 / safe
+        cy = s2 / safe
+        vb0 = s6 / safe
+        vb1 = s9 / safe
+        sxx = s3 / safe - cx * cx
+        sxy = s4 / safe - cx * cy
+        syy = s5 / safe - cy * cy
+        tr = sxx + syy
+        sn = tr / 2.0 if tr > 0 else 1.0
+        det_n = (sxx * syy - sxy * sxy) / (sn * sn)
+        st = 0
+        if cnt < min_cells:
+            st = 1
+        elif not det_n > collinear:
+            st = 2
+        good = st == 0
+        status[i] = st
+        m_out[i] = int(cnt)
+        dsafe = det_n * sn * sn if good else 1.0
+        i00 = syy / dsafe
+        i01 = -sxy / dsafe
+        i11 = sxx / dsafe
+        Sinv[i, 0, 0] = i00
+        Sinv[i, 0, 1] = i01
+        Sinv[i, 1, 0] = i01
+        Sinv[i, 1, 1] = i11
+        c00 = s7 / safe - vb0 * cx
+        c01 = s8 / safe - vb0 * cy
+        c10 = s10 / safe - vb1 * cx
+        c11 = s11 / safe - vb1 * cy
+        if good:
+            g00 = c00 * i00 + c01 * i01
+            g01 = c00 * i01 + c01 * i11
+            g10 = c10 * i00 + c11 * i01
+            g11 = c10 * i01 + c11 * i11
+        else:
+            g00 = g01 = g10 = g11 = 0.0
+        e0 = vb0 - (g00 * cx + g01 * cy)
+        e1 = vb1 - (g10 * cx + g11 * cy)
+        A[i, 0, 0] = g00
+        A[i, 0, 1] = g01
+        A[i, 1, 0] = g10
+        A[i, 1, 1] = g11
+        if good:
+            b[i, 0] = e0 - (g00 * o[i, 0] + g01 * o[i, 1])
+            b[i, 1] = e1 - (g10 * o[i, 0] + g11 * o[i, 1])
+        else:
+            b[i, 0] = vb0 if sw > 0 else 0.0
+            b[i, 1] = vb1 if sw > 0 else 0.0
+        rss_t = max(vv - sw * (vb0 * vb0 + vb1 * vb1), 0.0)
+        explained = sw * (g00 * (sxx * g00 + sxy * g01) + g01 * (sxy * g00 + syy * g01)
+                          + g10 * (sxx * g10 + sxy * g11) + g11 * (sxy * g10 + syy * g11))
+        rss_a = max(rss_t - explained, 0.0)
+        # significance and the effective number of cells
+        mf = cnt
+        ms_v = vv / safe
+        scale_w = mf / safe
+        rss_a_c = rss_a * scale_w
+        rss_t_c = rss_t * scale_w
+        df2 = 2.0 * cnt - 6.0
+        floor = floor2 * ms_v * max(mf, 1.0)
+        exact = rss_a_c <= floor
+        denom = max(rss_a_c, floor) / max(df2, 1.0)
+        if not denom > 0:
+            denom = 2.2250738585072014e-308  # windows without motion
+        todo = good and infl_on and not exact
+        acc = 0.0
+        swd = 0.0
+        for j in range(m):
+            x = Lx[j]
+            y = Ly[j]
+            px = g00 * x + g01 * y + e0
+            py = g10 * x + g11 * y + e1
+            u = ub[j]
+            v = vb[j]
+            cr = abs(u * py - v * px)
+            den = np.sqrt((px * px + py * py) * (u * u + v * v))
+            wj = wd[i, j]
+            swd += wj
+            acc += wj * (cr / den) if den > 0 else 0.0
+            use = 1.0 if w[i, j] > 0 else 0.0
+            mk[j] = use
+            res[0, j] = (u - px) * use
+            res[1, j] = (v - py) * use
+        f = 1.0
+        if todo:
+            if ident:
+                _lag_window(res, mk, lw, m, C, cnt == m, lag)
+            else:
+                for t in range(m):
+                    j = pos[t]
+                    mb[t] = mk[j]
+                    buf[0, t] = res[0, j]
+                    buf[1, t] = res[1, j]
+                _lag_window(buf, mb, lw, m, C, cnt == m, lag)
+            f = _inflation_one(lag, rmax, min_eff)
+        m_eff = mf / f
+        fl[i, 0] = 1.0 - acc / (swd if swd > 0 else 1.0) if good else np.nan
+        fl[i, 1] = np.sqrt(rss_a / safe) if good else np.nan
+        fl[i, 2] = max(rss_t_c - rss_a_c, 0.0) / 4.0 / denom
+        fl[i, 3] = rss_a
+        fl[i, 4] = rss_t
+        fl[i, 5] = f
+        fl[i, 6] = m_eff if good else np.nan
+        fl[i, 7] = max(np.floor(2 * m_eff - 6), 1.0)
+        # cov = sigma^2 f / m Sinv on the blocks of A's two rows
+        for r in range(4):
+            for c in range(4):
+                cov[i, r, c] = 0.0 if good else np.nan
+        if good:
+            k = denom * f / max(mf, 1.0)
+            for r0 in (0, 2):
+                cov[i, r0, r0] = k * i00
+                cov[i, r0, r0 + 1] = k * i01
+                cov[i, r0 + 1, r0] = k * i01
+                cov[i, r0 + 1, r0 + 1] = k * i11
+
+
+@njit
+def _inflation_one(S, rmax, min_eff):  # pragma: no cover - compiled
+    """:func:`flowportrait.fits._ncells.inflation_from_statistics` of one window."""
+    g0 = S[0]
+    cnt0 = S[1]
+    if not g0 > 0:
+        return 1.0
+    gam0 = g0 / max(cnt0, 1.0)
+    rh = np.empty(2)
+    for h in range(2):
+        o = 2 + 4 * h
+        cc = S[o + 1]
+        cr = S[o + 3]
+        a = S[o] / cc if cc > 0 else 0.0
+        z = S[o + 2] / cr if cr > 0 else 0.0
+        rh[h] = (a + z) / (2.0 * gam0)
+    r1, r2 = rh[0], rh[1]
+    f = 1.0
+    if r1 > 0:
+        r1 = min(max(r1, 1e-12), 1.0 - 1e-9)
+        r2 = min(max(r2, 1e-300), r1)
+        l1 = np.log(r1)
+        kappa = min(max(np.log2(np.log(r2) / l1), 1.0), 2.0)
+        tot = 0.0
+        for r in range(1, rmax + 1):
+            tot += 2.0 * np.pi * r * np.exp(l1 * float(r) ** kappa)
+        f = 1.0 + tot
+    cap = max(cnt0 / min_eff, 1.0)
+    return min(max(f, 1.0), cap)
+
+
+@lru_cache(maxsize=64)
+def _layout_columns(m: int, layout_bytes: bytes):
+    """The x and y columns (M,) of a shared layout, contiguous (for the kernel)."""
+    L = np.frombuffer(layout_bytes, dtype=np.float64).reshape(m, 2)
+    x, y = np.ascontiguousarray(L[:, 0]), np.ascontiguousarray(L[:, 1])
+    x.flags.writeable = False
+    y.flags.writeable = False
+    return x, y
+
+
+def _lsq_compiled(data: WindowData, effective_cells: bool):
+    """The per-window arrays of :func:`fit_lsq` of one shared-layout group, by :func:`_lsq_kernel`."""
+    from ._ncells import MIN_EFFECTIVE_CELLS, _radial_rmax
+
+    o, L = _layout(data)
+    n, m = data.weights.shape
+    g = grid_of(L) if n else None
+    if g is None:
+        C, rmax, infl_on = 1, 1, False
+        pos = np.arange(m, dtype=np.int64)
+        lw = np.zeros((2, m))
+    else:
+        R, C, flat = g
+        rmax, infl_on = _radial_rmax(R, C), bool(effective_cells)
+        pos = grid_positions(flat)
+        lw = _lag_weights_padded(R, C)
+    ident = bool(np.array_equal(pos, np.arange(m)))
+    Lx, Ly = _layout_columns(m, np.ascontiguousarray(L, dtype=np.float64).tobytes())
+    w = np.ascontiguousarray(data.weights, dtype=np.float64)
+    A, b, cov, Sinv = np.empty((n, 2, 2)), np.empty((n, 2)), np.empty((n, 4, 4)), np.empty((n, 2, 2))
+    status, cnt, fl = np.empty(n, dtype=np.int8), np.empty(n, dtype=np.int64), np.empty((n, 8))
+    _lsq_kernel(np.ascontiguousarray(data.vectors, dtype=np.float64), w, w, Lx, Ly,
+                np.ascontiguousarray(np.broadcast_to(o, (n, 2)), dtype=np.float64), pos, ident, lw, C, rmax,
+                infl_on, MIN_CELLS, COLLINEAR_RTOL, NOISE_FLOOR**2, MIN_EFFECTIVE_CELLS,
+                A, b, cov, Sinv, status, cnt, fl)
+    return A, b, cov, status, cnt, fl
+
+
+def _fit_lsq_compiled(datas, alpha: float, effective_cells: bool) -> FitResult:
+    parts = [_lsq_compiled(d, effective_cells) for d in datas]
+    A, b, cov, status, m, fl = (np.concatenate(x) for x in zip(*parts)) if len(parts) > 1 else parts[0]
+    fcrit = _f_critical(alpha, fl[:, 7].astype(np.int64))
+    F, infl = fl[:, 2], fl[:, 5]
+    good = status == STATUS_OK
+    return FitResult(
+        method="lsq", A=A, b=b, fit=fl[:, 0], status=status, signed=True,
+        uniform=good & (F / infl < fcrit), n_cells=m, residual=fl[:, 1], cov=cov,
+        extras=dict(F=F, rss_affine=fl[:, 3], rss_translation=fl[:, 4], inflation=infl),
+        n_effective=fl[:, 6],
+    )
+
+
 def fit_lsq_stacked(datas, *, alpha: float = 1e-3, effective_cells: bool = True) -> FitResult:
     """:func:`fit_lsq` of several groups of windows (any cell counts) in one pass, rows stacked in order.
 
@@ -289,6 +540,8 @@ def fit_lsq_stacked(datas, *, alpha: float = 1e-3, effective_cells: bool = True)
     frame together).
     """
     alpha = check_float_range("alpha", alpha, 0.0, 1.0, lo_open=True, hi_open=True)
+    if all(_layout(d)[1] is not None for d in datas) and _jit.use(sum(d.weights.size for d in datas)):
+        return _fit_lsq_compiled(datas, alpha, bool(effective_cells))
     parts = [_Moments(d, d.weights) for d in datas]
     m = np.concatenate([(d.weights > 0).sum(1) for d in datas])
     sol = _solve_moments(parts[0] if len(parts) == 1 else _Stacked(parts), m)

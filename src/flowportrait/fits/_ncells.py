@@ -43,6 +43,9 @@ from functools import lru_cache
 
 import numpy as np
 
+from .. import _jit
+from .._jit import njit
+
 __all__ = ["grid_of", "inflation", "MIN_EFFECTIVE_CELLS"]
 
 #: ``M_eff`` is never taken below this (the F-tests need ``2 M_eff > 6``).
@@ -131,6 +134,174 @@ def _lag_sums(E: np.ndarray, C: int, h: int) -> tuple[np.ndarray, np.ndarray]:
     return col.reshape(k, n), row
 
 
+#: Columns of the lag statistics of :func:`lag_statistics`.
+N_LAG_STATS = 10
+
+
+@lru_cache(maxsize=64)
+def _lag_weights_padded(R: int, C: int) -> np.ndarray:
+    """(2, R C): :func:`_lag_weights` of the lags 1 and 2, zero-padded to the grid's length (for the kernels)."""
+    out = np.zeros((2, R * C))
+    out[0, :-1] = _lag_weights(R, C, 1)
+    out[1, :-2] = _lag_weights(R, C, 2)
+    out.flags.writeable = False
+    return out
+
+
+@njit
+def _lag_window(buf, mb, lw, m, C, full, out):  # pragma: no cover - compiled
+    """Lag statistics of one window's grid-ordered residuals into ``out`` (:data:`N_LAG_STATS`).
+
+    ``buf`` (k, >= M + 2 C) and ``mb`` (>= M + 2 C): the residuals and the
+    mask in row-major grid order, zero beyond the first ``M`` entries (the lag
+    products that run off the grid are then exact zeros); ``lw`` (2, M): the
+    lags 1 and 2 along the columns (:func:`_lag_weights_padded`). ``full``:
+    every cell used (the pair counts are then those of the grid).
+    """
+    k = buf.shape[0]
+    lw1 = lw[0]
+    lw2 = lw[1]
+    sq = col1 = col2 = row1 = row2 = 0.0
+    for c in range(k):
+        # shifted views indexed by the loop counter: no negative-index checks, the loops vectorise
+        e = buf[c]
+        e1, e2, r1, r2 = e[1:], e[2:], e[C:], e[2 * C:]
+        for t in range(m):
+            et = e[t]
+            sq += et * et
+            col1 += et * e1[t] * lw1[t]
+            col2 += et * e2[t] * lw2[t]
+            row1 += et * r1[t]
+            row2 += et * r2[t]
+    cnt = cc1 = cc2 = cr1 = cr2 = 0.0
+    if full:
+        R = m // C
+        cnt, cc1, cc2, cr1, cr2 = float(m), float(R * (C - 1)), float(R * (C - 2)), float((R - 1) * C), float((R - 2) * C)
+    b1, b2, q1, q2 = mb[1:], mb[2:], mb[C:], mb[2 * C:]
+    for t in range(0 if full else m):
+        mt = mb[t]
+        cnt += mt
+        cc1 += mt * b1[t] * lw1[t]
+        cc2 += mt * b2[t] * lw2[t]
+        cr1 += mt * q1[t]
+        cr2 += mt * q2[t]
+    out[0] = sq
+    out[1] = cnt
+    out[2] = col1
+    out[3] = cc1
+    out[4] = row1
+    out[5] = cr1
+    out[6] = col2
+    out[7] = cc2
+    out[8] = row2
+    out[9] = cr2
+
+
+@njit
+def _lag_kernel(res, mask, pos, lw, C, out):  # pragma: no cover - compiled
+    n, m, k = res.shape
+    buf = np.zeros((k, m + 2 * C))
+    mb = np.zeros(m + 2 * C)
+    for i in range(n):
+        full = True
+        for t in range(m):
+            j = pos[t]
+            if mask[i, j]:
+                mb[t] = 1.0
+                for c in range(k):
+                    buf[c, t] = res[i, j, c]
+            else:
+                full = False
+                mb[t] = 0.0
+                for c in range(k):
+                    buf[c, t] = 0.0
+        _lag_window(buf, mb, lw, m, C, full, out[i])
+
+
+_POSITIONS: dict = {}
+
+
+def grid_positions(flat: np.ndarray) -> np.ndarray:
+    """The cell index at each row-major grid position (int64, cached per grid)."""
+    key = id(flat)
+    hit = _POSITIONS.get(key)
+    if hit is None or hit[0] is not flat:
+        order = _order(flat)
+        pos = np.arange(flat.size, dtype=np.int64) if order is None else order.astype(np.int64)
+        pos.flags.writeable = False
+        if len(_POSITIONS) >= 128:
+            _POSITIONS.clear()
+        hit = _POSITIONS[key] = (flat, pos)
+    return hit[1]
+
+
+def lag_statistics(residual: np.ndarray, mask: np.ndarray, grid) -> np.ndarray:
+    """(n, :data:`N_LAG_STATS`) sums behind the inflation of residuals ``residual`` (n, M, k) on ``grid``.
+
+    Columns: the sum of squares and the count of the used cells, then for the
+    lags 1 and 2 the sums of the lag products along columns and their pair
+    count, along rows and their pair count (the components pooled; cells off
+    ``mask`` count as zero residuals and are not counted).
+    """
+    R, C, flat = grid
+    n, m = mask.shape
+    if _jit.use(n * m):
+        out = np.empty((n, N_LAG_STATS))
+        _lag_kernel(np.ascontiguousarray(residual, dtype=np.float64), np.ascontiguousarray(mask, dtype=np.bool_),
+                    grid_positions(flat), _lag_weights_padded(R, C), C, out)
+        return out
+    full = bool(mask.all())
+    E = np.moveaxis(residual, -1, 0)  # (k, n, M): each component's residuals contiguous
+    if not full:
+        E = np.where(mask, E, 0.0)
+    order = _order(flat)
+    if order is not None:
+        E = E[:, :, order]
+        mask = mask[:, order]
+    k = E.shape[0]
+    if not full:  # the cell mask rides along as one more component: its lag sums are the pair counts
+        E = np.concatenate([E, mask[None].astype(np.float64)])
+    E = np.ascontiguousarray(E, dtype=np.float64)
+    out = np.empty((n, N_LAG_STATS))
+    sq = np.einsum("knm,knm->kn", E, E)
+    out[:, 0] = sq[:k].sum(0)
+    out[:, 1] = float(m) if full else sq[k]
+    for h in (1, 2):
+        col, row = _lag_sums(E, C, h)
+        o = 2 + 4 * (h - 1)
+        out[:, o] = col[:k].sum(0)
+        out[:, o + 2] = row[:k].sum(0)
+        if full:
+            out[:, o + 1], out[:, o + 3] = float(R * (C - h)), float((R - h) * C)
+        else:
+            out[:, o + 1], out[:, o + 3] = col[k], row[k]
+    return out
+
+
+def _radial_rmax(R: int, C: int) -> int:
+    """The largest lag length of the radial sum on an ``R x C`` grid."""
+    return max(1, min(R, C) // 2)
+
+
+def inflation_from_statistics(S: np.ndarray, R: int, C: int) -> np.ndarray:
+    """The inflation ``f`` of every window from its :func:`lag_statistics` ``S`` on an ``R x C`` grid."""
+    n = S.shape[0]
+    g0, cnt0 = S[:, 0], S[:, 1]
+    ok = g0 > 0
+    gam0 = np.where(ok, g0 / np.maximum(cnt0, 1.0), 1.0)
+
+    def rho(h):
+        o = 2 + 4 * (h - 1)
+        cc, cr = S[:, o + 1], S[:, o + 3]
+        return (np.divide(S[:, o], cc, out=np.zeros(n), where=cc > 0)
+                + np.divide(S[:, o + 2], cr, out=np.zeros(n), where=cr > 0)) / (2.0 * gam0)
+
+    # rows and columns pooled: an isotropic correlation
+    f = _radial_sum(rho(1), rho(2), _radial_rmax(R, C))
+    cap = np.maximum(cnt0 / MIN_EFFECTIVE_CELLS, 1.0)
+    return np.where(ok, np.clip(f, 1.0, cap), 1.0)
+
+
 def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None) -> np.ndarray:
     """Variance inflation ``f >= 1`` of every window from its residuals (see the module notes).
 
@@ -152,38 +323,4 @@ def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None)
     g = grid_of(layout)
     if g is None or n == 0:
         return np.ones(n)
-    R, C, flat = g
-    full = bool(mask.all())
-    E = np.moveaxis(residual, -1, 0)  # (k, n, M): each component's residuals contiguous
-    if not full:
-        E = np.where(mask, E, 0.0)
-    order = _order(flat)
-    if order is not None:
-        E = E[:, :, order]
-        mask = mask[:, order]
-    k = E.shape[0]
-    if not full:  # the cell mask rides along as one more component: its lag sums are the pair counts
-        E = np.concatenate([E, mask[None].astype(np.float64)])
-    E = np.ascontiguousarray(E, dtype=np.float64)
-    sq = np.einsum("knm,knm->kn", E, E)
-    g0 = sq[:k].sum(0)
-    cnt0 = float(m) if full else sq[k]
-    ok = g0 > 0
-    gam0 = np.where(ok, g0 / np.maximum(cnt0, 1.0), 1.0)
-
-    def rho(h):
-        col, row = _lag_sums(E, C, h)
-        if full:
-            cc, cr = float(R * (C - h)), float((R - h) * C)
-        else:
-            cc, cr = col[k], row[k]
-        return (np.divide(col[:k].sum(0), cc, out=np.zeros(n), where=cc > 0)
-                + np.divide(row[:k].sum(0), cr, out=np.zeros(n), where=cr > 0)) / (2.0 * gam0)
-
-    # rows and columns pooled: an isotropic correlation
-    f = _radial_sum(rho(1), rho(2), max(1, min(R, C) // 2))
-    m_used = mask.sum(1).astype(np.float64)
-    cap = np.maximum(m_used / MIN_EFFECTIVE_CELLS, 1.0)
-    return np.where(ok, np.clip(f, 1.0, cap), 1.0)
-
-
+    return inflation_from_statistics(lag_statistics(residual, mask, g), g[0], g[1])

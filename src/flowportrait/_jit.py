@@ -1,0 +1,84 @@
+"""Optional compiled kernels: numba when installed (``pip install "flowportrait[fast]"``), else pure numpy.
+
+Functions decorated with :func:`njit` are compiled by numba the first time a
+caller asks :func:`use` and gets True (numba is imported only then: a process
+that never needs a kernel never pays numba's start-up, about a second or two);
+the compiled code is cached on disk, so the compile cost is paid once per
+installation. Without numba, with ``FLOWPORTRAIT_NO_JIT=1`` in the
+environment, or for work below :data:`MIN_CELLS`, the callers take their numpy
+path, which computes the same numbers up to the order of floating-point
+summation (the kernels may reassociate sums and fuse multiply-adds).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import sys
+
+__all__ = ["njit", "use", "available", "MIN_CELLS"]
+
+#: Floating-point liberties of the kernels: reassociated sums (vectorised
+#: reductions) and fused multiply-adds; no assumptions about NaN or infinity.
+FASTMATH = {"reassoc", "contract"}
+
+#: Fewest cells (windows x cells per window) of a call worth a kernel.
+MIN_CELLS = 20_000
+
+#: False forces the numpy paths.
+USE = True
+
+_PENDING: list = []
+_STATE: dict = {}
+
+
+class _Lazy:
+    """A kernel before numba has compiled it: calling it compiles every pending kernel."""
+
+    def __init__(self, fn):
+        self.py_func = fn
+        self.__name__ = fn.__name__
+        self.__doc__ = fn.__doc__
+
+    def __call__(self, *args):
+        if not available():
+            return self.py_func(*args)
+        return self.py_func.__globals__[self.__name__](*args)
+
+
+def njit(fn):
+    """Mark ``fn`` as a kernel (``numba.njit(cache=True, nogil=True, fastmath=FASTMATH)`` once numba is loaded)."""
+    lazy = _Lazy(fn)
+    _PENDING.append(lazy)
+    return lazy
+
+
+def available() -> bool:
+    """True when numba is importable (and not disabled); the first call imports it and compiles the kernels."""
+    if "on" not in _STATE:
+        _STATE["on"] = _load()
+    return _STATE["on"]
+
+
+def use(cells: int) -> bool:
+    """Whether a call over ``cells`` cells should run its kernel."""
+    return USE and cells >= MIN_CELLS and available()
+
+
+def _load() -> bool:
+    if os.environ.get("FLOWPORTRAIT_NO_JIT", "") not in ("", "0") or importlib.util.find_spec("numba") is None:
+        return False
+    try:
+        import numba
+    except Exception:  # pragma: no cover - a broken numba install: numpy it is
+        return False
+    compiled = {id(k): numba.njit(cache=True, nogil=True, fastmath=FASTMATH)(k.py_func) for k in _PENDING}
+    # every module of the package that holds a kernel (its own or imported) gets the compiled one
+    for name, mod in list(sys.modules.items()):
+        if mod is None or not (name == "flowportrait" or name.startswith("flowportrait.")):
+            continue
+        g = vars(mod)
+        for key, val in list(g.items()):
+            if isinstance(val, _Lazy) and id(val) in compiled:
+                g[key] = compiled[id(val)]
+    return True
