@@ -97,7 +97,10 @@ def main():
     _, c_lsq = best(lambda: get_method("lsq")(data), max(args.repeat, 5), time.process_time)
     print("  (ms/window: wall clock, best of the repeats; cpu: this process's CPU time, less affected by the"
           " machine's load)")
-    print(f"  {'method':<8} {'ms/window':>10} {'cpu ms':>8} {'vs lsq':>8} {'right':>7}  target")
+    compiled = _jit.available()
+    print(f"  compiled kernels (numba): {'in use; numpy path timed beside them' if compiled else 'not installed'}")
+    print(f"  {'method':<8} {'ms/window':>10} {'cpu ms':>8} {'vs lsq':>8} {'right':>7}  target"
+          + ("   numpy path ms/window (x)" if compiled else ""))
     results = {}
     for m in args.methods.split(","):
         rep = args.repeat if m != "lsq" else max(args.repeat, 5)
@@ -108,7 +111,13 @@ def main():
         results[m] = ms
         tgt = TARGET_MS.get(m)
         verdict = "" if tgt is None else f"<= {tgt:g} ms: {'met' if ms <= tgt else 'NOT met'}"
-        print(f"  {m:<8} {ms:10.4f} {c / n * 1e3:8.4f} {c / c_lsq:7.1f}x {np.mean(labels == truth):7.1%}  {verdict}")
+        note = ""
+        if compiled:
+            _jit.USE = False
+            _, t_np = best(lambda m=m: get_method(m)(data, rng=0), rep)
+            _jit.USE = True
+            note = f"   {t_np / n * 1e3:.4f} ({t_np / t:.1f}x)"
+        print(f"  {m:<8} {ms:10.4f} {c / n * 1e3:8.4f} {c / c_lsq:7.1f}x {np.mean(labels == truth):7.1%}  {verdict}{note}")
     # lsq on 10 x 10 windows
     ys, xs = np.mgrid[0:240, 0:320].astype(np.float64)
     A = np.array([[0.01, -0.03], [0.03, 0.01]])
@@ -118,6 +127,7 @@ def main():
     lsq = get_method("lsq")
     lsq(d10)
     _, t10 = best(lambda: lsq(d10), 20)
+    _, c10 = best(lambda: lsq(d10), 20, time.process_time)
     sub = d10.subset(np.arange(min(200, d10.n_windows)))
     _, t_loop = best(lambda: lstsq_loop(sub), 3)
     us = t10 / d10.n_windows * 1e6
@@ -127,10 +137,13 @@ def main():
     if path != "numpy":
         _jit.USE = False
         _, t_np = best(lambda: lsq(d10), 20)
+        _, c_np = best(lambda: lsq(d10), 20, time.process_time)
         _jit.USE = True
         np_us = t_np / d10.n_windows * 1e6
-        numpy_note = f"; numpy path {np_us:.2f} us/window ({np_us / us:.1f}x)"
-    print(f"  lsq on {d10.n_windows} windows of 10x10 cells, {path}: {us:.2f} us/window; np.linalg.lstsq loop"
+        numpy_note = (f"; numpy path {np_us:.2f} us/window ({np_us / us:.1f}x; cpu"
+                      f" {c_np / d10.n_windows * 1e6:.2f} us, {c_np / c10:.1f}x)")
+    print(f"  lsq on {d10.n_windows} windows of 10x10 cells, {path}: {us:.2f} us/window (cpu"
+          f" {c10 / d10.n_windows * 1e6:.2f} us); np.linalg.lstsq loop"
           f" {loop_us:.1f} us/window ({loop_us / us:.0f}x){numpy_note}; <= {LSQ_TARGET_US:g} us:"
           f" {'met' if us <= LSQ_TARGET_US else 'NOT met'}")
 

@@ -29,26 +29,36 @@ MIN_CELLS = 20_000
 USE = True
 
 _PENDING: list = []
+_COMPILED: dict = {}
 _STATE: dict = {}
 
 
 class _Lazy:
     """A kernel before numba has compiled it: calling it compiles every pending kernel."""
 
-    def __init__(self, fn):
+    def __init__(self, fn, exact):
         self.py_func = fn
+        self.exact = exact
         self.__name__ = fn.__name__
         self.__doc__ = fn.__doc__
 
     def __call__(self, *args):
         if not available():
             return self.py_func(*args)
-        return self.py_func.__globals__[self.__name__](*args)
+        if id(self) not in _COMPILED:
+            _compile_pending()
+        return _COMPILED[id(self)](*args)
 
 
-def njit(fn):
-    """Mark ``fn`` as a kernel (``numba.njit(cache=True, nogil=True, fastmath=FASTMATH)`` once numba is loaded)."""
-    lazy = _Lazy(fn)
+def njit(fn=None, *, exact: bool = False):
+    """Mark ``fn`` as a kernel (``numba.njit(cache=True, nogil=True, fastmath=FASTMATH)`` once numba is loaded).
+
+    ``exact=True``: no floating-point liberties (IEEE operations in the order
+    written), for kernels that must reproduce a numpy computation bit for bit.
+    """
+    if fn is None:
+        return lambda f: njit(f, exact=exact)
+    lazy = _Lazy(fn, exact)
     _PENDING.append(lazy)
     return lazy
 
@@ -69,16 +79,26 @@ def _load() -> bool:
     if os.environ.get("FLOWPORTRAIT_NO_JIT", "") not in ("", "0") or importlib.util.find_spec("numba") is None:
         return False
     try:
-        import numba
+        import numba  # noqa: F401
     except Exception:  # pragma: no cover - a broken numba install: numpy it is
         return False
-    compiled = {id(k): numba.njit(cache=True, nogil=True, fastmath=FASTMATH)(k.py_func) for k in _PENDING}
-    # every module of the package that holds a kernel (its own or imported) gets the compiled one
+    _compile_pending()
+    return True
+
+
+def _compile_pending() -> None:
+    """numba dispatchers for the kernels not yet made, put in place of the lazy ones in the package's modules."""
+    import numba
+
+    for k in _PENDING:
+        if id(k) not in _COMPILED:
+            _COMPILED[id(k)] = numba.njit(cache=True, nogil=True, fastmath=set() if k.exact else FASTMATH)(k.py_func)
+    # every module of the package that holds a kernel (its own or imported) gets the dispatcher: the
+    # kernels that call it then compile against it
     for name, mod in list(sys.modules.items()):
         if mod is None or not (name == "flowportrait" or name.startswith("flowportrait.")):
             continue
         g = vars(mod)
         for key, val in list(g.items()):
-            if isinstance(val, _Lazy) and id(val) in compiled:
-                g[key] = compiled[id(val)]
-    return True
+            if isinstance(val, _Lazy) and id(val) in _COMPILED:
+                g[key] = _COMPILED[id(val)]

@@ -26,6 +26,7 @@ import time
 
 import numpy as np
 
+from .. import _jit
 from .._validate import check_int as _check_int
 from .._validate import check_positive_float as _check_pos
 from .._validate import check_rng as _rng
@@ -97,6 +98,102 @@ def _kmeans_fixed_k(X, w, k, gen, n_iter):
     return labels, cent, J
 
 
+@_jit.njit(exact=True)
+def _kmeans_kernel(X, w, U, n_iter, labels, J):  # pragma: no cover - compiled
+    """:func:`_kmeans_fixed_k` for ``k = 1 .. k_max`` window by window, the same operations in the same order.
+
+    ``U`` (k_max (k_max + 1) / 2, n): the uniform draws of the k-means++
+    initialisations in the order :func:`_kpp_init` takes them; ``labels``
+    (k_max, n, P) and ``J`` (n, k_max) are filled.
+    """
+    k_max, n, P = labels.shape
+    prob = np.empty(P)
+    d2 = np.empty(P)
+    cdf = np.empty(P)
+    lab = np.empty(P, dtype=np.int64)
+    c0 = np.empty(k_max)
+    c1 = np.empty(k_max)
+    cnt = np.empty(k_max)
+    s0 = np.empty(k_max)
+    s1 = np.empty(k_max)
+    for i in range(n):
+        sw = 0.0
+        for p in range(P):
+            sw += w[i, p]
+        safe = sw if sw > 0 else 1.0
+        for k in range(1, k_max + 1):
+            off = k * (k - 1) // 2
+            # k-means++ centres
+            for p in range(P):
+                prob[p] = w[i, p] / safe
+                d2[p] = np.inf
+            for j in range(k):
+                acc = 0.0
+                for p in range(P):
+                    acc += prob[p]
+                    cdf[p] = acc
+                u = U[off + j, i] * cdf[P - 1]
+                pick = 0
+                for p in range(P):
+                    if cdf[p] < u:
+                        pick += 1
+                pick = min(pick, P - 1)
+                c0[j] = X[i, pick, 0]
+                c1[j] = X[i, pick, 1]
+                tot = 0.0
+                for p in range(P):
+                    a = X[i, p, 0] - c0[j]
+                    b = X[i, p, 1] - c1[j]
+                    dd = a * a + b * b
+                    if dd < d2[p]:
+                        d2[p] = dd
+                    prob[p] = w[i, p] * d2[p]
+                    tot += prob[p]
+                if not tot > 0:
+                    for p in range(P):
+                        prob[p] = w[i, p]
+            # Lloyd iterations until the labels stop changing
+            for p in range(P):
+                lab[p] = -1
+            for _ in range(n_iter):
+                changed = False
+                for j in range(k):
+                    cnt[j] = 0.0
+                    s0[j] = 0.0
+                    s1[j] = 0.0
+                for p in range(P):
+                    x0 = X[i, p, 0]
+                    x1 = X[i, p, 1]
+                    best = 0
+                    bd = np.inf
+                    for j in range(k):
+                        dj = (c0[j] * c0[j] + c1[j] * c1[j]) - 2.0 * (x0 * c0[j] + x1 * c1[j])
+                        if dj < bd:
+                            bd = dj
+                            best = j
+                    if best != lab[p]:
+                        changed = True
+                    lab[p] = best
+                    wp = w[i, p]
+                    cnt[best] += wp
+                    s0[best] += wp * x0
+                    s1[best] += wp * x1
+                for j in range(k):
+                    if cnt[j] > 0:
+                        c0[j] = s0[j] / cnt[j]
+                        c1[j] = s1[j] / cnt[j]
+                if not changed:
+                    break
+            Jk = 0.0
+            for p in range(P):
+                j = lab[p]
+                a = X[i, p, 0] - c0[j]
+                b = X[i, p, 1] - c1[j]
+                Jk += w[i, p] * (a * a + b * b)
+                labels[k - 1, i, p] = j
+            J[i, k - 1] = Jk
+
+
 def kmeans_orientations(theta, w, k_max=8, rng=None, n_iter=20, n_bins=64):
     """Batched weighted k-means of orientations on the doubled-angle circle, k = 1..k_max.
 
@@ -155,10 +252,20 @@ def kmeans_orientations(theta, w, k_max=8, rng=None, n_iter=20, n_bins=64):
         Xb, wb, within = X, w, 0.0
     labels = np.zeros((k_max, n, M), dtype=np.int64)
     J = np.zeros((n, k_max))
-    for k in range(1, k_max + 1):
-        lab, _, Jk = _kmeans_fixed_k(Xb, wb, k, gen, n_iter)
-        labels[k - 1] = lab if bins is None else np.take_along_axis(lab, bins, 1)
-        J[:, k - 1] = Jk + within
+    if _jit.use(n * M * k_max):
+        # the k-means++ draws in the order the loop below takes them
+        U = np.stack([gen.random(n) for k in range(1, k_max + 1) for _ in range(k)])
+        lab = np.empty((k_max, n, Xb.shape[1]), dtype=np.int64)
+        Jb = np.empty((n, k_max))
+        _kmeans_kernel(np.ascontiguousarray(Xb), np.ascontiguousarray(wb, dtype=np.float64), U, int(n_iter), lab, Jb)
+        for k in range(1, k_max + 1):
+            labels[k - 1] = lab[k - 1] if bins is None else np.take_along_axis(lab[k - 1], bins, 1)
+        J[:] = Jb + np.reshape(within, (-1, 1))
+    else:
+        for k in range(1, k_max + 1):
+            lab, _, Jk = _kmeans_fixed_k(Xb, wb, k, gen, n_iter)
+            labels[k - 1] = lab if bins is None else np.take_along_axis(lab, bins, 1)
+            J[:, k - 1] = Jk + within
     # k-means is a local method: J(k) can exceed J(k-1); the curve is made monotone
     J = np.minimum.accumulate(np.maximum(J, 0.0), axis=1)
     return labels, J

@@ -505,22 +505,47 @@ def _lsq_compiled(data: WindowData, effective_cells: bool):
         rmax, infl_on = _radial_rmax(R, C), bool(effective_cells)
         pos = grid_positions(flat)
         lw = _lag_weights_padded(R, C)
-    ident = bool(np.array_equal(pos, np.arange(m)))
+    ident = _identity(pos)
     Lx, Ly = _layout_columns(m, np.ascontiguousarray(L, dtype=np.float64).tobytes())
+    if o.shape != (n, 2) or not o.flags.c_contiguous:
+        o = np.ascontiguousarray(np.broadcast_to(o, (n, 2)), dtype=np.float64)
     w = np.ascontiguousarray(data.weights, dtype=np.float64)
     A, b, cov, Sinv = np.empty((n, 2, 2)), np.empty((n, 2)), np.empty((n, 4, 4)), np.empty((n, 2, 2))
     status, cnt, fl = np.empty(n, dtype=np.int8), np.empty(n, dtype=np.int64), np.empty((n, 8))
     _lsq_kernel(np.ascontiguousarray(data.vectors, dtype=np.float64), w, w, Lx, Ly,
-                np.ascontiguousarray(np.broadcast_to(o, (n, 2)), dtype=np.float64), pos, ident, lw, C, rmax,
+                o, pos, ident, lw, C, rmax,
                 infl_on, MIN_CELLS, COLLINEAR_RTOL, NOISE_FLOOR**2, MIN_EFFECTIVE_CELLS,
                 A, b, cov, Sinv, status, cnt, fl)
     return A, b, cov, status, cnt, fl
 
 
+_IDENTITY: dict = {}
+
+
+def _identity(pos: np.ndarray) -> bool:
+    """Whether the (cached, read-only) grid order ``pos`` is the identity."""
+    hit = _IDENTITY.get(id(pos))
+    if hit is None or hit[0] is not pos:
+        if len(_IDENTITY) >= 128:
+            _IDENTITY.clear()
+        hit = _IDENTITY[id(pos)] = (pos, bool(np.array_equal(pos, np.arange(pos.size))))
+    return hit[1]
+
+
+@lru_cache(maxsize=256)
+def _f_table(alpha: float, top: int) -> np.ndarray:
+    """:func:`_f_crit_one` of ``df2 = 1 .. top`` (index ``df2 - 1``)."""
+    out = np.array([_f_crit_one(alpha, k) for k in range(1, top + 1)])
+    out.flags.writeable = False
+    return out
+
+
 def _fit_lsq_compiled(datas, alpha: float, effective_cells: bool) -> FitResult:
     parts = [_lsq_compiled(d, effective_cells) for d in datas]
     A, b, cov, status, m, fl = (np.concatenate(x) for x in zip(*parts)) if len(parts) > 1 else parts[0]
-    fcrit = _f_critical(alpha, fl[:, 7].astype(np.int64))
+    df2 = fl[:, 7].astype(np.int64)  # in 1 .. 2 M - 6
+    top = max(int(df2.max()) if df2.size else 1, 2 * max(d.n_cells for d in datas))
+    fcrit = _f_table(alpha, top)[df2 - 1]
     F, infl = fl[:, 2], fl[:, 5]
     good = status == STATUS_OK
     return FitResult(
