@@ -22,7 +22,9 @@ __all__ = ["njit", "use", "available", "MIN_CELLS"]
 #: reductions) and fused multiply-adds; no assumptions about NaN or infinity.
 FASTMATH = {"reassoc", "contract"}
 
-#: Fewest cells (windows x cells per window) of a call worth a kernel.
+#: Fewest cells (windows x cells per window) of a one-off call worth a kernel
+#: (and numba's start-up); calls repeated many times (a stream's per-frame
+#: fits) use the kernels at any size.
 MIN_CELLS = 20_000
 
 #: False forces the numpy paths.
@@ -70,9 +72,9 @@ def available() -> bool:
     return _STATE["on"]
 
 
-def use(cells: int) -> bool:
-    """Whether a call over ``cells`` cells should run its kernel."""
-    return USE and cells >= MIN_CELLS and available()
+def use(cells: int | None) -> bool:
+    """Whether a call over ``cells`` cells should run its kernel (None: a call repeated many times, any size)."""
+    return USE and (cells is None or cells >= MIN_CELLS) and available()
 
 
 def _load() -> bool:
