@@ -15,6 +15,7 @@ from __future__ import annotations
 import importlib.util
 import os
 import sys
+import threading
 
 __all__ = ["njit", "use", "available", "MIN_CELLS"]
 
@@ -33,6 +34,7 @@ USE = True
 _PENDING: list = []
 _COMPILED: dict = {}
 _STATE: dict = {}
+_LOCK = threading.RLock()
 
 
 class _Lazy:
@@ -48,7 +50,8 @@ class _Lazy:
         if not available():
             return self.py_func(*args)
         if id(self) not in _COMPILED:
-            _compile_pending()
+            with _LOCK:
+                _compile_pending()
         return _COMPILED[id(self)](*args)
 
 
@@ -68,7 +71,9 @@ def njit(fn=None, *, exact: bool = False):
 def available() -> bool:
     """True when numba is importable (and not disabled); the first call imports it and compiles the kernels."""
     if "on" not in _STATE:
-        _STATE["on"] = _load()
+        with _LOCK:
+            if "on" not in _STATE:
+                _STATE["on"] = _load()
     return _STATE["on"]
 
 
