@@ -44,7 +44,7 @@ CUT_MIN_GREY = 10.0
 NO_RESIDUAL = np.full(3, np.nan)
 
 
-def flow_residual(prev: np.ndarray, nxt: np.ndarray, flow: np.ndarray, block: int = 8) -> np.ndarray:
+def flow_residual(prev: np.ndarray, nxt: np.ndarray, flow: np.ndarray, block: int = 8, mask=None) -> np.ndarray:
     """``(change, unexplained, unexplained_share)`` of a flow between two grey frames (module docstring).
 
     Parameters
@@ -55,6 +55,8 @@ def flow_residual(prev: np.ndarray, nxt: np.ndarray, flow: np.ndarray, block: in
         ``prev(y, x) ~ nxt(y + dy, x + dx)``; NaN vectors (masked pixels) are left out.
     block : int
         Field block size; the check runs at ``COARSE_CELL / block`` of the resolution.
+    mask : (H, W) bool, optional
+        True where pixels have no flow (as if their flow were NaN).
 
     Returns
     -------
@@ -82,10 +84,12 @@ def flow_residual(prev: np.ndarray, nxt: np.ndarray, flow: np.ndarray, block: in
     P = _coarse(prev, w, h)
     N = _coarse(nxt, w, h)
     F = cv2.resize(np.asarray(flow, np.float32), (w, h), interpolation=cv2.INTER_AREA)
+    if mask is not None:  # NaN where a masked pixel enters the coarse flow (as a NaN flow there would)
+        F += _coarse_mask(mask, w, h)[..., None]
     F *= np.array([w / W, h / H], np.float32)
     ok = None
     if not np.isfinite(float(F.sum())):  # masked pixels: left out
-        ok = np.isfinite(F).all(-1)
+        ok = np.isfinite(F[..., 0]) & np.isfinite(F[..., 1])
         if not ok.any():
             return NO_RESIDUAL.copy()
         F[~ok] = 0.0
@@ -113,6 +117,23 @@ def _coarse(img: np.ndarray, w: int, h: int) -> np.ndarray:
         return small
     small = cv2.resize(img, (w, h), interpolation=cv2.INTER_AREA).astype(np.float32)
     _LAST[:] = [img, small]
+    return small
+
+
+_MASK: list = [None, None, None]  # (the stream's mask, a copy of it, its coarse NaN pattern)
+
+
+def _coarse_mask(mask: np.ndarray, w: int, h: int) -> np.ndarray:
+    """``(h, w)`` float32: NaN where the coarse resize of a flow NaN at ``mask`` is NaN, else 0 (cached)."""
+    import cv2
+
+    last, copy, small = _MASK
+    if last is mask and small is not None and small.shape == (h, w) and np.array_equal(copy, mask):
+        return small
+    small = cv2.resize(np.where(mask, np.float32(np.nan), np.float32(0.0)), (w, h), interpolation=cv2.INTER_AREA)
+    small = np.where(np.isfinite(small), np.float32(0.0), np.float32(np.nan))
+    small.setflags(write=False)
+    _MASK[:] = [mask, np.array(mask, copy=True), small]
     return small
 
 

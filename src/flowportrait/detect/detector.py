@@ -361,9 +361,7 @@ class Detector:
         """How well ``flow`` explains the change from ``prev`` to ``nxt`` (masks applied; :mod:`._reliability`)."""
         from ._reliability import flow_residual
 
-        if self._mask is not None:
-            flow = np.where(self._mask[..., None], np.float32(np.nan), flow)
-        return flow_residual(prev, nxt, flow, self.config.block)
+        return flow_residual(prev, nxt, flow, self.config.block, mask=self._mask)
 
     def _check(self, prev, nxt, flow):
         """The photometric check when the scorer reads it (the scene scorer's cut rule), else None."""

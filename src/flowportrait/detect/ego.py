@@ -78,12 +78,21 @@ class EgoMotion:
 _NONE = (np.zeros((2, 2)), np.zeros(2))
 
 
-def _weighted_affine(X: np.ndarray, U: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Weighted least squares ``U ~ X @ P`` for ``P`` (3, 2); X rows are ``(x, y, 1)``."""
-    Xw = X * w[:, None]
-    G = Xw.T @ X
-    G[np.diag_indices(3)] += 1e-9 * max(1.0, float(np.trace(G)))
-    return np.linalg.solve(G, Xw.T @ U)
+_DIAG = np.diag_indices(3)
+
+
+def _weighted_affine(X: np.ndarray, U: np.ndarray, w: np.ndarray | None) -> np.ndarray:
+    """Weighted least squares ``U ~ X @ P`` for ``P`` (3, 2); X rows are ``(x, y, 1)`` (``w`` None: all 1)."""
+    Xw = X if w is None else X * w[:, None]
+    XwT = Xw.T
+    G = XwT @ X
+    G[_DIAG] += 1e-9 * max(1.0, float(G[0, 0] + G[1, 1] + G[2, 2]))
+    return np.linalg.solve(G, XwT @ U)
+
+
+def _lengths(D: np.ndarray) -> np.ndarray:
+    """Row lengths of an (n, 2) array (``np.hypot`` of its columns)."""
+    return np.hypot(D[:, 0], D[:, 1])
 
 
 def estimate_ego_motion(fld: OrientationField, *, min_moving: float = MIN_MOVING,
@@ -101,9 +110,9 @@ def estimate_ego_motion(fld: OrientationField, *, min_moving: float = MIN_MOVING
     EgoMotion
     """
     valid = fld.valid
-    n_valid = int(valid.sum())
+    n_valid = int(np.count_nonzero(valid))
     moving = fld.weights > 0
-    n_moving = int(moving.sum())
+    n_moving = int(np.count_nonzero(moving))
     share = n_moving / n_valid if n_valid else 0.0
     if n_valid == 0 or share < min_moving or n_moving < 6:
         return EgoMotion(*_NONE, applied=False, moving=share, inliers=0.0)
@@ -111,23 +120,29 @@ def estimate_ego_motion(fld: OrientationField, *, min_moving: float = MIN_MOVING
     U = fld.vectors[moving]
     # centre and scale the coordinates so the normal equations are well conditioned
     c = pos.mean(0)
-    s = max(float(np.abs(pos - c).max()), 1.0)
-    X = np.column_stack([(pos - c) / s, np.ones(len(pos))])
-    w = np.ones(len(pos))
+    d = pos - c
+    s = max(float(np.abs(d).max()), 1.0)
+    X = np.empty((len(pos), 3))
+    np.divide(d, s, out=X[:, :2])
+    X[:, 2] = 1.0
+    w = None
     for _ in range(ITERATIONS):
         P = _weighted_affine(X, U, w)
-        r = np.hypot(*(U - X @ P).T)
+        r = _lengths(U - X @ P)
         scale = max(1.4826 * float(median(r)), fld.noise_threshold, 1e-6)
-        w = 1.0 / (1.0 + (r / (2.385 * scale)) ** 2)
+        w = r / (2.385 * scale)
+        w *= w
+        w += 1.0
+        np.divide(1.0, w, out=w)
     P = _weighted_affine(X, U, w)
     model = X @ P
-    r = np.hypot(*(U - model).T)
-    ok = r <= INLIER_TOLERANCE * np.hypot(*model.T) + fld.noise_threshold
-    inliers = float(ok.sum()) / n_valid
+    r = _lengths(U - model)
+    speed = _lengths(model)
+    inliers = float(np.count_nonzero(r <= INLIER_TOLERANCE * speed + fld.noise_threshold)) / n_valid
     A = (P[:2].T / s)  # (2, 2): v = A (p - c) + P[2]
     b = P[2] - A @ c
     return EgoMotion(A=A, b=b, applied=inliers >= min_inliers, moving=share, inliers=inliers,
-                     speed=float(np.hypot(*model.T).mean()))
+                     speed=float(speed.mean()))
 
 
 def compensate(fld: OrientationField, ego: EgoMotion) -> OrientationField:

@@ -219,19 +219,26 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
     dt = np.float64 if flow.dtype == np.float64 else np.float32
     u = np.array(flow[: h * block, : w * block, 0], dtype=dt, order="C")
     v = np.array(flow[: h * block, : w * block, 1], dtype=dt, order="C")
+    f32 = dt == np.float32
 
     def bmean(a):
         # Block means. float32: OpenCV's INTER_AREA resize by an integer factor is
         # the B x B mean (and far faster than numpy reductions over short axes);
         # it scales by a float32 1/B^2, so float64 input takes numpy's exact sums.
-        if dt == np.float32:
+        if f32:
             return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA).astype(np.float64)
         return a.reshape(h, block, w, block).sum(axis=(1, 3)) / (block * block)
 
+    # two scratch images: one pass each for u^2, v^2, u^2 - v^2, u v; nothing else allocated per pixel
+    uu, vv, t = np.empty_like(u), np.empty_like(u), np.empty_like(u)
+
     def moments():
-        uu, vv = u * u, v * v
+        np.multiply(u, u, out=uu)
+        np.multiply(v, v, out=vv)
         # mean G^2 cos 2theta, mean G^2 sin 2theta, the mean vector
-        return uu, vv, bmean(uu - vv), 2.0 * bmean(u * v), bmean(u), bmean(v)
+        c2 = bmean(np.subtract(uu, vv, out=t))
+        s2 = 2.0 * bmean(np.multiply(u, v, out=t))
+        return c2, s2, bmean(u), bmean(v)
 
     mk = None
     if mask is not None:
@@ -240,47 +247,49 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
         np.copyto(v, 0.0, where=mk)
     bad = mk
     with np.errstate(over="ignore", invalid="ignore"):
-        uu, vv, c2, s2, mu, mv = moments()
-    # A non-finite vector (NaN, inf, or one whose square overflows) makes its
-    # block's sums non-finite: only then are the pixels to drop looked for.
-    if not (np.isfinite(c2).all() and np.isfinite(mu).all() and np.isfinite(mv).all()):
+        c2, s2, mu, mv = moments()
+        # A non-finite vector (NaN, inf, or one whose square overflows) makes its
+        # block's sums non-finite: only then are the pixels to drop looked for
+        # (a sum of finite means that overflows only makes the search find nothing).
+        finite = np.isfinite(c2 + mu + mv).all()
+    if not finite:
         nonfinite = ~np.isfinite(u + v)
         if nonfinite.any():
             bad = nonfinite if mk is None else (nonfinite | mk)
             np.copyto(u, 0.0, where=nonfinite)
             np.copyto(v, 0.0, where=nonfinite)
-            uu, vv, c2, s2, mu, mv = moments()
+            c2, s2, mu, mv = moments()
     theta = 0.5 * np.arctan2(s2, c2)
     ct, st = np.cos(theta), np.sin(theta)
-    CT = cv2.resize(ct.astype(dt), (w * block, h * block), interpolation=cv2.INTER_NEAREST)
-    ST = cv2.resize(st.astype(dt), (w * block, h * block), interpolation=cv2.INTER_NEAREST)
-    proj = u * CT
-    proj += v * ST
-    np.abs(proj, out=proj)
-    mean_abs = bmean(proj)                     # mean |G cos(theta - theta_hat)|
-    uu += vv
-    np.sqrt(uu, out=uu)
-    mean_g = bmean(uu)                         # mean G
-    signed = ct * mu + st * mv                 # mean G cos(theta - theta_hat)
-    if bad is None:
-        frac = np.ones((h, w))
-    elif bad is mk:  # the mask alone: its share per block is the same every frame
-        frac = _mask_share(mask, mk, bmean, (h, w, block, dt))
+    size = (w * block, h * block)
+    np.add(uu, vv, out=uu)
+    mean_g = bmean(np.sqrt(uu, out=uu))        # mean G
+    proj = np.multiply(u, cv2.resize(ct.astype(dt), size, interpolation=cv2.INTER_NEAREST), out=t)
+    proj += np.multiply(v, cv2.resize(st.astype(dt), size, interpolation=cv2.INTER_NEAREST), out=vv)
+    mean_abs = bmean(np.abs(proj, out=proj))   # mean |G cos(theta - theta_hat)|
+    signed = ct * mu
+    signed += st * mv                          # mean G cos(theta - theta_hat)
+    if bad is None:  # every pixel valid: rho is the mean itself
+        valid = np.ones((h, w), bool)
+        rho = mean_abs
     else:
-        frac = bmean((~bad).astype(dt))
-    valid = frac > 0
-    rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
-    coherence = np.where(mean_g > 0, mean_abs / np.where(mean_g > 0, mean_g, 1.0), 0.0)
+        frac = (_mask_share(mask, mk, bmean, (h, w, block, dt)) if bad is mk  # the mask alone: the same every frame
+                else bmean((~bad).astype(dt)))
+        valid = frac > 0
+        rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
+    moving = mean_g > 0
+    coherence = np.divide(mean_abs, mean_g, out=np.zeros((h, w)), where=moving)
+    np.clip(coherence, 0.0, 1.0, out=coherence)
     direction = np.where(signed < 0, theta + np.pi, theta)
     direction = np.arctan2(np.sin(direction), np.cos(direction))
-    theta = np.mod(theta, np.pi)
+    theta = np.mod(theta, np.pi, out=theta)
     theta[theta >= np.pi] = 0.0
     weights = (valid & (rho > noise_threshold)).astype(np.float64)
     return OrientationField(
         theta=theta,
         direction=direction,
         magnitude=rho,
-        coherence=np.clip(coherence, 0.0, 1.0),
+        coherence=coherence,
         weights=weights,
         valid=valid,
         block=block,

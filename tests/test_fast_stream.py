@@ -1,0 +1,77 @@
+"""The streaming analysis's fast paths against their plain definitions, on real flow.
+
+The flow is OpenCV's Farneback flow of a scikit-image photograph moved by a
+known motion; the references are written here the plain way: the masked
+flow's photometric check computed on the NaN-masked flow itself, the robust
+camera-motion fit as an explicit reweighted ``np.linalg.lstsq`` with
+``np.median`` and ``np.hypot``, and the rolling medians as ``np.median`` of
+the last rows.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+cv2 = pytest.importorskip("cv2")
+pytest.importorskip("skimage")
+
+from flowportrait.detect._reliability import flow_residual  # noqa: E402
+from flowportrait.detect.ego import INLIER_TOLERANCE, ITERATIONS, estimate_ego_motion  # noqa: E402
+from flowportrait.field import dominant_orientation  # noqa: E402
+from flowportrait.synthetic.warps import texture, warp_image  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def pair():
+    """A real texture, the same texture under a known zoom-and-pan, and the Farneback flow between them."""
+    img = texture("astronaut", 320, 5, zoom=1.5)[:240]
+    A = np.array([[0.012, -0.006], [0.006, 0.012]])
+    moved = warp_image(img, A, np.array([1.5, -0.8]) - A @ np.array([160.0, 120.0]))
+    flow = cv2.calcOpticalFlowFarneback(img, moved, None, 0.5, 3, 15, 3, 5, 1.2, 0)
+    return img, moved, flow
+
+
+@pytest.mark.parametrize("rect", [(0, 0, 173, 33), (37, 51, 90, 77), (0, 0, 320, 240)])
+def test_masked_photometric_check_is_the_check_of_the_nan_masked_flow(pair, rect):
+    img, moved, flow = pair
+    mask = np.zeros(img.shape, bool)
+    x, y, w, h = rect
+    mask[y:y + h, x:x + w] = True  # not aligned with the coarse cells
+    nan_masked = np.where(mask[..., None], np.float32(np.nan), flow)
+    for block in (8, 6):
+        np.testing.assert_array_equal(flow_residual(img, moved, flow, block, mask=mask),
+                                      flow_residual(img, moved, nan_masked, block))
+    plain = flow_residual(img, moved, flow, 8)
+    if rect[2] * rect[3] < 0.5 * mask.size:  # the true flow explains most of the change
+        assert plain[1] < 0.5 * plain[0]
+
+
+def _plain_ego(fld):
+    """The robust affine fit the plain way: sqrt-weighted lstsq, Cauchy weights from np.median of np.hypot."""
+    moving = fld.weights > 0
+    pos, U = fld.positions()[moving], fld.vectors[moving]
+    X = np.column_stack([pos, np.ones(len(pos))])
+    w = np.ones(len(pos))
+    for it in range(ITERATIONS + 1):
+        sw = np.sqrt(w)[:, None]
+        P = np.linalg.lstsq(X * sw, U * sw, rcond=None)[0]
+        r = np.hypot(*(U - X @ P).T)
+        if it < ITERATIONS:
+            scale = max(1.4826 * np.median(r), fld.noise_threshold, 1e-6)
+            w = 1.0 / (1.0 + (r / (2.385 * scale)) ** 2)
+    model = X @ P
+    inliers = (r <= INLIER_TOLERANCE * np.hypot(*model.T) + fld.noise_threshold).sum() / fld.valid.sum()
+    return P[:2].T, P[2], inliers, np.hypot(*model.T).mean()
+
+
+def test_camera_motion_fit_is_the_plain_reweighted_least_squares(pair):
+    _, _, flow = pair
+    fld = dominant_orientation(flow, 8, 0.05)
+    ego = estimate_ego_motion(fld)
+    A, b, inliers, speed = _plain_ego(fld)
+    np.testing.assert_allclose(ego.A, A, rtol=1e-7, atol=1e-10)
+    np.testing.assert_allclose(ego.b, b, rtol=1e-7, atol=1e-7)
+    assert ego.inliers == pytest.approx(inliers, abs=2.0 / fld.valid.sum())
+    assert ego.speed == pytest.approx(speed, rel=1e-7)  # (the fit regularises its normal equations by 1e-9)
+    np.testing.assert_allclose(ego.A, [[0.012, -0.006], [0.006, 0.012]], atol=2e-3)  # and it is the true motion
