@@ -202,12 +202,18 @@ def _f_crit_one(alpha: float, df2: int) -> float:
     return float(special.fdtri(4, df2, 1.0 - alpha))  # F(4, df2) upper-alpha quantile
 
 
-def _f_critical(alpha: float, df2: np.ndarray) -> np.ndarray:
-    """Upper ``alpha`` quantiles of ``F(4, df2)`` (cached: windows share a few ``df2`` values)."""
-    if df2.size <= 64:  # a few windows: the cached values one by one
-        return np.array([_f_crit_one(alpha, v) for v in df2.tolist()]).reshape(df2.shape)
-    values, inverse = np.unique(df2, return_inverse=True)
-    return np.array([_f_crit_one(alpha, int(v)) for v in values])[inverse.reshape(df2.shape)]
+def _f_critical(alpha: float, df2: np.ndarray, top: int) -> np.ndarray:
+    """Upper ``alpha`` quantiles of ``F(4, df2)`` for integer ``df2`` in ``1 .. top`` (a cached table)."""
+    top = max(int(df2.max()) if df2.size else 1, int(top), 1)
+    return _f_table(alpha, top)[df2 - 1]
+
+
+@lru_cache(maxsize=256)
+def _f_table(alpha: float, top: int) -> np.ndarray:
+    """:func:`_f_crit_one` of ``df2 = 1 .. top`` (index ``df2 - 1``)."""
+    out = np.array([_f_crit_one(alpha, k) for k in range(1, top + 1)])
+    out.flags.writeable = False
+    return out
 
 
 def _finish(name, data, w, sol, alpha, extras, effective_cells=True):
@@ -255,7 +261,7 @@ def _finish_groups(name, groups, sol, alpha, extras, effective_cells=True):
     m_eff = m / infl
     df2_eff = np.maximum(np.floor(2 * m_eff - 6), 1).astype(np.int64)
     F = np.maximum(rss_t_c - rss_a_c, 0.0) / 4.0 / denom
-    fcrit = _f_critical(alpha, df2_eff)
+    fcrit = _f_critical(alpha, df2_eff, 2 * max(g[0].n_cells for g in groups))
     uniform = good & (F / infl < fcrit)
     sigma2 = denom  # RSS over 2m scalar observations / (2m - 6): per-component variance
     cov = np.zeros((n, 4, 4))
@@ -532,20 +538,10 @@ def _identity(pos: np.ndarray) -> bool:
     return hit[1]
 
 
-@lru_cache(maxsize=256)
-def _f_table(alpha: float, top: int) -> np.ndarray:
-    """:func:`_f_crit_one` of ``df2 = 1 .. top`` (index ``df2 - 1``)."""
-    out = np.array([_f_crit_one(alpha, k) for k in range(1, top + 1)])
-    out.flags.writeable = False
-    return out
-
-
 def _fit_lsq_compiled(datas, alpha: float, effective_cells: bool) -> FitResult:
     parts = [_lsq_compiled(d, effective_cells) for d in datas]
     A, b, cov, status, m, fl = (np.concatenate(x) for x in zip(*parts)) if len(parts) > 1 else parts[0]
-    df2 = fl[:, 7].astype(np.int64)  # in 1 .. 2 M - 6
-    top = max(int(df2.max()) if df2.size else 1, 2 * max(d.n_cells for d in datas))
-    fcrit = _f_table(alpha, top)[df2 - 1]
+    fcrit = _f_critical(alpha, fl[:, 7].astype(np.int64), 2 * max(d.n_cells for d in datas))
     F, infl = fl[:, 2], fl[:, 5]
     good = status == STATUS_OK
     return FitResult(
