@@ -132,7 +132,7 @@ def main():
     _, t_loop = best(lambda: lstsq_loop(sub), 3)
     us = t10 / d10.n_windows * 1e6
     loop_us = t_loop / sub.n_windows * 1e6
-    path = "compiled (numba)" if _jit.use(d10.weights.size) else "numpy"
+    path = "compiled (numba)" if _jit.use() else "numpy"
     numpy_note = ""
     if path != "numpy":
         _jit.USE = False

@@ -39,7 +39,6 @@ def _both(monkeypatch, fn):
     out = []
     for on in (True, False):
         monkeypatch.setattr(_jit, "USE", on)
-        monkeypatch.setattr(_jit, "MIN_CELLS", 0)
         out.append(fn())
     return out
 

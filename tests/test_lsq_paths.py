@@ -47,7 +47,6 @@ def path(request, monkeypatch):
 
 def _compiled(monkeypatch, on):
     monkeypatch.setattr(_jit, "USE", on)
-    monkeypatch.setattr(_jit, "MIN_CELLS", 0)  # the kernels for the small test sets too
 
 
 @pytest.fixture(scope="module")

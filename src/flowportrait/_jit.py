@@ -1,13 +1,15 @@
 """Optional compiled kernels: numba when installed (``pip install "flowportrait[fast]"``), else pure numpy.
 
 Functions decorated with :func:`njit` are compiled by numba the first time a
-caller asks :func:`use` and gets True (numba is imported only then: a process
-that never needs a kernel never pays numba's start-up, about a second or two);
-the compiled code is cached on disk, so the compile cost is paid once per
-installation. Without numba, with ``FLOWPORTRAIT_NO_JIT=1`` in the
-environment, or for work below :data:`MIN_CELLS`, the callers take their numpy
-path, which computes the same numbers up to the order of floating-point
-summation (the kernels may reassociate sums and fuse multiply-adds).
+caller asks :func:`use` (numba is imported only then: a process that never
+fits never pays numba's start-up, about a second or two); the compiled code is
+cached on disk, so the compile cost is paid once per installation. Without
+numba, or with ``FLOWPORTRAIT_NO_JIT=1`` in the environment, the callers take
+their numpy path, which computes the same numbers up to the order of
+floating-point summation (the kernels may reassociate sums and fuse
+multiply-adds). The choice does not depend on the size of a call, so within
+one installation every call of a method takes the same path: a stacked fit
+equals its separate fits bit for bit.
 """
 
 from __future__ import annotations
@@ -17,16 +19,11 @@ import os
 import sys
 import threading
 
-__all__ = ["njit", "use", "available", "MIN_CELLS"]
+__all__ = ["njit", "use", "available"]
 
 #: Floating-point liberties of the kernels: reassociated sums (vectorised
 #: reductions) and fused multiply-adds; no assumptions about NaN or infinity.
 FASTMATH = {"reassoc", "contract"}
-
-#: Fewest cells (windows x cells per window) of a one-off call worth a kernel
-#: (and numba's start-up); calls repeated many times (a stream's per-frame
-#: fits) use the kernels at any size.
-MIN_CELLS = 20_000
 
 #: False forces the numpy paths.
 USE = True
@@ -77,9 +74,9 @@ def available() -> bool:
     return _STATE["on"]
 
 
-def use(cells: int | None) -> bool:
-    """Whether a call over ``cells`` cells should run its kernel (None: a call repeated many times, any size)."""
-    return USE and (cells is None or cells >= MIN_CELLS) and available()
+def use() -> bool:
+    """Whether the callers should run their kernels."""
+    return USE and available()
 
 
 def _load() -> bool:

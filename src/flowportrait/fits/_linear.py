@@ -252,7 +252,7 @@ def kmeans_orientations(theta, w, k_max=8, rng=None, n_iter=20, n_bins=64):
         Xb, wb, within = X, w, 0.0
     labels = np.zeros((k_max, n, M), dtype=np.int64)
     J = np.zeros((n, k_max))
-    if _jit.use(n * M * k_max):
+    if _jit.use():
         # the k-means++ draws in the order the loop below takes them
         U = np.stack([gen.random(n) for k in range(1, k_max + 1) for _ in range(k)])
         lab = np.empty((k_max, n, Xb.shape[1]), dtype=np.int64)

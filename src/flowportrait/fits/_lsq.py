@@ -558,15 +558,10 @@ def fit_lsq_stacked(datas, *, alpha: float = 1e-3, effective_cells: bool = True)
     Row for row the numbers of separate :func:`fit_lsq` calls: every
     per-window step is elementwise, so one stack pays the steps' call
     overhead once (the streaming detector fits its windows and the whole
-    frame together). Meant for calls repeated frame after frame: with the
-    compiled kernels installed it uses them at any size.
+    frame together).
     """
-    return _fit_lsq(datas, alpha, effective_cells, None)
-
-
-def _fit_lsq(datas, alpha, effective_cells, cells):
     alpha = check_float_range("alpha", alpha, 0.0, 1.0, lo_open=True, hi_open=True)
-    if all(_layout(d)[1] is not None for d in datas) and _jit.use(cells):
+    if all(_layout(d)[1] is not None for d in datas) and _jit.use():
         return _fit_lsq_compiled(datas, alpha, bool(effective_cells))
     parts = [_Moments(d, d.weights) for d in datas]
     m = np.concatenate([(d.weights > 0).sum(1) for d in datas])
@@ -630,7 +625,7 @@ def fit_lsq(data: WindowData, *, rng=None, alpha: float = 1e-3, effective_cells:
     >>> np.round(r.A[0], 6).tolist(), np.round(r.critical_point[0], 6).tolist()
     ([[0.0, 1.0], [1.0, 0.0]], [-30.0, -30.0])
     """
-    return _fit_lsq([data], alpha, effective_cells, data.weights.size)
+    return fit_lsq_stacked([data], alpha=alpha, effective_cells=effective_cells)
 
 
 @register("irls")

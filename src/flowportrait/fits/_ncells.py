@@ -245,7 +245,7 @@ def lag_statistics(residual: np.ndarray, mask: np.ndarray, grid) -> np.ndarray:
     """
     R, C, flat = grid
     n, m = mask.shape
-    if _jit.use(n * m):
+    if _jit.use():
         out = np.empty((n, N_LAG_STATS))
         _lag_kernel(np.ascontiguousarray(residual, dtype=np.float64), np.ascontiguousarray(mask, dtype=np.bool_),
                     grid_positions(flat), _lag_weights_padded(R, C), C, out)
