@@ -89,9 +89,16 @@ __all__ = ["SceneScorer", "N_SECTORS"]
 _N_TYPES = len(PORTRAIT_TYPES)
 #: A window takes part in the type criterion when this share of its cells moves.
 TYPE_MIN_ACTIVE = 0.2
-#: The speed criterion's levels: this quantile of the reference frames' fastest spots and fastest spots
-#: outside the fastest object (and this frame's).
+#: The speed criterion's normal level: this quantile of the reference frames' fastest spots (and this frame's).
 SPEED_QUANTILE = 0.5
+#: The speed criterion's level of the other things in view: this quantile of the reference frames' fastest
+#: spots outside the fastest object (and this frame's). The lower quartile: the speed the other things in
+#: view reach in most frames, not raised by the moments a fast walker happens to be in view (it only ranks:
+#: this frame's own fastest other spot confirms).
+SPEED_OTHER_QUANTILE = 0.25
+#: An escape's score is held only when less than this share of its scene-wide frames had one object outrunning
+#: everything else in view by ``speed_ratio`` (a bike that lifts a quarter of the windows is no escape).
+LONE_SHARE = 0.5
 #: Without the frame's own confirmation, the speed criterion's other-object part ranks up to this, just below 1.
 SPEED_RANK = 0.99
 #: A frame whose motion level (0.9 quantile of the cell magnitudes) is this many times both its
@@ -126,9 +133,9 @@ def _typical_speed(mag: np.ndarray, moving: np.ndarray) -> float:
     return float(m[np.searchsorted(c, 0.5 * c[-1])])
 
 
-def _level(ref: np.ndarray, now: float, low: float) -> float:
-    """log2 of the reference's ``SPEED_QUANTILE`` together with this frame's value, at least ``low``."""
-    return float(np.log2(max(float(quantile(np.r_[ref, now], SPEED_QUANTILE)), low)))
+def _level(ref: np.ndarray, now: float, low: float, q: float) -> float:
+    """log2 of the ``q`` quantile of the reference together with this frame's value, at least ``low``."""
+    return float(np.log2(max(float(quantile(np.r_[ref, now], q)), low)))
 
 
 class SceneScorer:
@@ -208,6 +215,7 @@ class SceneScorer:
         self._above = 0
         self._peak = 0.0
         self._strong = 0
+        self._lone = 0
         self._quiet = 0
         self._time_in = 0
         self._ego_on = False
@@ -358,10 +366,12 @@ class SceneScorer:
         unit = np.log2(cfg.speed_ratio)
         top = np.log2(np.maximum(fast, 1e-6))
         with np.errstate(invalid="ignore", over="ignore"):  # a field of overflowing flow: no speed to compare
-            normal = _level(self._fast.values(), float(fast.max(initial=0.0)), low)
-            other = np.minimum(top - _level(self._walk.values(), walk, low),
+            normal = _level(self._fast.values(), float(fast.max(initial=0.0)), low, SPEED_QUANTILE)
+            other = np.minimum(top - _level(self._walk.values(), walk, low, SPEED_OTHER_QUANTILE),
                                np.maximum(top - np.log2(max(walk, low)), SPEED_RANK * unit))
             crit[0] = np.maximum(top - normal, other) / unit
+            # this frame's fastest spot against everything else in view: >= 1 where one object outruns the rest
+            lone = float((top.max(initial=-np.inf) - np.log2(max(walk, low))) / unit) if len(top) else 0.0
         crit[0][~np.isfinite(crit[0])] = 0.0
         if have_ref:
             e_mag, changed, S = magnitude_criterion(x, self._mag.values(), cfg, floor=floor)
@@ -404,6 +414,9 @@ class SceneScorer:
         # frames of scene-wide evidence in this episode (the run-up before the state included)
         self._strong = self._strong + 1 if (scene_wide > 1.0 and not warming) else (
             self._strong if self._state or E > 1.0 else 0)
+        # ... of which one object outran everything else in view (a bike that lifts a quarter of the windows)
+        self._lone = (self._lone + int(lone >= 1.0)) if (scene_wide > 1.0 and not warming) else (
+            self._lone if self._strong else 0)
         if warming:
             pass
         elif self._state:
@@ -422,7 +435,10 @@ class SceneScorer:
             # the score is the evidence; only an escape's emptied scene keeps it (its decision rests on
             # scene-wide evidence already seen). A plain event's release is hysteresis of the decision,
             # as confirm_s is on entry: the frames after the evidence has gone do not score above it.
-            score = max(E, 1.0 + (self._peak - 1.0) * max(0.0, 1.0 - self._quiet / release)) if strong else E
+            # An episode whose scene-wide evidence came mostly from one object outrunning the rest is no
+            # escape of the scene's motion: its frames are scored by their own evidence.
+            held = strong and self._lone < LONE_SHARE * self._strong
+            score = max(E, 1.0 + (self._peak - 1.0) * max(0.0, 1.0 - self._quiet / release)) if held else E
             anomaly = 1
             if self._quiet >= release:
                 self._state = False

@@ -1,0 +1,63 @@
+"""The default preset on a walkway: real footage, a real texture patch crossing it fast, frame AUC.
+
+Truth comes from outside the detector: the ``synth walkway`` composite
+(:func:`~flowportrait.synthetic.composites.make_composite`) pastes a crop of a
+real photograph onto real frames of the CUHK Avenue training footage
+(``../shared/data/avenue-normal``), moving at 2-3 times the walking speed
+measured on those frames, in view from the first frame in every other clip;
+a frame is abnormal while a quarter of the patch is in view. The AUCs are
+computed by :func:`sklearn.metrics.roc_auc_score` (inside ``evaluate``), and
+the baseline it must reach, the mean magnitude of the fastest 24x24-pixel
+window of each frame, is measured in the same run on the same flow.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sklearn.metrics import roc_auc_score
+
+from flowportrait.evaluate import evaluate
+from flowportrait.synthetic.composites import make_composite, write_composite
+
+pytestmark = [pytest.mark.data, pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def walkway(shared_data, tmp_path_factory):
+    avenue = shared_data / "avenue-normal"
+    if not list(avenue.glob("*.avi")):
+        pytest.skip(f"{avenue} holds no footage")
+    ds = make_composite("walkway", avenue, n_clips=6, n_frames=150, seed=0)
+    out = tmp_path_factory.mktemp("walkway")
+    write_composite(ds, out)
+    res = evaluate("csv", out, config="default", plots=False, use_cache=False)
+    return ds, res
+
+
+def test_walkway_frame_auc_reaches_the_target_and_the_fastest_window_baseline(walkway):
+    _, res = walkway
+    labels = np.concatenate([r.labels for r in res.sequences])
+    scores = np.concatenate([r.scores for r in res.sequences])
+    fastest = np.concatenate([r.baselines["fastest_window"] for r in res.sequences])
+    auc = roc_auc_score(labels, scores)
+    assert auc == pytest.approx(res.metrics["micro_auc"])
+    assert auc >= 0.92
+    assert auc >= roc_auc_score(labels, fastest)
+
+
+def test_frames_after_the_patch_left_score_below_its_frames(walkway):
+    """A fast patch is no escape of the scene: once it has left, the frames score by their own evidence."""
+    ds, res = walkway
+    fps = ds.fps
+    checked = 0
+    for clip, r in zip(ds.clips, res.sequences):
+        lab = r.labels.astype(bool)
+        on = np.flatnonzero(lab)
+        after = np.arange(on[-1] + int(round(fps / 2)), len(lab)) if on.size else np.array([], int)
+        if on.size < fps or after.size < 5:
+            continue
+        checked += 1
+        inside = r.scores[on[1:]]
+        assert np.median(r.scores[after]) < np.quantile(inside, 0.1), clip.name
+    assert checked >= 2
