@@ -18,7 +18,7 @@ criterion is 1 at its threshold:
     object the reference holds in every frame (in view from the first
     frame), than the fastest spot outside its object (outside a window-sized
     box around it: the fastest other thing in view, :mod:`._speed`), as the
-    reference's median of that, confirmed by this frame's own: a bike among
+    reference's lower quartile of that, confirmed by this frame's own: a bike among
     walkers, wherever it is, however few cells it covers. Scored from the
     first frame (an empty reference: the frame's own levels).
 ``direction`` (not in the default score: see docs/detector.md, ablation)
@@ -56,7 +56,8 @@ changed each) stayed above 1 for ``hold_s`` or longer (an escape): that state en
 as the reference holds (an emptied scene is no evidence that normal activity
 resumed), or after ``relearn_s``, when the reference is cleared and relearnt. The frame
 score is the evidence ``E``; only inside such a held escape does it stay at least 1 (decaying
-from the event's peak) while the scene is empty. ``anomaly`` is the decision, with its
+from the event's peak) while the scene is empty, unless most of its scene-wide evidence was one
+object outrunning everything else in view (``LONE_SHARE``: a bike, not an escape). ``anomaly`` is the decision, with its
 hysteresis both ways (``confirm_s`` on entry, ``release_s`` on exit). When the camera starts or stops moving (the ego-motion decision
 changes), or at a shot cut (one frame whose flow leaves a large change unexplained,
 :class:`~flowportrait.detect._reliability.CutRule`; for flow inputs without their
