@@ -175,9 +175,14 @@ def test_fit_command_json_carries_undetermined(tmp_path):
         if w["determined"]:
             assert w["best_type"] == w["type"]
     assert any(not w["determined"] for w in wins)
-    # a vector fit reports every window as determined
+    # a vector fit is checked too; what it determines is right (the tiles are in KINDS order, twice)
     out = CliRunner().invoke(cli, ["fit", str(path), "--method", "lsq", "--window", "16", "--json"])
-    assert all(w["determined"] for w in json.loads(out.output)["windows"])
+    assert out.exit_code == 0, out.output
+    wins = json.loads(out.output)["windows"]
+    truth = {(w["x"], w["y"]): KINDS[(w["x"] // 16) % 6] for w in wins}
+    for w in wins:
+        assert w["determined"] == (w["type"] != "undetermined")
+        assert w["type"] in (truth[w["x"], w["y"]], "undetermined"), (w, truth[w["x"], w["y"]])
 
 
 @pytest.mark.slow
@@ -193,3 +198,62 @@ def test_searching_fits_keep_improper_and_star_nodes_of_real_flow(method):
     fm = flow_method("farneback")
     got = [fit_field(fm(c.frames[0], c.frames[1]), method=method, rng=0).portraits.labels[0] for c in pick]
     assert got == [c.kind for c in pick]
+
+
+def test_uniform_verdict_is_undetermined_where_the_data_admit_a_linear_part_that_matters():
+    from flowportrait.classify.portrait import classify_matrices, window_geometry
+
+    rng = np.random.default_rng(12)
+    L = _grid(16)
+    # a node 3 window sizes away: the flow changes by ~ L / distance across the window
+    A = np.array([[-0.02, 0.0], [0.0, -0.03]])
+    p0 = np.array([7.5 + 48.0, 7.5])
+    b = -A @ p0
+    v = L @ A.T + b
+    rel = np.sqrt(((v - v.mean(0)) ** 2).sum(1).mean()) / np.linalg.norm(v.mean(0))
+    assert rel > 0.15  # not a translation by the 10 % rule
+    n = 40
+    noisy = v + rng.normal(scale=2.0 * np.abs(v).mean(), size=(n,) + v.shape)  # the linear part drowns
+    data = WindowData.from_points(L, noisy)
+    res = get_method("lsq")(data)
+    assert res.uniform.mean() > 0.8  # the F-test cannot see it
+    pt = classify(res, undetermined=True, windows=data)
+    uni = np.array(pt.names) == "uniform"
+    assert not pt.determined[uni].any()  # ... and says so
+    # without the geometry the verdicts stand (the detector's classification is unchanged)
+    assert classify(res).determined is None and (np.array(classify(res).names) == np.array(pt.names)).all()
+    # an exact translation seen with small noise is a determined uniform
+    t = np.array([1.0, -0.5]) + rng.normal(scale=0.02, size=(n,) + v.shape)
+    dt = WindowData.from_points(L, t)
+    pt = classify(get_method("lsq")(dt), undetermined=True, windows=dt)
+    assert (np.array(pt.labels) == "uniform").mean() > 0.9
+    # the geometry: centroid and covariance of the cell positions
+    c, S = window_geometry(dt)
+    assert np.allclose(c, 7.5) and np.allclose(S[0], np.eye(2) * (16 ** 2 - 1) / 12.0)
+    # classify_matrices takes the same geometry
+    r = get_method("lsq")(data)
+    pm = classify_matrices(r.A, r.b, cov=r.cov, uniform=r.uniform, geometry=window_geometry(data), undetermined=True)
+    assert (pm.determined == classify(r, undetermined=True, windows=data).determined).all()
+
+
+@pytest.mark.parametrize("flow", ["farneback", "dis"])
+def test_real_translations_are_uniform_and_far_portraits_not_wrongly_uniform(flow):
+    from flowportrait.synthetic.warps import TEXTURES, texture
+
+    rng = np.random.default_rng(31)
+    fm = flow_method(flow)
+    got = []
+    for i in range(12):  # known translations of real textures
+        img = texture(TEXTURES[i % len(TEXTURES)], 64, rng)
+        ang, mag = rng.uniform(0, 2 * np.pi), rng.uniform(0.3, 2.0)
+        b = mag * np.array([np.cos(ang), np.sin(ang)])
+        got.append(fit_field(fm(img, warp_image(img, np.zeros((2, 2)), b))).portraits.labels[0])
+    assert np.mean([g == "uniform" for g in got]) >= 0.5, got  # 80 % on 60 other translations
+    assert sum(g not in ("uniform", "undetermined") for g in got) <= 1, got
+    # far critical points (3 window sizes away): lsq's uniform verdicts there are undetermined, not wrong
+    cases = _cases("outside", 3, 32)
+    labels = [fit_field(fm(c.frames[0], c.frames[1])).portraits.labels[0] for c in cases]
+    wrong = np.mean([g not in (c.kind, "undetermined") for g, c in zip(labels, cases)])
+    und = np.mean([g == "undetermined" for g in labels])
+    assert wrong <= 0.15 and wrong < und, list(zip([c.kind for c in cases], labels))
+    assert "uniform" not in labels

@@ -126,5 +126,6 @@ def fit_field(
     field = dominant_orientation(flow, block=block, noise_threshold=noise_threshold)
     windows = make_windows(field, window, stride)
     result = fit(windows, **options)
-    portraits = classify(result, tolerances)
+    # every window is checked for an undetermined type, vector fits too (`fit --json` reports it)
+    portraits = classify(result, tolerances, undetermined=True, windows=windows)
     return FieldFit(field=field, windows=windows, result=result, portraits=portraits)

@@ -33,7 +33,7 @@ from ._types import (
     UNSTABLE,
 )
 
-__all__ = ["Tolerances", "Portraits", "classify", "classify_matrices"]
+__all__ = ["Tolerances", "Portraits", "classify", "classify_matrices", "window_geometry"]
 
 
 @dataclass(frozen=True)
@@ -66,6 +66,16 @@ class Tolerances:
         ``undetermined`` (see :func:`classify_matrices`): the type must not
         change when ``A`` moves by this many standard errors along any
         principal axis of its covariance.
+    uniform : float
+        A ``uniform`` verdict is determined only where the largest linear
+        part the data admit (``z + determined`` standard errors) changes the
+        flow across the window by at most this fraction of its mean (needs
+        the window geometry; see :func:`classify_matrices`).
+    flow_error : float
+        Floor on the error of ``A`` from the flow method, relative to the
+        flow: ``flow_error * rms|v| / L`` per element (``L`` the window's rms
+        cell distance from its centroid), added to the fit's covariance
+        (needs the window geometry).
     """
 
     degenerate: float = 0.02
@@ -74,6 +84,8 @@ class Tolerances:
     center: float = 0.15
     z: float = 2.0
     determined: float = 1.0
+    uniform: float = 0.1
+    flow_error: float = 0.0
 
     def __post_init__(self):
         for f in fields(self):
@@ -225,6 +237,7 @@ def classify_matrices(
     signed: bool = True,
     tolerances: Tolerances | None = None,
     undetermined: bool | None = None,
+    geometry=None,
 ) -> Portraits:
     """Classify stacked linear systems ``v = A p + b`` into phase portraits.
 
@@ -245,6 +258,10 @@ def classify_matrices(
     undetermined : bool or None
         Check whether the data determine the type (needs ``cov``); default:
         for unsigned (orientation-only) fits.
+    geometry : ((..., 2), (..., 2, 2)) array_like, optional
+        Each window's cell centroid and the covariance of its cell positions
+        (:func:`window_geometry`); with ``b``, enables the check of the
+        ``uniform`` verdicts and the flow-error floor (see Notes).
 
     Returns
     -------
@@ -304,6 +321,20 @@ def classify_matrices(
     along it (second order), and this check is what turns its wrong types
     into an honest ``undetermined``.
 
+    *Uniform.* ``uniform`` is the fit's model-selection verdict that the
+    linear part is not significant; that is a verdict only where the test
+    could have seen a linear part that matters. With ``geometry`` (centroid
+    ``c`` and position covariance ``S`` of each window's cells) the linear
+    parts ``A'`` within ``z + r`` standard errors of the estimate change the
+    flow across the window by up to ``sqrt(tr(A S A^T)) + (z + r)
+    sqrt(lambda_max(K^1/2 Sigma K^1/2))`` (rms over the cells; ``K`` the
+    metric of ``tr(A' S A'^T)``); a uniform window is ``undetermined`` where
+    that exceeds ``tolerances.uniform`` (10 %) of the mean flow ``|A c +
+    b|``: a critical point a few window sizes away changes the flow by about
+    ``L / distance`` across the window, and a flow method that smooths can
+    hide that. With ``tolerances.flow_error > 0`` the covariance of ``A``
+    also gets the flow method's error floor (:class:`Tolerances`).
+
     Examples
     --------
     >>> import numpy as np
@@ -327,12 +358,21 @@ def classify_matrices(
     uni = np.zeros(n, bool) if uniform is None else np.asarray(uniform, bool).reshape(n)
     ok = ok & np.isfinite(A).all(axis=(1, 2))
 
+    geo = None
+    if geometry is not None and b is not None:
+        geo = (check_stack("centroid", geometry[0], (2,), n).reshape(n, 2),
+               check_stack("spread", geometry[1], (2, 2), n).reshape(n, 2, 2))
+        bb2 = np.asarray(b, dtype=np.float64).reshape(n, 2)
+        if cov is not None and tol.flow_error > 0:
+            cov = cov + _flow_error_cov(A, bb2, geo, tol.flow_error)
     typ, p, q, D = _rule(A, cov, ok, uni, tol)
     determined = np.ones(n, bool)
     if undetermined is None:
         undetermined = not signed
     if undetermined and cov is not None:
         determined = _stable(A, cov, ok, uni, tol, typ)
+        if geo is not None:
+            determined &= _uniform_determined(A, bb2, cov, geo, ok & (typ == UNIFORM), tol)
     stability = np.full(n, UNKNOWN, dtype=np.int8)
     rotation = np.full(n, UNKNOWN, dtype=np.int8)
     if signed:
@@ -383,6 +423,61 @@ def _stable(A, cov, ok, uni, tol, typ) -> np.ndarray:
     return out
 
 
+def window_geometry(data) -> tuple[np.ndarray, np.ndarray]:
+    """Centroid (n, 2) and covariance (n, 2, 2) of the positions of every window's cells with weight > 0."""
+    w = (np.asarray(data.weights) > 0).astype(np.float64)
+    P = np.asarray(data.positions, dtype=np.float64)
+    sw = np.maximum(w.sum(1), 1.0)
+    c = np.einsum("nm,nmi->ni", w, P) / sw[:, None]
+    Q = P - c[:, None, :]
+    S = np.einsum("nm,nmi,nmj->nij", w, Q, Q) / sw[:, None, None]
+    return c, S
+
+
+def _linear_metric(S: np.ndarray) -> np.ndarray:
+    """``K`` (n, 4, 4) with ``A.ravel() K A.ravel() = tr(A S A^T)``: the mean squared flow change of ``A`` over the window."""
+    K = np.zeros(S.shape[:1] + (4, 4))
+    K[:, :2, :2] = S
+    K[:, 2:, 2:] = S
+    return K
+
+
+def _flow_error_cov(A, b, geo, eps) -> np.ndarray:
+    """The flow method's error floor on ``A``: ``(eps rms|v| / L)^2 I`` (``L^2 = tr S``)."""
+    c, S = geo
+    vbar = np.einsum("nij,nj->ni", A, c) + b
+    v2 = (vbar * vbar).sum(1) + np.einsum("nij,njk,nik->n", A, S, A)
+    L2 = np.trace(S, axis1=1, axis2=2)
+    var = np.where(np.isfinite(v2) & (L2 > 0), eps * eps * v2 / np.where(L2 > 0, L2, 1.0), 0.0)
+    return var[:, None, None] * np.eye(4)
+
+
+def _uniform_determined(A, b, C, geo, uni, tol) -> np.ndarray:
+    """False where a ``uniform`` verdict lacked power: the data admit a linear part that matters.
+
+    The linear parts ``A'`` within ``z + r`` standard errors of the estimate
+    ``A`` change the flow across the window (rms over its cells,
+    ``sqrt(tr(A' S A'^T))``) by up to ``sqrt(tr(A S A^T)) + (z + r)
+    sqrt(lambda_max(K^1/2 C K^1/2))``; the verdict is a translation only if
+    that is at most ``tol.uniform`` times the mean flow ``|A c + b|``.
+    """
+    out = np.ones(A.shape[0], bool)
+    if not uni.any():
+        return out
+    idx = np.flatnonzero(uni)
+    c, S = geo[0][idx], geo[1][idx]
+    Cs = np.where(np.isfinite(C[idx]), C[idx], 0.0)
+    lam, V = np.linalg.eigh(_linear_metric(S))
+    Kh = np.einsum("nik,nk,njk->nij", V, np.sqrt(np.clip(lam, 0.0, None)), V)
+    top = np.linalg.eigvalsh(Kh @ Cs @ Kh)[:, -1]
+    delta = (tol.z + tol.determined) * np.sqrt(np.clip(top, 0.0, None))
+    Ai = np.where(np.isfinite(A[idx]), A[idx], 0.0)
+    est = np.sqrt(np.clip(np.einsum("nij,njk,nik->n", Ai, S, Ai), 0.0, None))
+    vbar = np.einsum("nij,nj->ni", Ai, c) + b[idx]
+    out[idx] = est + delta <= tol.uniform * np.linalg.norm(vbar, axis=1)
+    return out
+
+
 def _has_power(A, C, typ, zr) -> np.ndarray:
     """False where an equality type's acceptance region (``zr`` standard errors) reaches the next boundary.
 
@@ -412,7 +507,8 @@ def _has_power(A, C, typ, zr) -> np.ndarray:
     return ok
 
 
-def classify(result: FitResult, tolerances: Tolerances | None = None, undetermined: bool | None = None) -> Portraits:
+def classify(result: FitResult, tolerances: Tolerances | None = None, undetermined: bool | None = None,
+             windows=None) -> Portraits:
     """Classify every window of a :class:`~flowportrait.fits.FitResult`.
 
     Uses the fit's covariance (significance tests), its uniform verdict, its
@@ -421,6 +517,9 @@ def classify(result: FitResult, tolerances: Tolerances | None = None, undetermin
     :func:`classify_matrices` for the rule and for ``undetermined`` (by
     default checked for orientation-only fits, whose types can be
     undetermined when the critical point is far from the window).
+    ``windows`` (the fit's :class:`~flowportrait.fits.WindowData`) gives the
+    geometry that the check of the ``uniform`` verdicts and the flow-error
+    floor need (:func:`window_geometry`).
     """
     return classify_matrices(
         result.A,
@@ -431,4 +530,5 @@ def classify(result: FitResult, tolerances: Tolerances | None = None, undetermin
         signed=result.signed,
         tolerances=tolerances,
         undetermined=undetermined,
+        geometry=None if windows is None else window_geometry(windows),
     )
