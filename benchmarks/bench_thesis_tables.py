@@ -301,7 +301,8 @@ def per_type(lines, rng, reps):
                         r, u, w = bnd, ~bnd, np.zeros_like(bnd)
                     else:
                         res = get_method(name)(d, rng=0, **opts)
-                        r, u, w = _tally(classify(res).labels, truth)
+                        # as `flowportrait fit` classifies: every method checked, with the windows' geometry
+                        r, u, w = _tally(classify(res, undetermined=True, windows=d).labels, truth)
                     c = by_noise.setdefault((label, cp, nz), [0, 0, 0])
                     c[0], c[1], c[2] = c[0] + int(r.sum()), c[1] + int(u.sum()), c[2] + int(w.sum())
                     for k in KINDS:

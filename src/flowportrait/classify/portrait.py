@@ -71,11 +71,6 @@ class Tolerances:
         part the data admit (``z + determined`` standard errors) changes the
         flow across the window by at most this fraction of its mean (needs
         the window geometry; see :func:`classify_matrices`).
-    flow_error : float
-        Floor on the error of ``A`` from the flow method, relative to the
-        flow: ``flow_error * rms|v| / L`` per element (``L`` the window's rms
-        cell distance from its centroid), added to the fit's covariance
-        (needs the window geometry).
     """
 
     degenerate: float = 0.02
@@ -85,7 +80,6 @@ class Tolerances:
     z: float = 2.0
     determined: float = 1.0
     uniform: float = 0.1
-    flow_error: float = 0.0
 
     def __post_init__(self):
         for f in fields(self):
@@ -261,7 +255,7 @@ def classify_matrices(
     geometry : ((..., 2), (..., 2, 2)) array_like, optional
         Each window's cell centroid and the covariance of its cell positions
         (:func:`window_geometry`); with ``b``, enables the check of the
-        ``uniform`` verdicts and the flow-error floor (see Notes).
+        ``uniform`` verdicts (see Notes).
 
     Returns
     -------
@@ -332,8 +326,7 @@ def classify_matrices(
     that exceeds ``tolerances.uniform`` (10 %) of the mean flow ``|A c +
     b|``: a critical point a few window sizes away changes the flow by about
     ``L / distance`` across the window, and a flow method that smooths can
-    hide that. With ``tolerances.flow_error > 0`` the covariance of ``A``
-    also gets the flow method's error floor (:class:`Tolerances`).
+    hide that.
 
     Examples
     --------
@@ -363,8 +356,6 @@ def classify_matrices(
         geo = (check_stack("centroid", geometry[0], (2,), n).reshape(n, 2),
                check_stack("spread", geometry[1], (2, 2), n).reshape(n, 2, 2))
         bb2 = np.asarray(b, dtype=np.float64).reshape(n, 2)
-        if cov is not None and tol.flow_error > 0:
-            cov = cov + _flow_error_cov(A, bb2, geo, tol.flow_error)
     typ, p, q, D = _rule(A, cov, ok, uni, tol)
     determined = np.ones(n, bool)
     if undetermined is None:
@@ -442,16 +433,6 @@ def _linear_metric(S: np.ndarray) -> np.ndarray:
     return K
 
 
-def _flow_error_cov(A, b, geo, eps) -> np.ndarray:
-    """The flow method's error floor on ``A``: ``(eps rms|v| / L)^2 I`` (``L^2 = tr S``)."""
-    c, S = geo
-    vbar = np.einsum("nij,nj->ni", A, c) + b
-    v2 = (vbar * vbar).sum(1) + np.einsum("nij,njk,nik->n", A, S, A)
-    L2 = np.trace(S, axis1=1, axis2=2)
-    var = np.where(np.isfinite(v2) & (L2 > 0), eps * eps * v2 / np.where(L2 > 0, L2, 1.0), 0.0)
-    return var[:, None, None] * np.eye(4)
-
-
 def _uniform_determined(A, b, C, geo, uni, tol) -> np.ndarray:
     """False where a ``uniform`` verdict lacked power: the data admit a linear part that matters.
 
@@ -518,8 +499,8 @@ def classify(result: FitResult, tolerances: Tolerances | None = None, undetermin
     default checked for orientation-only fits, whose types can be
     undetermined when the critical point is far from the window).
     ``windows`` (the fit's :class:`~flowportrait.fits.WindowData`) gives the
-    geometry that the check of the ``uniform`` verdicts and the flow-error
-    floor need (:func:`window_geometry`).
+    geometry that the check of the ``uniform`` verdicts needs
+    (:func:`window_geometry`).
     """
     return classify_matrices(
         result.A,
