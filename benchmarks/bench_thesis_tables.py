@@ -318,8 +318,9 @@ def per_type(lines, rng, reps):
         "Noise as the generator makes it (`random_portrait_field(..., noise=x)`): i.i.d. Gaussian on each component"
         " with `sigma = x * mean_cells |v|`, one sigma for the whole window (not relative to each vector). The"
         " critical point `outside` is at `3 N` cells from the window centre in a random direction. Each cell:"
-        f" windows right / `undetermined` / wrong (of {len(NOISES_D) * 2 * reps}). `undetermined` (orientation-only"
-        " fits): moving `A` by one standard error changes the type (see *Undetermined* above). **bound**: the"
+        f" windows right / `undetermined` / wrong (of {len(NOISES_D) * 2 * reps}). `undetermined` (every method, classified"
+        " as `flowportrait fit` does): moving `A` by one standard error changes the type, or a `uniform` verdict"
+        " lacked power (see *Undetermined* and *Uniform* above). **bound**: the"
         " windows that an unbiased efficient orientation estimator could type at one standard error, i.e. the same"
         " rule and check applied at the *true* `A` with the Cramer-Rao covariance of the orientation model"
         " (see *The bound* above); its remainder is counted as undetermined.",
@@ -410,6 +411,13 @@ def targets(lines, analytic, real):
         ok = r >= 0.95 and rs >= 0.9 and ri >= 0.9
         lines.append(f"- real-texture warps, Farneback, critical point inside, {m}: {r:.1%} right (target >= 95 %),"
                      f" star node {rs:.0%}, improper node {ri:.0%} (>= 90 % each): {'met' if ok else 'NOT met'}")
+    for flow_name in ("farneback", "dis"):
+        for cp in ("edge", "outside"):
+            for m in METHODS:
+                r, u, w = share(real[flow_name], m, (cp,))
+                lines.append(f"- real-texture warps, {flow_name.capitalize() if flow_name == 'farneback' else flow_name.upper()},"
+                             f" critical point {cp}, {m}: {r:.1%} right, {u:.1%} undetermined, {w:.1%} wrong"
+                             f" (wrong well below undetermined, aim <= 5 %): {'met' if w <= 0.05 and w < u else 'NOT met'}")
     rb, ub, _ = share(analytic, "bound", ("outside",))
     for m in ("linear", "lm", "cmaes"):
         r, u, w = share(analytic, m, ("outside",))
@@ -509,8 +517,8 @@ def main(argv=None):
         " maximum-likelihood fit is slightly biased and less spread than the first-order bound; tested in"
         " `tests/test_orientation_bound.py`).",
         "",
-        "**Undetermined.** Where the data cannot tell the type, the orientation-only fits (and any fit with"
-        " `classify(result, undetermined=True)`) say `undetermined` instead of a best guess: the rule is applied"
+        "**Undetermined.** Where the data cannot tell the type, `flowportrait fit` (every method), the orientation-only"
+        " fits by default and any fit with `classify(result, undetermined=True)` say `undetermined` instead of a best guess: the rule is applied"
         " again at `A +- sqrt(l_k) e_k` along the four principal axes of the covariance of `A`; if any of the"
         " eight points gets another type, the window is `undetermined` (`Portraits.determined` false; the best"
         " guess stays in `Portraits.type`). The equality types (star node, improper node, center) are verdicts of"
@@ -518,7 +526,7 @@ def main(argv=None):
         " up to `r`, so there their band is taken `z + r` wide. Without that, an equality was determined only when"
         " its estimate lay within `z - r = 1` standard error of it, 68 % of the true ones: this is why the"
         " orientation fits lost the improper nodes (and some star nodes) of real flow to `undetermined` while"
-        " `lsq`, which the check does not apply to by default, kept them. An equality accepted because the data"
+        " `lsq`, which the check was not applied to then, kept them. An equality accepted because the data"
         " cannot reject anything is no verdict: the window is also `undetermined` where the `z + r` acceptance"
         " region reaches the rule's next boundary (improper node: `(z + r) se_D >= p^2`, which accepts every node"
         " down to a degenerate one and every spiral up to a center; center: `(z + r) se_p >= 2 sqrt(q)`, every"
@@ -526,6 +534,52 @@ def main(argv=None):
         " every node). Far from the critical point the orientation fits know the row of `A` across the flow at"
         " first order but the row along it only at second order, and most noisy far windows are honestly"
         " undetermined; a vector fit (`lsq`) can type them.",
+        "",
+        "**Uniform.** `uniform` is the fit's model-selection verdict that the linear part is not significant"
+        " (the F-test, with the effective cells). That is a verdict only where the test could have seen a linear"
+        " part that matters: with `c` and `S` the centroid and position covariance of the window's cells, the"
+        " linear parts `A'` within `z + r` standard errors of the estimate change the flow across the window by up"
+        " to `sqrt(tr(A S A^T)) + (z + r) sqrt(lambda_max(K^1/2 Cov(A) K^1/2))` (rms over the cells, `K` the"
+        " metric of `tr(A' S A'^T)`), and a uniform window is `undetermined` where that exceeds 10 %"
+        " (`Tolerances.uniform`) of its mean flow `|A c + b|` (`classify(result, undetermined=True,"
+        " windows=windows)`; `flowportrait fit` does this). A critical point at distance `R` changes the flow by"
+        " about `L / R` across a window of rms extent `L` (0.10-0.18 for the `outside` warps below), and a flow"
+        " method that smooths can hide it: on Farneback flow of far critical points 20 of the 23 wrong `lsq`"
+        " types of a training set (seed 77, 120 warps) were such `uniform` verdicts, with the estimate's own"
+        " linear part 7-14 % of the flow (shrunk by the flow method) and the F-test at `alpha = 1e-3` not"
+        " rejecting it. Real translations through Farneback and DIS (60, seed 5) stay `uniform` (80 % and 73 %),"
+        " the rest `undetermined`.",
+        "",
+        "**The flow method's errors.** Measured on real-texture warps of a training set (seed 77, 20 per type and"
+        " distance, Farneback and DIS) and checked on the benchmark's set below (seed 2025): after the flow"
+        " method's overall shrinkage of the motion (a factor 0.84-0.99, which no type depends on), the smooth"
+        " error components of degree 1, 2 and 3 (orthonormal polynomials over the 64 x 64 window) are each 2-5 %"
+        " of the rms flow, about the same at every critical-point distance: an error *relative to the flow*, so"
+        " relative to `A` it grows with the distance (`|dA| / (|A| L)` 0.03 inside, 0.11-0.26 outside). The"
+        " degree-1 part moves `A` and never shows in the residuals. `lsq`'s covariance with the effective cells"
+        " already covers it at the median (errors of `A` after the shrinkage: median chi^2 0.9-1.8 inside and at"
+        " the edge, 3.4-3.6 outside, of 3). Adding a floor of that size to the covariance (isotropic `(eps rms|v|"
+        " / L)^2` for `eps` = 0.01-0.08, or the smooth degree <= 2 error fields propagated through each fit's"
+        " own linearisation with their size measured from the degree-3 residual components) turned right types"
+        " into `undetermined` (lsq far from 64 % right to 37 % at `eps = 0.02`) without making the wrong ones"
+        " rarer, so no floor is applied: the wrong types that remain are confidently wrong, not under-covered."
+        " For the orientation-only fits the far windows' errors are heavier-tailed (median chi^2 5.5-6.1, and"
+        " the wrong ones at 100-2000, with the orientation likelihood objective at the wrong estimate 1.3-20 times lower than"
+        " at the truth): their information along the flow is the second-order turning of the orientations, which"
+        " the smooth errors of a real flow method imitate.",
+        "",
+        "**The vector bound.** The orientations are a function of the vectors, so no estimate from the orientations"
+        " alone is more precise than the best one from the vectors (the data-processing inequality for the Fisher"
+        " information). Where the window's cells carry vectors (a field from a flow method) `classify(result,"
+        " windows=windows)` (and so `flowportrait fit`) fits `lsq` to the same windows and raises an"
+        " orientation-only fit's covariance of `A` to it on the directions the type depends on:"
+        " `Cov + (P Cov_lsq P / k^2 - P Cov P)_+` (`A_lsq ~ k A`, `P` the projection off `A`, the scale the"
+        " orientation fits do not know; `_+` the positive part of the eigen-decomposition)"
+        " (`flowportrait.classify.portrait.vector_bound`). With independent errors the orientation fit's"
+        " covariance is already the larger (its Cramer-Rao bound is) and the analytic windows of (d) keep every"
+        " type; on real flow `lsq`'s covariance, calibrated by the effective cells, is the larger where the"
+        " orientation fits are overconfident, and on the far warps of the training set their wrong types went"
+        " from 10-11 % to 3-5 % (linear and cmaes alike).",
         "",
     ]
     if "a" in sections:

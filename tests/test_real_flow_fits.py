@@ -123,10 +123,12 @@ def test_real_flow_edge_and_far_critical_points_are_mostly_right_or_undetermined
         got = [fit_field(f, method=method, rng=0).portraits.labels[0] for f in flows]
         right = np.mean([g == c.kind for g, c in zip(got, cases)])
         wrong = np.mean([g not in (c.kind, "undetermined") for g, c in zip(got, cases)])
+        und = np.mean([g == "undetermined" for g in got])
         if critical_point == "edge":
             assert right >= 0.75, (method, list(zip([c.kind for c in cases], got)))
-        else:
-            assert wrong <= 0.5, (method, list(zip([c.kind for c in cases], got)))
+        # far: what the data cannot tell is undetermined, not wrong (20 % wrong for linear, 30 % for lsq
+        # on the benchmark's warps before the uniform check and the vector bound)
+        assert wrong <= 0.1 and (wrong < und or wrong == 0), (method, list(zip([c.kind for c in cases], got)))
 
 
 def test_orientation_fit_far_from_the_critical_point_says_undetermined_rather_than_wrong():
@@ -196,8 +198,11 @@ def test_searching_fits_keep_improper_and_star_nodes_of_real_flow(method):
     pick = [cases[KINDS.index(k) * 20 + i] for k, i in
             (("improper_node", 13), ("improper_node", 17), ("improper_node", 0), ("star_node", 0), ("star_node", 1))]
     fm = flow_method("farneback")
-    got = [fit_field(fm(c.frames[0], c.frames[1]), method=method, rng=0).portraits.labels[0] for c in pick]
-    assert got == [c.kind for c in pick]
+    pts = [fit_field(fm(c.frames[0], c.frames[1]), method=method, rng=0).portraits for c in pick]
+    assert [p.names[0] for p in pts] == [c.kind for c in pick]  # the best guess: the likelihood's basin
+    # and determined, but where the vector fit's covariance (the bound on theirs) leaves it open
+    got = [p.labels[0] for p in pts]
+    assert all(g in (c.kind, "undetermined") for g, c in zip(got, pick)) and got.count("undetermined") <= 1, got
 
 
 def test_uniform_verdict_is_undetermined_where_the_data_admit_a_linear_part_that_matters():
@@ -257,3 +262,48 @@ def test_real_translations_are_uniform_and_far_portraits_not_wrongly_uniform(flo
     und = np.mean([g == "undetermined" for g in labels])
     assert wrong <= 0.15 and wrong < und, list(zip([c.kind for c in cases], labels))
     assert "uniform" not in labels
+
+
+def test_vector_bound_raises_an_overconfident_orientation_covariance_and_nothing_else():
+    from flowportrait.classify.portrait import classify_matrices, vector_bound, window_geometry
+
+    rng = np.random.default_rng(41)
+    n = 20
+    # random SPD covariances: the raised one is at least both on the complement of A
+    A = rng.normal(size=(n, 2, 2))
+    M = rng.normal(size=(n, 4, 4))
+    Co = M @ np.swapaxes(M, 1, 2) * 0.01
+    M = rng.normal(size=(n, 4, 4))
+    Cl = M @ np.swapaxes(M, 1, 2) * 0.04
+    k = rng.uniform(0.5, 2.0, n) * rng.choice([-1, 1], n)
+    Al = A * k[:, None, None]
+    C = vector_bound(A, Co, Al, Cl)
+    a = A.reshape(n, 4)
+    u = a / np.linalg.norm(a, axis=1)[:, None]
+    P = np.eye(4) - u[:, :, None] * u[:, None, :]
+    assert (np.linalg.eigvalsh(C - Co) > -1e-12).all()
+    assert (np.linalg.eigvalsh(P @ (C - Cl / (k ** 2)[:, None, None]) @ P) > -1e-12).all()
+    # a larger orientation covariance is kept as it is
+    big = Cl / (k ** 2)[:, None, None] * 10 + 1e-3 * np.eye(4)
+    assert np.allclose(vector_bound(A, big, Al, Cl), big, rtol=1e-6)
+    # analytic fields with independent noise: the orientation fit's covariance is already the larger
+    from flowportrait.synthetic.fields import random_portrait_field
+
+    fields = [random_portrait_field(kd, rng, size=16, critical_point=cp, noise=0.05)
+              for kd in KINDS for cp in ("inside", "outside") for _ in range(3)]
+    data = WindowData.from_points(_grid(16), np.stack([f.flow.reshape(-1, 2) for f in fields]))
+    res = get_method("linear")(data, rng=0)
+    plain = classify_matrices(res.A, res.b, cov=res.cov, uniform=res.uniform, ok=res.status == 0, signed=False,
+                              geometry=window_geometry(data))
+    with_bound = classify(res, windows=data)
+    assert with_bound.labels == plain.labels
+
+
+def test_orientation_fits_far_on_dis_flow_are_undetermined_rather_than_wrong():
+    cases = _cases("outside", 2, 43)
+    fm = flow_method("dis")
+    flows = [fm(c.frames[0], c.frames[1]) for c in cases]
+    got = [fit_field(f, method="linear", rng=0).portraits.labels[0] for f in flows]
+    wrong = np.mean([g not in (c.kind, "undetermined") for g, c in zip(got, cases)])
+    und = np.mean([g == "undetermined" for g in got])
+    assert wrong <= 0.1 and und > wrong, list(zip([c.kind for c in cases], got))

@@ -33,7 +33,7 @@ from ._types import (
     UNSTABLE,
 )
 
-__all__ = ["Tolerances", "Portraits", "classify", "classify_matrices", "window_geometry"]
+__all__ = ["Tolerances", "Portraits", "classify", "classify_matrices", "window_geometry", "vector_bound"]
 
 
 @dataclass(frozen=True)
@@ -488,6 +488,58 @@ def _has_power(A, C, typ, zr) -> np.ndarray:
     return ok
 
 
+def vector_bound(A, cov, A_vec, cov_vec) -> np.ndarray:
+    """The covariance of an orientation-only fit's ``A``, raised to the vector fit's where that is larger.
+
+    The orientations are a function of the vectors, so no estimate from the
+    orientations alone is more precise than the best one from the vectors:
+    on the directions that the type depends on (the complement of ``A``
+    itself, the scale the orientation fits do not know) the covariance of
+    ``A`` is at least that of the vector fit ``A_vec`` brought to the same
+    scale (``A_vec ~ k A``, ``cov_vec / k^2``). Where the orientation fit's
+    own covariance is smaller (it is overconfident: the smooth errors of a
+    real flow method imitate the second-order turning of the orientations
+    that it reads far from the critical point), the difference's positive
+    part is added: ``cov + (P cov_vec P / k^2 - P cov P)_+``, ``P`` the
+    projection off ``A``. On fields with independent errors the orientation
+    fit's covariance is already the larger (its bound is) and nothing changes.
+
+    Parameters
+    ----------
+    A, cov : (n, 2, 2), (n, 4, 4)
+        The orientation-only fit (any scale).
+    A_vec, cov_vec : (n, 2, 2), (n, 4, 4)
+        The vector fit of the same windows (``lsq``).
+
+    Returns
+    -------
+    (n, 4, 4) float64
+    """
+    a = np.asarray(A, dtype=np.float64).reshape(-1, 4)
+    al = np.asarray(A_vec, dtype=np.float64).reshape(-1, 4)
+    C = np.asarray(cov, dtype=np.float64).reshape(-1, 4, 4)
+    Cl = np.asarray(cov_vec, dtype=np.float64).reshape(-1, 4, 4)
+    out = C.copy()
+    aa = (a * a).sum(1)
+    k = np.divide((a * al).sum(1), aa, out=np.zeros(len(aa)), where=aa > 0)
+    live = (np.isfinite(a).all(1) & np.isfinite(al).all(1) & np.isfinite(C).all((1, 2)) & np.isfinite(Cl).all((1, 2))
+            & (aa > 0) & (k != 0))
+    if not live.any():
+        return out
+    i = np.flatnonzero(live)
+    u = a[i] / np.sqrt(aa[i])[:, None]
+    P = np.eye(4) - u[:, :, None] * u[:, None, :]
+    D = P @ (Cl[i] / (k[i] ** 2)[:, None, None]) @ P - P @ C[i] @ P
+    D = (D + np.swapaxes(D, 1, 2)) / 2.0
+    ok = np.isfinite(D).all((1, 2))
+    lam, V = np.linalg.eigh(np.where(ok[:, None, None], D, 0.0))
+    new = C[i] + np.einsum("nik,nk,njk->nij", V, np.clip(lam, 0.0, None), V)
+    # keep it positive definite: the tests solve with it
+    new += (1e-9 * np.trace(new, axis1=1, axis2=2) / 4.0)[:, None, None] * np.eye(4)
+    out[i] = np.where(ok[:, None, None], new, C[i])
+    return out
+
+
 def classify(result: FitResult, tolerances: Tolerances | None = None, undetermined: bool | None = None,
              windows=None) -> Portraits:
     """Classify every window of a :class:`~flowportrait.fits.FitResult`.
@@ -500,12 +552,20 @@ def classify(result: FitResult, tolerances: Tolerances | None = None, undetermin
     undetermined when the critical point is far from the window).
     ``windows`` (the fit's :class:`~flowportrait.fits.WindowData`) gives the
     geometry that the check of the ``uniform`` verdicts needs
-    (:func:`window_geometry`).
+    (:func:`window_geometry`); for an orientation-only fit it also raises the
+    covariance of ``A`` to that of the vector fit (``lsq``) of the same
+    windows where that is larger (:func:`vector_bound`).
     """
+    cov = result.cov
+    if windows is not None and cov is not None and not result.signed:
+        from ..fits._lsq import fit_lsq
+
+        vec = fit_lsq(windows)
+        cov = vector_bound(result.A, cov, vec.A, vec.cov)
     return classify_matrices(
         result.A,
         result.b,
-        cov=result.cov,
+        cov=cov,
         uniform=result.uniform,
         ok=result.status == STATUS_OK,
         signed=result.signed,
