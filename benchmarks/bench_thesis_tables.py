@@ -417,7 +417,7 @@ def targets(lines, analytic, real):
                 r, u, w = share(real[flow_name], m, (cp,))
                 lines.append(f"- real-texture warps, {flow_name.capitalize() if flow_name == 'farneback' else flow_name.upper()},"
                              f" critical point {cp}, {m}: {r:.1%} right, {u:.1%} undetermined, {w:.1%} wrong"
-                             f" (wrong well below undetermined, aim <= 5 %): {'met' if w <= 0.05 and w < u else 'NOT met'}")
+                             f" (wrong well below undetermined, aim <= 5 %): {'met' if w <= 0.05 and (w < u or w == 0) else 'NOT met'}")
     rb, ub, _ = share(analytic, "bound", ("outside",))
     for m in ("linear", "lm", "cmaes"):
         r, u, w = share(analytic, m, ("outside",))
