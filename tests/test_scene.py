@@ -106,20 +106,49 @@ def test_one_frame_glitch_is_no_anomaly_and_is_seen_as_a_cut():
 def test_escape_that_empties_the_scene_stays_anomalous_but_a_short_burst_does_not():
     cfg = get_preset("default")
     rng = np.random.default_rng(3)
-    # escape: every walker three times faster for 2 s, then the scene is empty
+    confirm = round(cfg.confirm_s * FPS)
+    # escape: every walker three times faster for 1.5 s, then the scene is empty: the alarm is held
+    maps = walkers(900, rng)
+    maps[300:345] *= 3.0
+    maps[345:] = 0.0
+    s, a, _ = run(maps, cfg)
+    assert a[300 + confirm + 10:900].all(), "the emptied scene after an escape stays abnormal"
+    # running for 2 s before the scene empties: the alarm is bounded (absorb_s), the score holds the escape
     maps = walkers(900, rng)
     maps[300:360] *= 3.0
     maps[360:] = 0.0
-    _, a, _ = run(maps, cfg)
-    assert a[300 + round(cfg.confirm_s * FPS) + 10:900].all(), "the emptied scene after an escape stays abnormal"
+    s, a, _ = run(maps, cfg)
+    assert a[300 + confirm + 10:330].all()
+    assert s[300 + confirm + 10:900].min() >= 1.0 > s[60:300].max()
     # a 0.3 s burst of the same kind, then empty: a false alarm ends once its evidence is gone
     maps = walkers(900, rng)
     maps[300:310] *= 3.0
     maps[310:] = 0.0
-    _, a, _ = run(maps, cfg)
+    s, a, _ = run(maps, cfg)
     assert a[400:].sum() == 0
     for start, stop in events(a):
         assert (stop - start) / FPS <= cfg.confirm_s + cfg.release_s + 0.5
+
+
+@pytest.mark.parametrize("absorb_s", [1.0, 2.0, 4.0])
+def test_steady_new_activity_in_a_still_scene_raises_one_bounded_alarm(absorb_s):
+    """A hand moving an object in front of a still table: one alarm at its start, over within absorb_s."""
+    cfg = get_preset("default", absorb_s=absorb_s)
+    rng = np.random.default_rng(5)
+    maps = walkers(600, rng, speed=0.1, n=3)  # a nearly still scene
+    for t in range(150, 600):  # from 5 s on, a 12 x 12-cell object sways to and fro at 1-2 px / frame
+        x = int(14 + 4 * np.sin(2 * np.pi * t / 90))
+        maps[t, 8:20, x:x + 12] = 1.5 + 0.5 * np.sin(2 * np.pi * t / 37)
+    s, a, _ = run(maps, cfg)
+    ev = events(a)
+    assert len(ev) == 1 and 150 <= ev[0][0] <= 150 + 2 * round(cfg.confirm_s * FPS)
+    # over within confirm_s + absorb_s + release_s (+ the smoothing) while the object keeps moving: the median
+    # of the last absorb_s seconds reaches a steady new level after half of them, a varying one within them
+    assert (ev[0][1] - 150) / FPS <= cfg.confirm_s + absorb_s + cfg.release_s + 0.5
+    assert s[ev[0][1]:].min() >= 1.0  # the score keeps the evidence against the reference
+    # without absorption (the earlier rule) the alarm lasts as long as the activity
+    _, a0, _ = run(maps, get_preset("default", absorb_s=0))
+    assert a0[300:].all()
 
 
 def test_criteria_switch_off_what_they_name():

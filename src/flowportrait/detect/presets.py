@@ -153,6 +153,10 @@ class DetectorConfig:
         1 for at least this long (seconds) and the scene is now emptier than
         normal: an escape that empties the scene stays anomalous until normal
         motion returns (or ``relearn_s``).
+    absorb_s : float
+        Scene scorer: the alarm (``anomaly``) needs evidence that is also new against the last this many
+        seconds of frames (an anomaly's included), so a steady new activity that is no escape stops raising
+        it after about half of this; the score keeps the evidence against the reference. 0: off.
     focal : float
         Vehicle scorer: the camera's focal length in pixels of the analysed
         frame (after ``--resize``); 0 assumes a 70-degree horizontal field of view.
@@ -203,6 +207,7 @@ class DetectorConfig:
     turn_angle: float = 60.0
     release_s: float = 1.0
     hold_s: float = 1.0
+    absorb_s: float = 2.0
     focal: float = 0.0
     turn_rate: float = 10.0
     break_fraction: float = 0.5
@@ -251,6 +256,7 @@ class DetectorConfig:
         check_float_range("rare_frequency", self.rare_frequency, 0.0, 1.0, lo_open=True, hi_open=True)
         check_float_range("release_s", self.release_s, 0.0, float("inf"), lo_open=True)
         check_float_range("hold_s", self.hold_s, 0.0, float("inf"))
+        check_float_range("absorb_s", self.absorb_s, 0.0, 3600.0)
         if not isinstance(self.criteria, str):
             raise FlowPortraitError(f"`criteria` must be a comma-separated string, got {self.criteria!r}")
         bad = [c for c in self.criterion_set if c not in CRITERIA]

@@ -48,16 +48,17 @@ that window, so one frame of nonsense flow (a shot cut, a codec glitch) and
 one-frame flicker cannot score. The camera's own motion is removed before
 (:mod:`flowportrait.detect.ego`).
 
-Events are bounded: the anomalous state is entered once the evidence ``E`` (the
-largest criterion in ``criteria``) stayed above 1 for ``confirm_s``, and ends
-once ``E`` stayed below 1 for ``release_s``, except when the scene-wide
-evidence (the divergence, or the magnitude with a quarter of the windows
-changed each) stayed above 1 for ``hold_s`` or longer (an escape): that state ends only after as much normal motion at its normal level
-as the reference holds (an emptied scene is no evidence that normal activity
-resumed), or after ``relearn_s``, when the reference is cleared and relearnt. The frame
-score is the evidence ``E``; only inside such a held escape does it stay at least 1 (decaying
-from the event's peak) while the scene is empty. ``anomaly`` is the decision, with its
-hysteresis both ways (``confirm_s`` on entry, ``release_s`` on exit). When the camera starts or stops moving (the ego-motion decision
+The score is the evidence ``E`` (the largest criterion in ``criteria``) against the
+reference; an episode is entered once ``E`` stayed above 1 for ``confirm_s``, and one whose
+scene-wide evidence (the divergence, or the magnitude with a quarter of the windows changed
+each) stayed above 1 for ``hold_s`` or longer is an escape, whose score stays at least 1
+(decaying from the episode's peak) until as much normal motion at its normal level as the
+reference holds has been seen (an emptied scene is no evidence that normal activity resumed),
+or ``relearn_s``, when the reference is cleared and relearnt. ``anomaly`` is the alarm
+(:class:`_Alarm`): it rises with the episode and ends once the evidence that is *new* (also
+against the last ``absorb_s`` seconds of frames) stayed below 1 for ``release_s``, so a steady
+new activity that is no escape raises a bounded alarm; an escape's alarm is held while the
+scene is emptier than normal. When the camera starts or stops moving (the ego-motion decision
 changes), or at a shot cut (one frame whose flow leaves a large change unexplained,
 :class:`~flowportrait.detect._reliability.CutRule`; for flow inputs without their
 frames, one frame whose motion level jumps ``CUT_RATIO`` times above both
@@ -167,6 +168,7 @@ class SceneScorer:
         self._dir_lag = int(round(config.direction_lag_s * rate))
         self._type_evidence = config.type_evidence_s * rate
         self._turn_frames = max(2, int(round(config.turn_s * rate)))
+        self._absorb = sec(config.absorb_s) if config.absorb_s > 0 else 0
         self._key = None
         self._cuts = CutRule()
         self._learned: dict | None = None  # a learned reference (fixed base of the reference)
@@ -204,6 +206,9 @@ class SceneScorer:
         self._turn = TurnTracker(shape, self._turn_frames)
         self._h_turn = RingBuffer(GLITCH_FRAMES, (n,))
         self._h_div = RingBuffer(k)
+        A = max(1, self._absorb)
+        self._recent = {"mag": RingBuffer(A, (n,)), "fast": RingBuffer(A), "div": RingBuffer(A)}
+        self._alarm = _Alarm()
         self._state = False
         self._above = 0
         self._peak = 0.0
@@ -375,12 +380,19 @@ class SceneScorer:
                 crit[2] = type_surprise(self._type_counts, typ, typ_moving, self._type_evidence, cfg.rare_frequency)
         if turned is not None and have_ref:  # the steady turn of a neighbourhood's dominant motion, 1 at turn_angle
             crit[3] = turned.ravel()[cells].max(1) / np.radians(cfg.turn_angle)
+        # the alarm's evidence must also be new against the last absorb_s seconds (every frame, an anomaly's too)
+        fastest = float(fast.max(initial=0.0))
+        e_mag_r, e_div_r, speed_r = self._recent_evidence(x, dv_s, fastest, floor, low, features, ego_on, ego)
+        # the fastest spot against the other things in view is evidence of this frame, never absorbed
+        with np.errstate(invalid="ignore"):
+            lone = float(np.nanmax(other, initial=0.0)) / unit if np.size(other) else 0.0
+        speed_r = max(speed_r, lone if np.isfinite(lone) else 0.0)
         crit = np.maximum(crit, 0.0)
         # speed: max over the windows, then the median over time (a fast object moves between windows);
         # direction and type: the median over time at each window (the evidence must stay in one place)
-        self._h_crit.push(np.array([crit[0].max(), 0.0, 0.0]))
+        self._h_crit.push(np.array([crit[0].max(), speed_r, 0.0]))
         self._h_win.push(crit[1:])
-        e_speed = float(median(self._h_crit.values()[:, 0]))
+        e_speed, e_speed_r = (float(v) for v in median(self._h_crit.values()[:, :2], axis=0))
         e_dir, e_type, _ = (float(v) for v in median(self._h_win.values(), axis=0).max(1))
         # the turn is already a steady change over turn_s: only a one-frame glitch is filtered
         self._h_turn.push(crit[3])
@@ -392,6 +404,9 @@ class SceneScorer:
                   "divergence": e_div,
                   "cp_shift": e_cp if (cfg.use_cp_shift or one_portrait) else 0.0}
         E = max([values[c] for c in self._use] or [0.0])
+        # the alarm's evidence: magnitude, speed and divergence also against the recent frames (absorbed)
+        recent = {"magnitude": e_mag_r, "speed": e_speed_r, "divergence": e_div_r}
+        E_new = max([min(values[c], recent.get(c, values[c])) for c in self._use] or [0.0]) if self._absorb else E
         # scene-wide evidence: the divergence, or the magnitude where a quarter of the windows changed each
         spread = int(changed.sum()) >= max(1, int(round(cfg.top_fraction * n)))
         scene_wide = max(values["divergence"] if "divergence" in self._use else 0.0,
@@ -413,9 +428,7 @@ class SceneScorer:
             if E >= 1.0:
                 self._quiet = 0.0
             elif strong:  # an escape: only normal motion at its normal level ends it, an emptied scene does not
-                gref = float(median(self._act.values()))
-                self._quiet += 1.0 if gref <= 1e-9 else float(
-                    np.clip(1.0 + np.log2(max(g, 1e-12) / gref) / np.log2(cfg.activity_band), 0.0, 1.0))
+                self._quiet += self._normal_motion(g)
             else:
                 self._quiet += 1.0
             release = self._R if strong else self._release
@@ -438,6 +451,10 @@ class SceneScorer:
                 self._quiet = 0
                 self._time_in = 0
                 anomaly = 1
+        relearnt = self._relearn is not None and self._time_in >= self._relearn
+        alarm = 0 if warming else self._alarm.update(
+            E, E_new, strong=self._strong >= self._hold, ramp=self._normal_motion(g), confirm=self._confirm,
+            release=self._release, hold=self._R, relearnt=relearnt)
         if "direction" in self._use:  # every frame, lagged: what moved there before (see _direction)
             self._dirref.push(sector, spot_v)
         if warming or (not self._state and anomaly == 0 and E <= 1.0):
@@ -450,7 +467,39 @@ class SceneScorer:
             "shot_cut": float(cut),
             "flow_unexplained": float(residual[2]) if residual is not None else float("nan"),
         }
-        return FrameScore(float(score), int(anomaly), comps, changed)
+        return FrameScore(float(score), int(alarm), comps, changed)
+
+    def _normal_motion(self, g: float) -> float:
+        """Normal-motion evidence of a frame of activity ``g``: 1 at the reference's level or above, 0 at
+        ``1 / activity_band`` of it or below (an emptied scene is no evidence that normal activity resumed)."""
+        gref = float(median(self._act.values())) if len(self._act) else 0.0
+        if gref <= 1e-9:
+            return 1.0
+        return float(np.clip(1.0 + np.log2(max(g, 1e-12) / gref) / np.log2(self.config.activity_band), 0.0, 1.0))
+
+    def _recent_evidence(self, x, dv, fastest, floor, low, features, ego_on, ego):
+        """Magnitude, divergence and fastest-spot criteria of this frame against the last ``absorb_s`` seconds.
+
+        Every frame enters these buffers, an anomaly's too, so a steady new activity is absorbed after about
+        half of ``absorb_s``: the alarm's evidence (:class:`_Alarm`) is what is new against both the
+        reference of normal motion and what the camera has just seen.
+        """
+        if not self._absorb:
+            return 0.0, 0.0, 0.0
+        cfg, rc = self.config, self._recent
+        e_mag = e_div = speed = 0.0
+        if len(rc["mag"]) >= self._smooth:
+            noise = INLIER_TOLERANCE * ego.speed if ego_on else 0.0
+            e_mag, _, S = magnitude_criterion(x, rc["mag"].values(), cfg, floor=floor)
+            e_div = divergence_criterion(dv, rc["div"].values(), S, features, cfg, noise=noise)
+            with np.errstate(invalid="ignore", over="ignore"):
+                speed = (np.log2(max(fastest, 1e-6)) - _level(rc["fast"].values(), fastest, low)) / np.log2(
+                    cfg.speed_ratio)
+            speed = max(0.0, float(speed)) if np.isfinite(speed) else 0.0
+        rc["mag"].push(x)
+        rc["fast"].push(fastest)
+        rc["div"].push(dv)
+        return e_mag, e_div, speed
 
     def _push(self, x, fast, walk, typ, sector, dv, cp, g, v_t, gfit, spot_v=None) -> None:
         if self._record is not None and self._seen % self._stride == 0:
@@ -480,3 +529,49 @@ class SceneScorer:
         self._act.push(g)
         self._speed.push(v_t)
         self._levels.push(self._last_levels[-1])
+
+
+class _Alarm:
+    """The ``anomaly`` decision: bounded events.
+
+    The alarm rises once the evidence ``E`` (against the reference of normal motion) stayed above 1
+    for ``confirm`` frames, and ends once the *new* evidence ``E_new`` (each criterion the smaller of
+    its value against the reference and against the last ``absorb_s`` seconds,
+    :meth:`SceneScorer._recent_evidence`) stayed below 1 for ``release`` frames: a steady new activity
+    (a hand moving an object in front of a still table) stops raising it after a few seconds, as the
+    evidence of a passing object does once it has left. After an alarm the reference (never fed while
+    ``E`` is above 1) may be stale: until ``E`` has stayed below 1 for as many frames as the reference
+    holds, a new alarm needs ``E_new`` above 1 to rise. An escape is
+    held: where scene-wide evidence lasted ``hold_s`` (``strong``) and the scene is now emptier than
+    its normal level, the alarm stays on until as much normal motion as the reference holds has been
+    seen again (``ramp``: the normal-motion evidence of the frame), or the reference is relearnt.
+    """
+
+    def __init__(self):
+        self.on = False
+        self._above = 0
+        self._calm = 0
+        self._quiet = 0.0
+        self._stale = 0
+
+    def update(self, E: float, E_new: float, *, strong: bool, ramp: float, confirm: int, release: int, hold: int,
+               relearnt: bool) -> int:
+        """Feed one frame; returns 1 when the frame is flagged."""
+        if not self.on:
+            self._stale = (hold if E >= 1.0 else self._stale - 1) if self._stale > 0 else 0
+            self._above = self._above + 1 if (E_new if self._stale else E) > 1.0 else max(0, self._above - 1)
+            if self._above < confirm:
+                return 0
+            self.on, self._above, self._calm, self._quiet = True, 0, 0, 0.0
+            return 1
+        if E_new >= 1.0:
+            self._calm, self._quiet = 0, 0.0
+        elif strong and ramp < 1.0:  # an escape's emptied scene: only normal motion at its normal level ends it
+            self._calm = 0
+            self._quiet += ramp
+        else:
+            self._calm += 1
+        if self._calm >= release or self._quiet >= hold or relearnt:
+            self.on = False
+            self._stale = 0 if relearnt else hold
+        return 1
