@@ -217,6 +217,7 @@ class SceneScorer:
         self._h_div = RingBuffer(k)
         A = max(1, self._absorb)
         self._recent = {"mag": RingBuffer(A, (n,)), "fast": RingBuffer(A), "div": RingBuffer(A)}
+        self._h_speed_new = RingBuffer(GLITCH_FRAMES)
         self._alarm = _Alarm()
         self._state = False
         self._above = 0
@@ -392,19 +393,15 @@ class SceneScorer:
                 crit[2] = type_surprise(self._type_counts, typ, typ_moving, self._type_evidence, cfg.rare_frequency)
         if turned is not None and have_ref:  # the steady turn of a neighbourhood's dominant motion, 1 at turn_angle
             crit[3] = turned.ravel()[cells].max(1) / np.radians(cfg.turn_angle)
-        # the alarm's evidence must also be new against the last absorb_s seconds (every frame, an anomaly's too)
-        fastest = float(fast.max(initial=0.0))
-        e_mag_r, e_div_r, speed_r = self._recent_evidence(x, dv_s, fastest, floor, low, features, ego_on, ego)
-        # the fastest spot against the other things in view is evidence of this frame, never absorbed
+        # the fastest spot against the other things in view: evidence of this frame, never absorbed (the alarm's)
         with np.errstate(invalid="ignore"):
-            lone = float(np.nanmax(other, initial=0.0)) / unit if np.size(other) else 0.0
-        speed_r = max(speed_r, lone if np.isfinite(lone) else 0.0)
+            other_now = float(np.nanmax(other, initial=0.0)) / unit if np.size(other) else 0.0
         crit = np.maximum(crit, 0.0)
         # speed: max over the windows, then the median over time (a fast object moves between windows);
         # direction and type: the median over time at each window (the evidence must stay in one place)
-        self._h_crit.push(np.array([crit[0].max(), speed_r, 0.0]))
+        self._h_crit.push(np.array([crit[0].max(), 0.0, 0.0]))
         self._h_win.push(crit[1:])
-        e_speed, e_speed_r = (float(v) for v in median(self._h_crit.values()[:, :2], axis=0))
+        e_speed = float(median(self._h_crit.values()[:, 0]))
         e_dir, e_type, _ = (float(v) for v in median(self._h_win.values(), axis=0).max(1))
         # the turn is already a steady change over turn_s: only a one-frame glitch is filtered
         self._h_turn.push(crit[3])
@@ -417,8 +414,8 @@ class SceneScorer:
                   "cp_shift": e_cp if (cfg.use_cp_shift or one_portrait) else 0.0}
         E = max([values[c] for c in self._use] or [0.0])
         # the alarm's evidence: magnitude, speed and divergence also against the recent frames (absorbed)
-        recent = {"magnitude": e_mag_r, "speed": e_speed_r, "divergence": e_div_r}
-        E_new = max([min(values[c], recent.get(c, values[c])) for c in self._use] or [0.0]) if self._absorb else E
+        E_new = self._new_evidence(E, values, x, dv_s, float(fast.max(initial=0.0)), float(crit[0].max()),
+                                   other_now, floor, low, features, ego_on, ego)
         # scene-wide evidence: the divergence, or the magnitude where a quarter of the windows changed each
         spread = int(changed.sum()) >= max(1, int(round(cfg.top_fraction * n)))
         scene_wide = max(values["divergence"] if "divergence" in self._use else 0.0,
@@ -498,29 +495,36 @@ class SceneScorer:
             return 1.0
         return float(np.clip(1.0 + np.log2(max(g, 1e-12) / gref) / np.log2(self.config.activity_band), 0.0, 1.0))
 
-    def _recent_evidence(self, x, dv, fastest, floor, low, features, ego_on, ego):
-        """Magnitude, divergence and fastest-spot criteria of this frame against the last ``absorb_s`` seconds.
+    def _new_evidence(self, E, values, x, dv, fastest, speed_now, other_now, floor, low, features, ego_on, ego):
+        """The alarm's evidence: ``E`` with magnitude, speed and divergence also against the last ``absorb_s`` s.
 
-        Every frame enters these buffers, an anomaly's too, so a steady new activity is absorbed after about
-        half of ``absorb_s``: the alarm's evidence (:class:`_Alarm`) is what is new against both the
-        reference of normal motion and what the camera has just seen.
+        Every frame enters these buffers, an anomaly's too, so a steady new activity is absorbed after half
+        to all of ``absorb_s`` (:class:`_Alarm`). Each criterion takes the smaller of its value against the
+        reference and against the recent frames; for the speed, the comparison with the other things in
+        view (``other_now``) is this frame's own evidence and is kept. Never above ``E``, so it is computed
+        only where ``E`` reaches 1 (elsewhere the frame's own speed, an upper bound, enters the 3-frame median).
         """
         if not self._absorb:
-            return 0.0, 0.0, 0.0
+            return E
         cfg, rc = self.config, self._recent
-        e_mag = e_div = speed = 0.0
-        if len(rc["mag"]) >= self._smooth:
+        recent = None
+        if E >= 1.0 and len(rc["mag"]) >= self._smooth:
             noise = INLIER_TOLERANCE * ego.speed if ego_on else 0.0
             e_mag, _, S = magnitude_criterion(x, rc["mag"].values(), cfg, floor=floor)
             e_div = divergence_criterion(dv, rc["div"].values(), S, features, cfg, noise=noise)
             with np.errstate(invalid="ignore", over="ignore"):
-                speed = (np.log2(max(fastest, 1e-6)) - _level(rc["fast"].values(), fastest, low, SPEED_QUANTILE)) / np.log2(
-                    cfg.speed_ratio)
-            speed = max(0.0, float(speed)) if np.isfinite(speed) else 0.0
+                level = _level(rc["fast"].values(), fastest, low, SPEED_QUANTILE)
+                speed_now = (np.log2(max(fastest, 1e-6)) - level) / np.log2(cfg.speed_ratio)
+            speed_now = max(0.0, float(speed_now) if np.isfinite(speed_now) else 0.0, other_now)
+            recent = {"magnitude": e_mag, "divergence": e_div}
+        self._h_speed_new.push(speed_now)
         rc["mag"].push(x)
         rc["fast"].push(fastest)
         rc["div"].push(dv)
-        return e_mag, e_div, speed
+        if recent is None:
+            return E
+        recent["speed"] = float(median(self._h_speed_new.values()))
+        return max([min(values[c], recent.get(c, values[c])) for c in self._use] or [0.0])
 
     def _push(self, x, fast, walk, typ, sector, dv, cp, g, v_t, gfit, spot_v=None) -> None:
         if self._record is not None and self._seen % self._stride == 0:
@@ -558,7 +562,7 @@ class _Alarm:
     The alarm rises once the evidence ``E`` (against the reference of normal motion) stayed above 1
     for ``confirm`` frames, and ends once the *new* evidence ``E_new`` (each criterion the smaller of
     its value against the reference and against the last ``absorb_s`` seconds,
-    :meth:`SceneScorer._recent_evidence`) stayed below 1 for ``release`` frames: a steady new activity
+    :meth:`SceneScorer._new_evidence`) stayed below 1 for ``release`` frames: a steady new activity
     (a hand moving an object in front of a still table) stops raising it after a few seconds, as the
     evidence of a passing object does once it has left. After an alarm the reference (never fed while
     ``E`` is above 1) may be stale: until ``E`` has stayed below 1 for as many frames as the reference
