@@ -307,3 +307,35 @@ def test_orientation_fits_far_on_dis_flow_are_undetermined_rather_than_wrong():
     wrong = np.mean([g not in (c.kind, "undetermined") for g, c in zip(got, cases)])
     und = np.mean([g == "undetermined" for g in got])
     assert wrong <= 0.1 and und > wrong, list(zip([c.kind for c in cases], got))
+
+
+def test_uniform_windows_are_drawn_with_their_best_type_at_opacity_one_minus_p():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.colors import to_rgba
+
+    from flowportrait.classify.portrait import classify_matrices
+    from flowportrait.synthetic.fields import random_portrait_field
+    from flowportrait.viz.portraits import plot_portrait_field, type_color, uniform_p_values
+
+    rng = np.random.default_rng(44)
+    tiles = [random_portrait_field(k, rng, size=16, critical_point="outside", noise=nz).flow
+             for nz in (2.0, 0.01) for k in KINDS]
+    flow = np.concatenate([np.concatenate(tiles[:6], 1), np.concatenate(tiles[6:], 1)], 0).astype(np.float32)
+    ff = fit_field(flow, window=16)
+    res = ff.result
+    p = uniform_p_values(res)
+    # the p-values are those of the fit's own verdict (alpha = 1e-3)
+    assert np.array_equal(res.uniform, p >= 1e-3)
+    uni = np.flatnonzero(np.array(ff.portraits.names) == "uniform")
+    assert uni.size and uni.size < len(p)
+    ax = plot_portrait_field(ff, streamlines=False, labels=False, legend=False)
+    wins = [a for a in ax.patches if a.get_gid() == "window"]
+    best = classify_matrices(res.A[uni], cov=res.cov[uni]).names
+    assert any(b != "uniform" for b in best)
+    for i, name in zip(uni, best):
+        fc = to_rgba(wins[i].get_facecolor())
+        assert fc[:3] == pytest.approx(type_color(name), abs=1e-6)
+        assert fc[3] == pytest.approx(0.16 * (1 - p[i]), abs=1e-6)
+        assert to_rgba(wins[i].get_edgecolor())[:3] == pytest.approx(type_color("uniform"), abs=1e-6)

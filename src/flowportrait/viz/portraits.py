@@ -29,12 +29,12 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch, Rectangle
 
-from ..classify._types import PORTRAIT_TYPES
+from ..classify._types import PORTRAIT_TYPES, UNIFORM
 from ..errors import FlowPortraitError
 from .overlay import TYPE_COLORS
 from .plots import _axes
 
-__all__ = ["TYPE_COLORS_MPL", "type_color", "plot_portrait_field", "plot_linear_steps", "plot_fit"]
+__all__ = ["TYPE_COLORS_MPL", "type_color", "plot_portrait_field", "plot_linear_steps", "plot_fit", "uniform_p_values"]
 
 #: :data:`~flowportrait.viz.overlay.TYPE_COLORS` as matplotlib RGB floats in [0, 1].
 TYPE_COLORS_MPL: dict[str, tuple[float, float, float]] = {
@@ -117,6 +117,36 @@ def _field_arrows(ax: Axes, field, *, color="0.15", zorder=2, gid="field-arrows"
     return q
 
 
+def uniform_p_values(result) -> np.ndarray:
+    """(n,) p-value of each window's uniform-vs-affine F-test (NaN where the fit does not report one).
+
+    ``lsq``/``irls``: ``F / f`` against ``F(4, 2 M_eff - 6)``; the
+    orientation-only fits: ``F / f`` against ``F(4, 2 m / (f + 1) - 5)``
+    (``f = m / M_eff``), the tests the fits make (see
+    :mod:`flowportrait.fits._ncells`). A small ``p``: the linear part is
+    significant.
+    """
+    from scipy import stats
+
+    ex = result.extras or {}
+    n = len(result.status)
+    m = np.asarray(result.n_cells, dtype=np.float64)
+    m_eff = m if result.n_effective is None else np.asarray(result.n_effective, dtype=np.float64)
+    with np.errstate(all="ignore"):
+        f = np.where(m_eff > 0, m / m_eff, np.nan)
+        if "F" in ex:
+            df2 = np.maximum(np.floor(2.0 * m_eff - 6.0), 1.0)
+            F = np.asarray(ex["F"], dtype=np.float64)
+        elif "F_uniform" in ex:
+            df2 = np.maximum(2.0 * m / (f + 1.0) - 5.0, 1.0)
+            F = np.asarray(ex["F_uniform"], dtype=np.float64)
+        else:
+            return np.full(n, np.nan)
+        ok = np.isfinite(F) & np.isfinite(f) & np.isfinite(df2)
+        p = stats.f.sf(np.where(ok, F / np.where(ok, f, 1.0), 0.0), 4, np.where(ok, df2, 1.0))
+    return np.where(ok, p, np.nan)
+
+
 def plot_portrait_field(
     field_fit,
     ax: Axes | None = None,
@@ -152,7 +182,10 @@ def plot_portrait_field(
         Artists: the reduced field's quiver (gid ``"field-arrows"``; cells
         with motion only, subsampled to about 60 a side), one rectangle per
         window with the colour of its type (gid ``"window"``, in window
-        order), the fitted streamlines (gid ``"fit-streamlines"``, one
+        order; a ``uniform`` window is tinted in the colour of the type its
+        ``A`` would have, at ``1 - p`` times the usual opacity, ``p`` the
+        p-value of the fit's uniform test, :func:`uniform_p_values`: a
+        nearly significant linear part shows), the fitted streamlines (gid ``"fit-streamlines"``, one
         collection per fitted window) or quiver (``"fit-arrows"``), the
         critical points that lie in the field (one scatter, gid
         ``"critical-points"``) and the labels (gid ``"window-label"``).
@@ -165,9 +198,21 @@ def plot_portrait_field(
     types = np.asarray(pt.type, dtype=np.int64)
     x0 = d.x.astype(float) - 0.5
     y0 = d.y.astype(float) - 0.5
+    # uniform windows: the best type of their A (the rule without the uniform verdict), at opacity 1 - p
+    best, shade = types.copy(), np.ones(n)
+    uni = np.flatnonzero(types == UNIFORM)
+    if uni.size:
+        from ..classify.portrait import classify_matrices
+
+        A = np.where(np.isfinite(res.A[uni]), res.A[uni], 0.0)
+        cov = None if res.cov is None else np.where(np.isfinite(res.cov[uni]), res.cov[uni], 0.0)
+        p = uniform_p_values(res)[uni]
+        best[uni] = np.where(np.isfinite(p), classify_matrices(A, cov=cov, signed=res.signed).type, UNIFORM)
+        shade[uni] = np.where(np.isfinite(p), 1.0 - p, 1.0)
     for i in range(n):
         c = type_color(types[i])
-        ax.add_patch(Rectangle((x0[i], y0[i]), float(d.width[i]), float(d.height[i]), facecolor=(*c, 0.16),
+        ax.add_patch(Rectangle((x0[i], y0[i]), float(d.width[i]), float(d.height[i]),
+                               facecolor=(*type_color(best[i]), 0.16 * shade[i] if best[i] != types[i] else 0.16),
                                edgecolor=c, lw=1.6, zorder=1, gid="window"))
     _field_arrows(ax, fld)
     if streamlines:
