@@ -218,7 +218,7 @@ class SceneScorer:
         A = max(1, self._absorb)
         self._recent = {"mag": RingBuffer(A, (n,)), "fast": RingBuffer(A), "div": RingBuffer(A)}
         self._h_speed_new = RingBuffer(GLITCH_FRAMES)
-        self._alarm = _Alarm()
+        self._alarm = _Alarm(stale=self._R if L is None else 0)  # a learned reference is no reference being learnt
         self._state = False
         self._above = 0
         self._peak = 0.0
@@ -564,20 +564,23 @@ class _Alarm:
     its value against the reference and against the last ``absorb_s`` seconds,
     :meth:`SceneScorer._new_evidence`) stayed below 1 for ``release`` frames: a steady new activity
     (a hand moving an object in front of a still table) stops raising it after a few seconds, as the
-    evidence of a passing object does once it has left. After an alarm the reference (never fed while
-    ``E`` is above 1) may be stale: until ``E`` has stayed below 1 for as many frames as the reference
-    holds, a new alarm needs ``E_new`` above 1 to rise. An escape is
+    evidence of a passing object does once it has left. A reference being learnt (a new stream, or
+    the relearning after a cut or when the camera starts or stops) holds seconds of frames that may
+    carry the very activity it judges, and after an alarm the reference (never fed while ``E`` is
+    above 1) may be stale: in both cases (``stale`` frames to start with), until ``E`` has stayed
+    below 1 for as many frames as the reference holds, a new alarm needs ``E_new`` above 1 to rise.
+    An escape is
     held: where scene-wide evidence lasted ``hold_s`` (``strong``) and the scene is now emptier than
     its normal level, the alarm stays on until as much normal motion as the reference holds has been
     seen again (``ramp``: the normal-motion evidence of the frame), or the reference is relearnt.
     """
 
-    def __init__(self):
+    def __init__(self, stale: int = 0):
         self.on = False
         self._above = 0
         self._calm = 0
         self._quiet = 0.0
-        self._stale = 0
+        self._stale = int(stale)
 
     def update(self, E: float, E_new: float, *, strong: bool, ramp: float, confirm: int, release: int, hold: int,
                relearnt: bool) -> int:
