@@ -48,9 +48,10 @@ def rss_mb() -> float:
     return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
 
 
-def bare_flow_ms(frames, flow: str, params: dict) -> float:
-    """Bare OpenCV flow over the frame pairs, ms per pair."""
+def bare_flow_ms(frames, flow: str, params: dict, cpu: dict | None = None) -> float:
+    """Bare OpenCV flow over the frame pairs, ms per pair (wall; its CPU time into ``cpu[flow]``)."""
     pairs = list(zip(frames[:-1], frames[1:]))
+    c0 = time.process_time()
     t0 = time.perf_counter()
     if flow == "farneback":
         for a, b in pairs:
@@ -59,7 +60,10 @@ def bare_flow_ms(frames, flow: str, params: dict) -> float:
         dis = cv2.DISOpticalFlow_create(getattr(cv2, f"DISOPTICAL_FLOW_PRESET_{params['preset'].upper()}"))
         for a, b in pairs:
             dis.calc(a, b, None)
-    return 1e3 * (time.perf_counter() - t0) / len(pairs)
+    wall = time.perf_counter() - t0
+    if cpu is not None:
+        cpu[flow] = 1e3 * (time.process_time() - c0) / len(pairs)
+    return 1e3 * wall / len(pairs)
 
 
 def detector_run(frames, preset: str, flow: str, params: dict) -> dict:
@@ -73,6 +77,16 @@ def detector_run(frames, preset: str, flow: str, params: dict) -> dict:
     return {"fps": len(frames) / wall, "ms": 1e3 * wall / n, "flow_ms": 1e3 * t["flow"] / n,
             "analysis_ms": 1e3 * (t["field"] + t["fit"] + t["score"]) / n,
             **{f"{s}_ms": 1e3 * t[s] / n for s in ("field", "fit", "score")}}
+
+
+def analysis_cpu_ms(frames, flows, preset: str) -> float:
+    """CPU ms per frame of ``Detector(preset)`` on precomputed flows: everything after the flow, photometric check included."""
+    det = Detector(preset, masks=MASK, fps=30)
+    det.zero_frame()
+    c0 = time.process_time()
+    for i, flow in enumerate(flows):
+        det.update_flow(flow, frames=(frames[i], frames[i + 1]))
+    return 1e3 * (time.process_time() - c0) / len(flows)
 
 
 def _med(xs) -> float:
@@ -132,6 +146,21 @@ def main() -> None:
         if label == "farneback":
             print(f"  {preset:<8} " + "   ".join(f"{s} {_fmt([r[s + '_ms'] for r in rs], 3)}"
                                              for s in ("field", "fit", "score")))
+    print()
+    print("CPU time (the figures to read on a loaded machine: time other processes take does not count):")
+    flows = [cv2.calcOpticalFlowFarneback(a, b, None, 0.5, 3, 15, 3, 5, 1.2, 0) for a, b in zip(frames[:-1], frames[1:])]
+    cpu_fb, cpu_ana = [], {p: [] for p in presets}
+    for _ in range(args.reps):
+        c: dict = {}
+        bare_flow_ms(frames, "farneback", {}, c)
+        cpu_fb.append(c["farneback"])
+        for preset in presets:
+            cpu_ana[preset].append(analysis_cpu_ms(frames, flows, preset))
+    print(f"  bare cv2.calcOpticalFlowFarneback {_fmt(cpu_fb)} ms/frame")
+    for preset in presets:
+        pct = [100 * a / b for a, b in zip(cpu_ana[preset], cpu_fb)]
+        print(f"  {preset:<8} analysis of the same frames' Farneback flows {_fmt(cpu_ana[preset], 3)} ms/frame, "
+              f"{_fmt(pct, 1)} % of bare Farneback")
     print()
     if "default" in presets:
         de = rows[("default", "farneback")]

@@ -138,6 +138,10 @@ def _type_table(*codes) -> np.ndarray:
     return t
 
 
+_DEFAULT_TOLERANCES = Tolerances()
+_TRACE_GRADIENT = np.array([1.0, 0.0, 0.0, 1.0])  # d tr(A) / d A.ravel()
+_TRACELESS = np.array([[0.5, 0, 0, -0.5], [0, 1.0, 0, 0], [0, 0, 1.0, 0]])  # A.ravel() -> its traceless part
+_TINY_EYE3 = 1e-300 * np.eye(3)
 _HAS_STABILITY = _type_table(NODE, STAR_NODE, IMPROPER_NODE, SPIRAL)
 _HAS_ROTATION = _type_table(CENTER, SPIRAL)
 _NO_CRITICAL_POINT = _type_table(STILL, UNIFORM, DEGENERATE)
@@ -172,15 +176,15 @@ def _rule(A: np.ndarray, cov, ok: np.ndarray, uni: np.ndarray, tol: "Tolerances"
     nrm2 = a * a + bb * bb + c * c + d * d
     zero = nrm2 == 0.0
 
-    se_p = _se(np.broadcast_to(np.array([1.0, 0.0, 0.0, 1.0]), (n, 4)), cov)
+    se_p = _se(np.broadcast_to(_TRACE_GRADIENT, (n, 4)), cov)
     se_D = _se(np.stack([2 * (a - d), 4 * c, 4 * bb, -2 * (a - d)], -1), cov)
     q_zero = np.abs(q) <= tol.degenerate * nrm2 / 2.0
     # Star: the traceless part t = ((a-d)/2, b, c) is zero: relative size or chi^2(3) test.
     t = np.stack([(a - d) / 2.0, bb, c], -1)
     t_rel = np.sqrt((a - d) ** 2 / 2.0 + bb * bb + c * c) <= tol.star * np.sqrt(nrm2)
     if cov is not None:
-        J = np.array([[0.5, 0, 0, -0.5], [0, 1.0, 0, 0], [0, 0, 1.0, 0]])
-        St = np.einsum("ij,njk,lk->nil", J, np.where(np.isfinite(cov), cov, 0.0), J) + 1e-300 * np.eye(3)
+        J = _TRACELESS
+        St = np.einsum("ij,njk,lk->nil", J, np.where(np.isfinite(cov), cov, 0.0), J) + _TINY_EYE3
         with np.errstate(all="ignore"):
             chi2 = np.einsum("ni,ni->n", t, np.linalg.solve(St, t[..., None])[..., 0])
         one_z = n == 0 or bool((z == z[0]).all())  # one level for all (the usual case): one cached quantile
@@ -310,7 +314,7 @@ def classify_matrices(
     >>> classify_matrices(np.array([[[0., 1.], [1., 0.]], [[-1., -2.], [2., -1.]]])).names
     ['saddle', 'spiral']
     """
-    tol = tolerances or Tolerances()
+    tol = tolerances or _DEFAULT_TOLERANCES
     A = check_stack("A", A, (2, 2)).reshape(-1, 2, 2)
     n = A.shape[0]
     if b is not None:

@@ -39,7 +39,9 @@ PRIOR = 0.5
 
 def box3(a: np.ndarray) -> np.ndarray:
     """Sum over each cell's 3x3 neighbourhood (zero padding), over the first two axes."""
-    p = np.pad(a, ((1, 1), (1, 1)) + ((0, 0),) * (a.ndim - 2))
+    a = np.asarray(a)
+    p = np.zeros((a.shape[0] + 2, a.shape[1] + 2) + a.shape[2:], dtype=a.dtype)  # zero padding
+    p[1:-1, 1:-1] = a
     r = p[:-2] + p[1:-1] + p[2:]
     return r[:, :-2] + r[:, 1:-1] + r[:, 2:]
 
