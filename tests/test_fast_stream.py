@@ -75,3 +75,21 @@ def test_camera_motion_fit_is_the_plain_reweighted_least_squares(pair):
     assert ego.inliers == pytest.approx(inliers, abs=2.0 / fld.valid.sum())
     assert ego.speed == pytest.approx(speed, rel=1e-7)  # (the fit regularises its normal equations by 1e-9)
     np.testing.assert_allclose(ego.A, [[0.012, -0.006], [0.006, 0.012]], atol=2e-3)  # and it is the true motion
+
+
+def test_median_and_quantile_of_long_histories_are_numpys_bit_for_bit():
+    from flowportrait._numeric import PARTITION_MIN, median, quantile
+
+    rng = np.random.default_rng(11)
+    for trial in range(300):
+        n = int(rng.integers(PARTITION_MIN - 2, 700))
+        shape = [(n,), (n, int(rng.integers(1, 13))), (int(rng.integers(1, 5)), n)][trial % 3]
+        a = rng.normal(size=shape) * 10 ** rng.uniform(-3, 3)
+        if trial % 4 == 0:
+            a = np.round(a, 1)  # ties
+        if trial % 5 == 0:
+            a.ravel()[rng.integers(a.size, size=int(rng.integers(1, 4)))] = np.nan
+        axis = {0: None, 1: 0, 2: -1}[trial % 3]
+        q = float(rng.choice([0.0, 0.1, 0.5, 0.9, 1.0, rng.random()]))
+        np.testing.assert_array_equal(median(a, axis=axis), np.median(a, axis=axis))
+        np.testing.assert_array_equal(quantile(a, q, axis=axis), np.quantile(a, q, axis=axis))

@@ -20,14 +20,31 @@ def norm2(x, y) -> np.ndarray:
     return np.sqrt(out, out=out)
 
 
-def _sorted(a, axis):
-    """``(sorted a, axis, n)`` along ``axis`` (None: flattened), NaN last; None for an empty axis."""
+#: From this many values on, a partition at the order statistics needed replaces the sort.
+PARTITION_MIN = 48
+
+
+def _sorted(a, axis, kth=None):
+    """``(sorted a, axis, n)`` along ``axis`` (None: flattened), NaN last; None for an empty axis.
+
+    ``kth(n)`` lists the positions the caller reads: for long slices only those
+    (and the last, where a NaN would be) are put in place, by a partition (the
+    same values at those positions as a sort).
+    """
     a = np.asarray(a, dtype=np.float64)
     if axis is None:
         a = a.ravel()
         axis = 0
     n = a.shape[axis]
-    return (np.sort(a, axis=axis), axis, n) if n else None
+    if not n:
+        return None
+    if kth is not None and n >= PARTITION_MIN:
+        return np.partition(a, sorted({*kth(n), n - 1}), axis=axis), axis, n
+    return np.sort(a, axis=axis), axis, n
+
+
+def _median_positions(n):
+    return (n // 2 - 1, n // 2) if n > 1 else (0,)
 
 
 def _nan_where_nan(s, axis, n, out):
@@ -43,7 +60,7 @@ def median(a, axis=None):
     reference buffers of the streaming scorers, most of it bookkeeping; one
     sort does the work here.
     """
-    srt = _sorted(a, axis)
+    srt = _sorted(a, axis, _median_positions)
     if srt is None:
         return np.median(a, axis=axis)  # numpy's warning and NaN
     s, axis, n = srt
@@ -58,11 +75,23 @@ def median(a, axis=None):
 
 def quantile(a, q: float, axis=None):
     """``np.quantile(a, q, axis)`` (method ``linear``, scalar ``q``) bit for bit, without its per-call overhead."""
-    srt = _sorted(a, axis)
+    q = float(q)
+    srt = _sorted(a, axis, lambda n: _quantile_positions(n, q)[:2])
     if srt is None:
         return np.quantile(a, q, axis=axis)
     s, axis, n = srt
-    q = float(q)
+    lo, hi, gamma = _quantile_positions(n, q)
+    one = s.ndim == 1  # one slice: scalar indexing
+    x0, x1 = (s[lo], s[hi]) if one else (np.take(s, lo, axis=axis), np.take(s, hi, axis=axis))
+    d = x1 - x0
+    out = x1 - d * (1 - gamma) if gamma >= 0.5 else x0 + d * gamma  # numpy's lerp, both branches
+    if one:
+        return np.float64(np.nan) if np.isnan(s[n - 1]) else out
+    return _nan_where_nan(s, axis, n, out)
+
+
+def _quantile_positions(n: int, q: float):
+    """numpy's ``(lo, hi, gamma)`` of quantile ``q`` of ``n`` values (method linear)."""
     vi = (n - 1) * q  # numpy's virtual index (method linear)
     if vi >= n - 1:
         lo = hi = n - 1
@@ -74,10 +103,4 @@ def quantile(a, q: float, axis=None):
         lo = int(np.floor(vi))
         hi = lo + 1
         gamma = vi - lo
-    one = s.ndim == 1  # one slice: scalar indexing
-    x0, x1 = (s[lo], s[hi]) if one else (np.take(s, lo, axis=axis), np.take(s, hi, axis=axis))
-    d = x1 - x0
-    out = x1 - d * (1 - gamma) if gamma >= 0.5 else x0 + d * gamma  # numpy's lerp, both branches
-    if one:
-        return np.float64(np.nan) if np.isnan(s[n - 1]) else out
-    return _nan_where_nan(s, axis, n, out)
+    return lo, hi, gamma
