@@ -79,27 +79,28 @@ class FrameResult:
     field: OrientationField | None = None
 
 
-_FIELD_NAMES: dict = {}
+class _Rows:
+    """The rows ``idx`` of a stacked per-window result (FitResult or Portraits), sliced when read.
 
+    Every per-window array of ``obj`` read through it is ``array[idx]``; other
+    attributes pass through. Only what the caller reads is sliced.
+    """
 
-def _rows(obj, idx: slice):
-    """The rows ``idx`` of a per-window result (FitResult or Portraits): every per-window array sliced."""
-    cls = type(obj)
-    names = _FIELD_NAMES.get(cls)
-    if names is None:
-        from dataclasses import fields
+    __slots__ = ("_obj", "_idx", "_n")
 
-        names = _FIELD_NAMES[cls] = tuple(f.name for f in fields(cls))
-    n = len(obj.type) if hasattr(obj, "type") else len(obj.status)
+    def __init__(self, obj, idx: slice):
+        self._obj = obj
+        self._idx = idx
+        self._n = len(obj.type) if hasattr(obj, "type") else len(obj.status)
 
-    def cut(v):
-        return v[idx] if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == n else v
-
-    kw = {}
-    for name in names:
-        v = getattr(obj, name)
-        kw[name] = {k: cut(a) for k, a in v.items()} if isinstance(v, dict) else cut(v)
-    return cls(**kw)
+    def __getattr__(self, name):
+        v = getattr(self._obj, name)
+        if isinstance(v, np.ndarray) and v.ndim and v.shape[0] == self._n:
+            return v[self._idx]
+        if isinstance(v, dict):
+            return {k: a[self._idx] if isinstance(a, np.ndarray) and a.ndim and a.shape[0] == self._n else a
+                    for k, a in v.items()}
+        return v
 
 
 def _make_scorer(config, fps):
@@ -454,7 +455,8 @@ class Detector:
 
         Each as ``(windows, result, portraits)``. With ``lsq`` all of them are
         one stacked fit and one classification (row for row the numbers of
-        separate calls).
+        separate calls), and each group's result and portraits are row views
+        of the stacked ones (:class:`_Rows`).
         """
         data = self._window_data(fld)
         groups = [data, make_windows(raw, None)] + ([make_windows(fld, None)] if residual else [])
@@ -470,7 +472,7 @@ class Detector:
         for g in groups:
             idx = slice(start, start + g.n_windows)
             start = idx.stop
-            out.append((g, _rows(res, idx), _rows(pt, idx)))
+            out.append((g, _Rows(res, idx), _Rows(pt, idx)))
         return out
 
     def _fit_and_classify(self, data):
