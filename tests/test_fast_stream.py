@@ -93,3 +93,30 @@ def test_median_and_quantile_of_long_histories_are_numpys_bit_for_bit():
         q = float(rng.choice([0.0, 0.1, 0.5, 0.9, 1.0, rng.random()]))
         np.testing.assert_array_equal(median(a, axis=axis), np.median(a, axis=axis))
         np.testing.assert_array_equal(quantile(a, q, axis=axis), np.quantile(a, q, axis=axis))
+
+
+def test_compiled_field_is_the_numpy_field_to_round_off(pair, monkeypatch):
+    from flowportrait.field import orientation
+
+    jit = orientation._jit
+    if jit is None or not jit.available():
+        pytest.skip("the compiled kernels need numba (the extra [fast])")
+    _, _, flow = pair
+    mask = np.zeros(flow.shape[:2], bool)
+    mask[:33, :173] = True
+    holed = flow.copy()
+    holed[np.random.default_rng(3).integers(0, 240, 40), np.random.default_rng(4).integers(0, 320, 40)] = np.nan
+    for f, m in ((flow, None), (flow, mask), (holed, mask), (holed, None)):
+        for block in (8, 6):
+            monkeypatch.setattr(jit, "use", lambda cells: False)
+            want = dominant_orientation(f, block, 0.05, mask=m)
+            monkeypatch.setattr(jit, "use", lambda cells: True)
+            got = dominant_orientation(f, block, 0.05, mask=m)
+            np.testing.assert_array_equal(got.valid, want.valid)
+            np.testing.assert_allclose(got.magnitude, want.magnitude, rtol=1e-5, atol=1e-6)
+            np.testing.assert_allclose(got.coherence, want.coherence, rtol=1e-5, atol=1e-6)
+            clear = np.abs(want.magnitude - 0.05) > 1e-4  # cells not at the noise threshold itself
+            np.testing.assert_array_equal(got.weights[clear], want.weights[clear])
+            moving = want.magnitude > 0.05
+            assert np.abs(np.angle(np.exp(1j * (got.direction - want.direction))))[moving].max() < 1e-3
+            assert np.abs(np.angle(np.exp(2j * (got.theta - want.theta))))[moving].max() < 2e-3

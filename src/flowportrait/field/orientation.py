@@ -12,6 +12,11 @@ from .._numeric import norm2
 from .._validate import check_flow, check_nonneg_float, check_positive_int
 from ..errors import InputError
 
+try:  # the optional compiled kernels (numba, the extra [fast])
+    from .. import _jit
+except ImportError:  # pragma: no cover - a package without them
+    _jit = None
+
 __all__ = ["OrientationField", "dominant_orientation"]
 
 
@@ -153,6 +158,150 @@ def _mask_share(mask, mk, bmean, key) -> np.ndarray:
     return share
 
 
+def _block_stats_numpy(flow, block, h, w, mask):
+    """Per block: ``theta_hat``, mean ``|G cos(theta - theta_hat)|``, mean ``G``, mean ``G cos(theta - theta_hat)``,
+    valid, ``rho`` (numpy and OpenCV; see :func:`dominant_orientation`)."""
+    dt = np.float64 if flow.dtype == np.float64 else np.float32
+    u = np.array(flow[: h * block, : w * block, 0], dtype=dt, order="C")
+    v = np.array(flow[: h * block, : w * block, 1], dtype=dt, order="C")
+    f32 = dt == np.float32
+
+    def bmean(a):
+        # Block means. float32: OpenCV's INTER_AREA resize by an integer factor is
+        # the B x B mean (and far faster than numpy reductions over short axes);
+        # it scales by a float32 1/B^2, so float64 input takes numpy's exact sums.
+        if f32:
+            return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA).astype(np.float64)
+        return a.reshape(h, block, w, block).sum(axis=(1, 3)) / (block * block)
+
+    # two scratch images: one pass each for u^2, v^2, u^2 - v^2, u v; nothing else allocated per pixel
+    uu, vv, t = np.empty_like(u), np.empty_like(u), np.empty_like(u)
+
+    def moments():
+        np.multiply(u, u, out=uu)
+        np.multiply(v, v, out=vv)
+        # mean G^2 cos 2theta, mean G^2 sin 2theta, the mean vector
+        c2 = bmean(np.subtract(uu, vv, out=t))
+        s2 = 2.0 * bmean(np.multiply(u, v, out=t))
+        return c2, s2, bmean(u), bmean(v)
+
+    mk = None
+    if mask is not None:
+        mk = mask[: h * block, : w * block]
+        np.copyto(u, 0.0, where=mk)
+        np.copyto(v, 0.0, where=mk)
+    bad = mk
+    with np.errstate(over="ignore", invalid="ignore"):
+        c2, s2, mu, mv = moments()
+        # A non-finite vector (NaN, inf, or one whose square overflows) makes its
+        # block's sums non-finite: only then are the pixels to drop looked for
+        # (a sum of finite means that overflows only makes the search find nothing).
+        finite = np.isfinite(c2 + mu + mv).all()
+    if not finite:
+        nonfinite = ~np.isfinite(u + v)
+        if nonfinite.any():
+            bad = nonfinite if mk is None else (nonfinite | mk)
+            np.copyto(u, 0.0, where=nonfinite)
+            np.copyto(v, 0.0, where=nonfinite)
+            c2, s2, mu, mv = moments()
+    theta = 0.5 * np.arctan2(s2, c2)
+    ct, st = np.cos(theta), np.sin(theta)
+    size = (w * block, h * block)
+    np.add(uu, vv, out=uu)
+    mean_g = bmean(np.sqrt(uu, out=uu))        # mean G
+    proj = np.multiply(u, cv2.resize(ct.astype(dt), size, interpolation=cv2.INTER_NEAREST), out=t)
+    proj += np.multiply(v, cv2.resize(st.astype(dt), size, interpolation=cv2.INTER_NEAREST), out=vv)
+    mean_abs = bmean(np.abs(proj, out=proj))   # mean |G cos(theta - theta_hat)|
+    signed = ct * mu
+    signed += st * mv                          # mean G cos(theta - theta_hat)
+    if bad is None:  # every pixel valid: rho is the mean itself
+        valid = np.ones((h, w), bool)
+        rho = mean_abs
+    else:
+        frac = (_mask_share(mask, mk, bmean, (h, w, block, dt)) if bad is mk  # the mask alone: the same every frame
+                else bmean((~bad).astype(dt)))
+        valid = frac > 0
+        rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
+    return theta, mean_abs, mean_g, signed, valid, rho
+
+
+def _block_stats(flow, mask, use_mask, block, h, w, noise_threshold):
+    """The whole reduction compiled, float64 sums: ``(theta, direction, rho, coherence, weights, valid)``.
+
+    One band of ``block`` pixel rows at a time (it stays in cache): a pass for
+    the moments and mean lengths of its blocks, their orientations, a pass for
+    the projections on them. Pixels masked or with a non-finite vector are left out.
+    """
+    theta = np.zeros((h, w))
+    direction = np.zeros((h, w))
+    rho = np.zeros((h, w))
+    coherence = np.zeros((h, w))
+    weights = np.zeros((h, w))
+    valid = np.zeros((h, w), np.bool_)
+    acc = np.zeros((6, w))
+    inv = 1.0 / (block * block)
+    for i in range(h):
+        acc[:] = 0.0
+        for y in range(i * block, (i + 1) * block):
+            for j in range(w):
+                c2 = 0.0
+                s2 = 0.0
+                mu = 0.0
+                mv = 0.0
+                g = 0.0
+                k = 0
+                for x in range(j * block, (j + 1) * block):
+                    u = flow[y, x, 0]
+                    v = flow[y, x, 1]
+                    if (use_mask and mask[y, x]) or not abs(u + v) < np.inf:
+                        continue
+                    uf = np.float64(u)
+                    vf = np.float64(v)
+                    uu = uf * uf
+                    vv = vf * vf
+                    c2 += uu - vv
+                    s2 += uf * vf
+                    mu += uf
+                    mv += vf
+                    g += np.sqrt(uu + vv)
+                    k += 1
+                acc[0, j] += c2
+                acc[1, j] += s2
+                acc[2, j] += mu
+                acc[3, j] += mv
+                acc[4, j] += g
+                acc[5, j] += k
+        for j in range(w):
+            th = 0.5 * np.arctan2(2.0 * acc[1, j] * inv, acc[0, j] * inv)
+            c = np.cos(th)
+            s = np.sin(th)
+            d = th + np.pi if c * (acc[2, j] * inv) + s * (acc[3, j] * inv) < 0 else th
+            direction[i, j] = np.arctan2(np.sin(d), np.cos(d))
+            t = th % np.pi
+            theta[i, j] = 0.0 if t >= np.pi else t
+            sa = 0.0
+            for y in range(i * block, (i + 1) * block):
+                for x in range(j * block, (j + 1) * block):
+                    u = flow[y, x, 0]
+                    v = flow[y, x, 1]
+                    if (use_mask and mask[y, x]) or not abs(u + v) < np.inf:
+                        continue
+                    sa += abs(np.float64(u) * c + np.float64(v) * s)
+            sa *= inv
+            sg = acc[4, j] * inv
+            if acc[5, j] > 0:
+                valid[i, j] = True
+                rho[i, j] = sa / (acc[5, j] * inv)
+                weights[i, j] = 1.0 if rho[i, j] > noise_threshold else 0.0
+            if sg > 0:
+                coherence[i, j] = min(max(sa / sg, 0.0), 1.0)
+    return theta, direction, rho, coherence, weights, valid
+
+
+if _jit is not None:
+    _block_stats = _jit.njit(_block_stats)
+
+
 def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mask=None) -> OrientationField:
     """Reduce a dense flow field to its dominant orientation field.
 
@@ -216,67 +365,12 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
             raise InputError(f"`mask` must have the flow's shape {(H, W)}, got {mask.shape}")
     # Contiguous components in the input's precision: float32 flow (all of OpenCV's)
     # is reduced in float32, float64 fields (analytic ones) in float64.
-    dt = np.float64 if flow.dtype == np.float64 else np.float32
-    u = np.array(flow[: h * block, : w * block, 0], dtype=dt, order="C")
-    v = np.array(flow[: h * block, : w * block, 1], dtype=dt, order="C")
-    f32 = dt == np.float32
-
-    def bmean(a):
-        # Block means. float32: OpenCV's INTER_AREA resize by an integer factor is
-        # the B x B mean (and far faster than numpy reductions over short axes);
-        # it scales by a float32 1/B^2, so float64 input takes numpy's exact sums.
-        if f32:
-            return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA).astype(np.float64)
-        return a.reshape(h, block, w, block).sum(axis=(1, 3)) / (block * block)
-
-    # two scratch images: one pass each for u^2, v^2, u^2 - v^2, u v; nothing else allocated per pixel
-    uu, vv, t = np.empty_like(u), np.empty_like(u), np.empty_like(u)
-
-    def moments():
-        np.multiply(u, u, out=uu)
-        np.multiply(v, v, out=vv)
-        # mean G^2 cos 2theta, mean G^2 sin 2theta, the mean vector
-        c2 = bmean(np.subtract(uu, vv, out=t))
-        s2 = 2.0 * bmean(np.multiply(u, v, out=t))
-        return c2, s2, bmean(u), bmean(v)
-
-    mk = None
-    if mask is not None:
-        mk = mask[: h * block, : w * block]
-        np.copyto(u, 0.0, where=mk)
-        np.copyto(v, 0.0, where=mk)
-    bad = mk
-    with np.errstate(over="ignore", invalid="ignore"):
-        c2, s2, mu, mv = moments()
-        # A non-finite vector (NaN, inf, or one whose square overflows) makes its
-        # block's sums non-finite: only then are the pixels to drop looked for
-        # (a sum of finite means that overflows only makes the search find nothing).
-        finite = np.isfinite(c2 + mu + mv).all()
-    if not finite:
-        nonfinite = ~np.isfinite(u + v)
-        if nonfinite.any():
-            bad = nonfinite if mk is None else (nonfinite | mk)
-            np.copyto(u, 0.0, where=nonfinite)
-            np.copyto(v, 0.0, where=nonfinite)
-            c2, s2, mu, mv = moments()
-    theta = 0.5 * np.arctan2(s2, c2)
-    ct, st = np.cos(theta), np.sin(theta)
-    size = (w * block, h * block)
-    np.add(uu, vv, out=uu)
-    mean_g = bmean(np.sqrt(uu, out=uu))        # mean G
-    proj = np.multiply(u, cv2.resize(ct.astype(dt), size, interpolation=cv2.INTER_NEAREST), out=t)
-    proj += np.multiply(v, cv2.resize(st.astype(dt), size, interpolation=cv2.INTER_NEAREST), out=vv)
-    mean_abs = bmean(np.abs(proj, out=proj))   # mean |G cos(theta - theta_hat)|
-    signed = ct * mu
-    signed += st * mv                          # mean G cos(theta - theta_hat)
-    if bad is None:  # every pixel valid: rho is the mean itself
-        valid = np.ones((h, w), bool)
-        rho = mean_abs
-    else:
-        frac = (_mask_share(mask, mk, bmean, (h, w, block, dt)) if bad is mk  # the mask alone: the same every frame
-                else bmean((~bad).astype(dt)))
-        valid = frac > 0
-        rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
+    if _jit is not None and flow.dtype == np.float32 and _jit.use(H * W):  # the compiled reduction (float64 sums)
+        theta, direction, rho, coherence, weights, valid = _block_stats(
+            flow, np.zeros((1, 1), np.bool_) if mask is None else mask, mask is not None, block, h, w, noise_threshold)
+        return OrientationField(theta=theta, direction=direction, magnitude=rho, coherence=coherence, weights=weights,
+                                valid=valid, block=block, input_shape=(H, W), noise_threshold=noise_threshold)
+    theta, mean_abs, mean_g, signed, valid, rho = _block_stats_numpy(flow, block, h, w, mask)
     moving = mean_g > 0
     coherence = np.divide(mean_abs, mean_g, out=np.zeros((h, w)), where=moving)
     np.clip(coherence, 0.0, 1.0, out=coherence)
