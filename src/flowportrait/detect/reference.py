@@ -54,7 +54,11 @@ class RingBuffer:
 
     def push(self, row):
         """Store ``row``; returns the row it overwrote (None while not full)."""
-        old = self._data[self._pos].copy() if self.full else None
+        old = None
+        if self.full:
+            old = self._data[self._pos]
+            if old.ndim:  # a row: a copy (a scalar row is already one)
+                old = old.copy()
         self._data[self._pos] = row
         self._pos = (self._pos + 1) % self.capacity
         self._count = min(self._count + 1, self.capacity)

@@ -228,9 +228,10 @@ def _block_stats_numpy(flow, block, h, w, mask):
 def _block_stats(flow, mask, use_mask, block, h, w, noise_threshold):
     """The whole reduction compiled, float64 sums: ``(theta, direction, rho, coherence, weights, valid)``.
 
-    One band of ``block`` pixel rows at a time (it stays in cache): a pass for
-    the moments and mean lengths of its blocks, their orientations, a pass for
-    the projections on them. Pixels masked or with a non-finite vector are left out.
+    Block by block: a pass for the moments and the mean length, the
+    orientation, a pass for the projections on it. A block with a masked
+    pixel, or whose sums are not finite (a NaN or infinite vector), is summed
+    again leaving those pixels out.
     """
     theta = np.zeros((h, w))
     direction = np.zeros((h, w))
@@ -238,60 +239,70 @@ def _block_stats(flow, mask, use_mask, block, h, w, noise_threshold):
     coherence = np.zeros((h, w))
     weights = np.zeros((h, w))
     valid = np.zeros((h, w), np.bool_)
-    acc = np.zeros((6, w))
     inv = 1.0 / (block * block)
     for i in range(h):
-        acc[:] = 0.0
-        for y in range(i * block, (i + 1) * block):
-            for j in range(w):
+        y0 = i * block
+        for j in range(w):
+            x0 = j * block
+            checked = False
+            if use_mask:
+                for y in range(y0, y0 + block):
+                    for x in range(x0, x0 + block):
+                        checked |= mask[y, x]
+            c2 = 0.0
+            s2 = 0.0
+            mu = 0.0
+            mv = 0.0
+            g = 0.0
+            k = block * block
+            if not checked:
+                for y in range(y0, y0 + block):
+                    for x in range(x0, x0 + block):
+                        u = np.float64(flow[y, x, 0])
+                        v = np.float64(flow[y, x, 1])
+                        c2 += u * u - v * v
+                        s2 += u * v
+                        mu += u
+                        mv += v
+                        g += np.sqrt(u * u + v * v)
+                checked = not abs(c2 + s2 + mu + mv + g) < np.inf
+            if checked:
                 c2 = 0.0
                 s2 = 0.0
                 mu = 0.0
                 mv = 0.0
                 g = 0.0
                 k = 0
-                for x in range(j * block, (j + 1) * block):
-                    u = flow[y, x, 0]
-                    v = flow[y, x, 1]
-                    if (use_mask and mask[y, x]) or not abs(u + v) < np.inf:
-                        continue
-                    uf = np.float64(u)
-                    vf = np.float64(v)
-                    uu = uf * uf
-                    vv = vf * vf
-                    c2 += uu - vv
-                    s2 += uf * vf
-                    mu += uf
-                    mv += vf
-                    g += np.sqrt(uu + vv)
-                    k += 1
-                acc[0, j] += c2
-                acc[1, j] += s2
-                acc[2, j] += mu
-                acc[3, j] += mv
-                acc[4, j] += g
-                acc[5, j] += k
-        for j in range(w):
-            th = 0.5 * np.arctan2(2.0 * acc[1, j] * inv, acc[0, j] * inv)
+                for y in range(y0, y0 + block):
+                    for x in range(x0, x0 + block):
+                        if (use_mask and mask[y, x]) or not abs(flow[y, x, 0] + flow[y, x, 1]) < np.inf:
+                            continue
+                        u = np.float64(flow[y, x, 0])
+                        v = np.float64(flow[y, x, 1])
+                        c2 += u * u - v * v
+                        s2 += u * v
+                        mu += u
+                        mv += v
+                        g += np.sqrt(u * u + v * v)
+                        k += 1
+            th = 0.5 * np.arctan2(2.0 * s2 * inv, c2 * inv)
             c = np.cos(th)
             s = np.sin(th)
-            d = th + np.pi if c * (acc[2, j] * inv) + s * (acc[3, j] * inv) < 0 else th
+            d = th + np.pi if c * (mu * inv) + s * (mv * inv) < 0 else th
             direction[i, j] = np.arctan2(np.sin(d), np.cos(d))
             t = th % np.pi
             theta[i, j] = 0.0 if t >= np.pi else t
             sa = 0.0
-            for y in range(i * block, (i + 1) * block):
-                for x in range(j * block, (j + 1) * block):
-                    u = flow[y, x, 0]
-                    v = flow[y, x, 1]
-                    if (use_mask and mask[y, x]) or not abs(u + v) < np.inf:
+            for y in range(y0, y0 + block):
+                for x in range(x0, x0 + block):
+                    if checked and ((use_mask and mask[y, x]) or not abs(flow[y, x, 0] + flow[y, x, 1]) < np.inf):
                         continue
-                    sa += abs(np.float64(u) * c + np.float64(v) * s)
+                    sa += abs(np.float64(flow[y, x, 0]) * c + np.float64(flow[y, x, 1]) * s)
             sa *= inv
-            sg = acc[4, j] * inv
-            if acc[5, j] > 0:
+            sg = g * inv
+            if k > 0:
                 valid[i, j] = True
-                rho[i, j] = sa / (acc[5, j] * inv)
+                rho[i, j] = sa / (k * inv)
                 weights[i, j] = 1.0 if rho[i, j] > noise_threshold else 0.0
             if sg > 0:
                 coherence[i, j] = min(max(sa / sg, 0.0), 1.0)
