@@ -9,7 +9,12 @@ decoding), the synthetic escape scene, UMN's caption rectangle masked:
   backend: end-to-end fps, and the analysis (everything after the flow:
   orientation field, fits, classification, scoring) in ms per frame two ways,
   from the detector's own stage timers and as the detector's time minus the
-  bare flow's, both as a percentage of bare Farneback.
+  bare flow's, both as a percentage of bare Farneback;
+* the analysis's CPU time on the same frames' precomputed Farneback flows
+  (``Detector.update_flow`` with the frames, so the photometric check of the
+  flow is included) against bare Farneback's CPU time, alternating: on a
+  loaded machine the figure to read, since time the other processes take
+  does not count.
 
 Every figure is the median of ``--reps`` alternating runs (range in brackets),
 then RSS after 1,000 and ``--long`` frames (memory must stay flat in video
