@@ -108,9 +108,9 @@ def test_compiled_field_is_the_numpy_field_to_round_off(pair, monkeypatch):
     holed[np.random.default_rng(3).integers(0, 240, 40), np.random.default_rng(4).integers(0, 320, 40)] = np.nan
     for f, m in ((flow, None), (flow, mask), (holed, mask), (holed, None)):
         for block in (8, 6):
-            monkeypatch.setattr(jit, "use", lambda cells: False)
+            monkeypatch.setattr(jit, "use", lambda *a: False)
             want = dominant_orientation(f, block, 0.05, mask=m)
-            monkeypatch.setattr(jit, "use", lambda cells: True)
+            monkeypatch.setattr(jit, "use", lambda *a: True)
             got = dominant_orientation(f, block, 0.05, mask=m)
             np.testing.assert_array_equal(got.valid, want.valid)
             np.testing.assert_allclose(got.magnitude, want.magnitude, rtol=1e-5, atol=1e-6)

@@ -376,7 +376,7 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
             raise InputError(f"`mask` must have the flow's shape {(H, W)}, got {mask.shape}")
     # Contiguous components in the input's precision: float32 flow (all of OpenCV's)
     # is reduced in float32, float64 fields (analytic ones) in float64.
-    if _jit is not None and flow.dtype == np.float32 and _jit.use(H * W):  # the compiled reduction (float64 sums)
+    if _jit is not None and flow.dtype == np.float32 and _jit.use():  # the compiled reduction (float64 sums)
         theta, direction, rho, coherence, weights, valid = _block_stats(
             flow, np.zeros((1, 1), np.bool_) if mask is None else mask, mask is not None, block, h, w, noise_threshold)
         return OrientationField(theta=theta, direction=direction, magnitude=rho, coherence=coherence, weights=weights,
