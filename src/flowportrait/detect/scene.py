@@ -136,7 +136,7 @@ def _typical_speed(mag: np.ndarray, moving: np.ndarray) -> float:
 
 def _level(ref: np.ndarray, now: float, low: float, q: float) -> float:
     """log2 of the ``q`` quantile of the reference together with this frame's value, at least ``low``."""
-    return float(np.log2(max(float(quantile(np.r_[ref, now], q)), low)))
+    return float(np.log2(max(float(quantile(np.append(ref, now), q)), low)))
 
 
 class SceneScorer:
