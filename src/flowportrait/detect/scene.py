@@ -70,6 +70,8 @@ describes the view: it is relearnt.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from functools import lru_cache
 
 import numpy as np
@@ -431,17 +433,20 @@ class SceneScorer:
         # ... of which one object outran everything else in view (a bike that lifts a quarter of the windows)
         self._lone = (self._lone + int(lone >= 1.0)) if (scene_wide > 1.0 and not warming) else (
             self._lone if self._strong else 0)
+        strong = self._strong >= self._hold
+        # an escape of the scene's motion, not one object outrunning the rest: its score and alarm are held
+        escape = strong and self._lone < LONE_SHARE * self._strong
+        normal_motion = functools.cache(lambda: self._normal_motion(g))  # read at most once, only where needed
         relearnt = False
         if warming:
             pass
         elif self._state:
             self._time_in += 1
             self._peak = max(self._peak, E)
-            strong = self._strong >= self._hold
             if E >= 1.0:
                 self._quiet = 0.0
             elif strong:  # an escape: only normal motion at its normal level ends it, an emptied scene does not
-                self._quiet += self._normal_motion(g)
+                self._quiet += normal_motion()
             else:
                 self._quiet += 1.0
             release = self._R if strong else self._release
@@ -450,8 +455,7 @@ class SceneScorer:
             # as confirm_s is on entry: the frames after the evidence has gone do not score above it.
             # An episode whose scene-wide evidence came mostly from one object outrunning the rest is no
             # escape of the scene's motion: its frames are scored by their own evidence.
-            held = strong and self._lone < LONE_SHARE * self._strong
-            score = max(E, 1.0 + (self._peak - 1.0) * max(0.0, 1.0 - self._quiet / release)) if held else E
+            score = max(E, 1.0 + (self._peak - 1.0) * max(0.0, 1.0 - self._quiet / release)) if escape else E
             anomaly = 1
             if self._quiet >= release:
                 self._state = False
@@ -468,10 +472,9 @@ class SceneScorer:
                 self._quiet = 0
                 self._time_in = 0
                 anomaly = 1
-        # the alarm is held like the score: an escape of the scene's motion, not one object outrunning the rest
-        escape = self._strong >= self._hold and self._lone < LONE_SHARE * self._strong
+        # the alarm is held like the score
         alarm = 0 if warming else self._alarm.update(
-            E, E_new, strong=escape, ramp=self._normal_motion(g), confirm=self._confirm,
+            E, E_new, strong=escape, ramp=normal_motion, confirm=self._confirm,
             release=self._release, hold=self._R, relearnt=relearnt)
         if "direction" in self._use:  # every frame, lagged: what moved there before (see _direction)
             self._dirref.push(sector, spot_v)
@@ -582,9 +585,9 @@ class _Alarm:
         self._quiet = 0.0
         self._stale = int(stale)
 
-    def update(self, E: float, E_new: float, *, strong: bool, ramp: float, confirm: int, release: int, hold: int,
-               relearnt: bool) -> int:
-        """Feed one frame; returns 1 when the frame is flagged."""
+    def update(self, E: float, E_new: float, *, strong: bool, ramp: Callable[[], float], confirm: int, release: int,
+               hold: int, relearnt: bool) -> int:
+        """Feed one frame; returns 1 when the frame is flagged (``ramp()``: the frame's normal-motion evidence)."""
         if not self.on:
             self._stale = (hold if E >= 1.0 else self._stale - 1) if self._stale > 0 else 0
             self._above = self._above + 1 if (E_new if self._stale else E) > 1.0 else max(0, self._above - 1)
@@ -594,9 +597,9 @@ class _Alarm:
             return 1
         if E_new >= 1.0:
             self._calm, self._quiet = 0, 0.0
-        elif strong and ramp < 1.0:  # an escape's emptied scene: only normal motion at its normal level ends it
+        elif strong and ramp() < 1.0:  # an escape's emptied scene: only normal motion at its normal level ends it
             self._calm = 0
-            self._quiet += ramp
+            self._quiet += ramp()
         else:
             self._calm += 1
         if self._calm >= release or self._quiet >= hold or relearnt:
