@@ -225,6 +225,31 @@ def _block_stats_numpy(flow, block, h, w, mask):
     return theta, mean_abs, mean_g, signed, valid, rho
 
 
+def _block_sums(flow, mask, use_mask, y0, x0, block, skip):
+    """A block's moment sums ``(c2, s2, mu, mv, g, k)`` in float64: ``sum(u^2 - v^2)``, ``sum(u v)``, ``sum(u)``,
+    ``sum(v)``, ``sum(|(u, v)|)`` and the number of pixels summed; with ``skip``, leaving out the masked
+    (``use_mask``) and non-finite pixels."""
+    c2 = 0.0
+    s2 = 0.0
+    mu = 0.0
+    mv = 0.0
+    g = 0.0
+    k = 0
+    for y in range(y0, y0 + block):
+        for x in range(x0, x0 + block):
+            if skip and ((use_mask and mask[y, x]) or not abs(flow[y, x, 0] + flow[y, x, 1]) < np.inf):
+                continue
+            u = np.float64(flow[y, x, 0])
+            v = np.float64(flow[y, x, 1])
+            c2 += u * u - v * v
+            s2 += u * v
+            mu += u
+            mv += v
+            g += np.sqrt(u * u + v * v)
+            k += 1
+    return c2, s2, mu, mv, g, k
+
+
 def _block_stats(flow, mask, use_mask, block, h, w, noise_threshold):
     """The whole reduction compiled, float64 sums: ``(theta, direction, rho, coherence, weights, valid)``.
 
@@ -249,42 +274,11 @@ def _block_stats(flow, mask, use_mask, block, h, w, noise_threshold):
                 for y in range(y0, y0 + block):
                     for x in range(x0, x0 + block):
                         checked |= mask[y, x]
-            c2 = 0.0
-            s2 = 0.0
-            mu = 0.0
-            mv = 0.0
-            g = 0.0
-            k = block * block
             if not checked:
-                for y in range(y0, y0 + block):
-                    for x in range(x0, x0 + block):
-                        u = np.float64(flow[y, x, 0])
-                        v = np.float64(flow[y, x, 1])
-                        c2 += u * u - v * v
-                        s2 += u * v
-                        mu += u
-                        mv += v
-                        g += np.sqrt(u * u + v * v)
+                c2, s2, mu, mv, g, k = _block_sums(flow, mask, False, y0, x0, block, False)
                 checked = not abs(c2 + s2 + mu + mv + g) < np.inf
             if checked:
-                c2 = 0.0
-                s2 = 0.0
-                mu = 0.0
-                mv = 0.0
-                g = 0.0
-                k = 0
-                for y in range(y0, y0 + block):
-                    for x in range(x0, x0 + block):
-                        if (use_mask and mask[y, x]) or not abs(flow[y, x, 0] + flow[y, x, 1]) < np.inf:
-                            continue
-                        u = np.float64(flow[y, x, 0])
-                        v = np.float64(flow[y, x, 1])
-                        c2 += u * u - v * v
-                        s2 += u * v
-                        mu += u
-                        mv += v
-                        g += np.sqrt(u * u + v * v)
-                        k += 1
+                c2, s2, mu, mv, g, k = _block_sums(flow, mask, use_mask, y0, x0, block, True)
             th = 0.5 * np.arctan2(2.0 * s2 * inv, c2 * inv)
             c = np.cos(th)
             s = np.sin(th)
@@ -310,6 +304,7 @@ def _block_stats(flow, mask, use_mask, block, h, w, noise_threshold):
 
 
 if _jit is not None:
+    _block_sums = _jit.njit(_block_sums)
     _block_stats = _jit.njit(_block_stats)
 
 
