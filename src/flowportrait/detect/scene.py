@@ -115,6 +115,13 @@ LEARN_MAX_ROWS = 3000
 GLITCH_FRAMES = 3
 #: Spots moving at least this fraction of the typical speed take part in the direction criterion.
 DIRECTION_MIN_SPEED = 0.5
+#: The alarm's magnitude, speed and divergence evidence counts only where the motion that carries it goes
+#: somewhere: over the span the alarm's decision rests on (``smooth_s + confirm_s``), at least this share of
+#: the path its cells travelled is net displacement (a crowd that runs, an object that passes: 0.75-1; leaves
+#: in the wind, a hand waved in front of the lens, water: 0.2-0.5, the flow reverses in place).
+TRANSLATION_SHARE = 0.5
+#: The criteria of how much the scene moves, which motion that goes nowhere cannot raise the alarm with.
+_AMOUNT = ("magnitude", "speed", "divergence")
 
 
 @lru_cache(maxsize=16)
@@ -161,7 +168,7 @@ class SceneScorer:
 
     component_names = (
         "magnitude", "speed", "direction", "type", "turn", "divergence", "cp_shift", "windows_changed", "ego_motion",
-        "shot_cut", "flow_unexplained",
+        "shot_cut", "flow_unexplained", "translation",
     )
 
     def __init__(self, config: DetectorConfig, fps: float | None = None):
@@ -180,6 +187,7 @@ class SceneScorer:
         self._type_evidence = config.type_evidence_s * rate
         self._turn_frames = max(2, int(round(config.turn_s * rate)))
         self._absorb = sec(config.absorb_s) if config.absorb_s > 0 else 0
+        self._span = sec(config.smooth_s + config.confirm_s)  # the flow the alarm's decision rests on
         self._key = None
         self._cuts = CutRule()
         self._learned: dict | None = None  # a learned reference (fixed base of the reference)
@@ -220,6 +228,8 @@ class SceneScorer:
         A = max(1, self._absorb)
         self._recent = {"mag": RingBuffer(A, (n,)), "fast": RingBuffer(A), "div": RingBuffer(A)}
         self._h_speed_new = RingBuffer(GLITCH_FRAMES)
+        self._h_vec = RingBuffer(self._span, (*shape, 3))  # cell motion (dx, dy, |v|) of the last ``_span`` frames
+        self._vsum = np.zeros((*shape, 3))  # ... and its running sum
         self._alarm = _Alarm(stale=self._R if L is None else 0)  # a learned reference is no reference being learnt
         self._state = False
         self._above = 0
@@ -339,6 +349,10 @@ class SceneScorer:
         self._last_levels = [*prev[-1:], level]
 
         # -- this frame's maps
+        theta = np.asarray(dir_c, float)
+        vec = np.stack([m * np.cos(theta), m * np.sin(theta), m], -1)
+        old = self._h_vec.push(vec)
+        self._vsum += vec if old is None else vec - old
         local = _box3(m) / 9.0  # mean motion of each cell's 3x3 neighbourhood
         picked = local.ravel()[cells]
         fast = picked.max(1) if picked.shape[-1] else np.zeros(len(picked))  # (n,) the fastest spot of each window
@@ -472,10 +486,15 @@ class SceneScorer:
                 self._quiet = 0
                 self._time_in = 0
                 anomaly = 1
-        # the alarm is held like the score
+        # the alarm is held like the score; its evidence of how much the scene moves counts only where
+        # that motion goes somewhere (not a tree in the wind, not a hand waved in front of the lens)
+        E_alarm = E
+        translation = self._translation_share(changed | (crit[0] >= 1.0), cells)
+        if translation < TRANSLATION_SHARE:
+            E_alarm = E_new = max([values[c] for c in self._use if c not in _AMOUNT] or [0.0])
         alarm = 0 if warming else self._alarm.update(
             E, E_new, strong=escape, ramp=normal_motion, confirm=self._confirm,
-            release=self._release, hold=self._R, relearnt=relearnt)
+            release=self._release, hold=self._R, relearnt=relearnt, E_alarm=E_alarm)
         if "direction" in self._use:  # every frame, lagged: what moved there before (see _direction)
             self._dirref.push(sector, spot_v)
         if warming or (not self._state and anomaly == 0 and E <= 1.0):
@@ -487,8 +506,25 @@ class SceneScorer:
             "ego_motion": float(ego_on),
             "shot_cut": float(cut),
             "flow_unexplained": float(residual[2]) if residual is not None else float("nan"),
+            "translation": translation,
         }
         return FrameScore(float(score), int(alarm), comps, changed)
+
+    def _translation_share(self, windows: np.ndarray, cells: np.ndarray) -> float:
+        """The share of the recent path of the cells of ``windows`` (all cells where none) that is net displacement.
+
+        Over the last ``smooth_s + confirm_s`` seconds, the sum over the cells of each cell's net displacement
+        ``|sum_t v_c(t)|`` over the sum of its path ``sum_t |v_c(t)|``: 1 for motion that keeps its direction
+        (an object passing, a crowd running), near 0 for motion that reverses in place (leaves, water, a
+        waved hand); 1 where nothing moved.
+        """
+        S = self._vsum.reshape(-1, 3)
+        if windows.any():
+            keep = np.zeros(len(S), bool)
+            keep[cells[windows].ravel()] = True
+            S = S[keep]
+        path = float(S[:, 2].sum())
+        return float(np.hypot(S[:, 0], S[:, 1]).sum()) / path if path > 1e-9 else 1.0
 
     def _normal_motion(self, g: float) -> float:
         """Normal-motion evidence of a frame of activity ``g``: 1 at the reference's level or above, 0 at
@@ -586,11 +622,16 @@ class _Alarm:
         self._stale = int(stale)
 
     def update(self, E: float, E_new: float, *, strong: bool, ramp: Callable[[], float], confirm: int, release: int,
-               hold: int, relearnt: bool) -> int:
-        """Feed one frame; returns 1 when the frame is flagged (``ramp()``: the frame's normal-motion evidence)."""
+               hold: int, relearnt: bool, E_alarm: float | None = None) -> int:
+        """Feed one frame; returns 1 when the frame is flagged (``ramp()``: the frame's normal-motion evidence).
+
+        ``E_alarm`` (default ``E``): the evidence against the reference that may raise the alarm (``E`` less
+        what cannot, see :data:`TRANSLATION_SHARE`); ``E`` keeps the reference's staleness.
+        """
+        E_alarm = E if E_alarm is None else E_alarm
         if not self.on:
             self._stale = (hold if E >= 1.0 else self._stale - 1) if self._stale > 0 else 0
-            self._above = self._above + 1 if (E_new if self._stale else E) > 1.0 else max(0, self._above - 1)
+            self._above = self._above + 1 if (E_new if self._stale else E_alarm) > 1.0 else max(0, self._above - 1)
             if self._above < confirm:
                 return 0
             self.on, self._above, self._calm, self._quiet = True, 0, 0, 0.0
