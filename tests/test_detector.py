@@ -19,7 +19,7 @@ from sklearn.metrics import roc_auc_score
 
 from flowportrait.detect import Detector
 from flowportrait.detect.presets import get_preset
-from flowportrait.errors import InputError
+from flowportrait.errors import FlowPortraitError, InputError
 
 FPS = 30.0
 SIZE = (320, 240)  # (W, H): 40 x 30 field, 4 x 3 windows with the presets
@@ -194,6 +194,32 @@ def test_global_critical_point_is_the_focus_of_expansion(tex, rate):
     # expansion: a source (tr A > 0); contraction: a sink (tr A < 0)
     assert np.sign(tr) == np.sign(rate - 1.0)
     assert abs(tr - 2 * (rate - 1.0)) < 0.25 * abs(2 * (rate - 1.0))
+
+
+@pytest.mark.parametrize("method", ["linear", "irls"])
+def test_whole_frame_fit_measures_the_zoom_whatever_the_window_method(tex, method):
+    """The window fit method leaves the whole-frame fit (``frame_method = lsq``) measuring the zoom in px:
+    tr A = 2 (s - 1) with its sign, and the same fits and critical points as with ``lsq``. With ``frame_method = ""`` (the thesis preset's choice) an
+    orientation-only fit's A has no scale, so the same check fails: it is what the default avoids."""
+    rate, foe = 1.015, (190.0, 100.0)
+    frames = zoomed(tex, rate ** np.arange(12), foe=foe)
+    cfg = get_preset("default").replace(method=method)
+    _, res, _, _ = run(frames, cfg)
+    tr = np.median([np.trace(r.features.global_A) for r in res[1:]])
+    assert abs(tr - 2 * (rate - 1.0)) < 0.25 * abs(2 * (rate - 1.0)), tr
+    _, ref, _, _ = run(frames)  # lsq everywhere: the same whole-frame fits, row for row
+    np.testing.assert_allclose([r.features.global_A for r in res[1:]], [r.features.global_A for r in ref[1:]])
+    np.testing.assert_allclose([r.global_critical_point for r in res[1:]], [r.global_critical_point for r in ref[1:]])
+    if method == "linear":
+        _, res, _, _ = run(frames, cfg.replace(frame_method=""))
+        tr = np.median([np.trace(r.features.global_A) for r in res[1:]])
+        assert abs(tr - 2 * (rate - 1.0)) > 0.25 * abs(2 * (rate - 1.0)), tr
+
+
+def test_frame_method_is_validated():
+    with pytest.raises(FlowPortraitError, match="unknown fit method 'nope'"):
+        Detector(get_preset("default").replace(frame_method="nope"))
+    assert get_preset("thesis").frame_method == ""
 
 
 def test_zero_frame_and_held_predictions(tex):

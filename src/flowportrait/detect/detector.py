@@ -103,6 +103,11 @@ class _Rows:
         return v
 
 
+def _fit_options(method: str) -> dict:
+    """Fixed options of a fit method in the detector (a fixed seed for the randomised ones)."""
+    return {"rng": 0} if method in ("cmaes", "linear", "lm") else {}
+
+
 def _make_scorer(config, fps):
     from .criteria import make_scorer
 
@@ -160,7 +165,10 @@ class Detector:
             raise TypeError(f"config must be a DetectorConfig or a preset name, got {type(config).__name__}")
         self.config = config
         self._fit = get_fit_method(config.method)
-        self._fit_options = {"rng": 0} if config.method in ("cmaes", "linear", "lm") else {}
+        self._fit_options = _fit_options(config.method)
+        self._frame_method = config.frame_method or config.method
+        self._frame_fit = get_fit_method(self._frame_method)
+        self._frame_fit_options = _fit_options(self._frame_method)
         self._flow_spec = flow if flow is not None else config.flow
         self._flow_params = dict(flow_params or {})
         self._flow = None
@@ -441,9 +449,10 @@ class Detector:
         return FieldFit(field=fld, windows=data, result=res, portraits=pt)
 
     def _whole_frame(self, fld: OrientationField):
-        """One fit over the whole field: its window, fit result and portrait (METHOD 7)."""
+        """One fit over the whole field (``frame_method``): its window, fit result and portrait (METHOD 7)."""
         whole = make_windows(fld, None)
-        return (whole, *self._fit_and_classify(whole))
+        res = self._frame_fit(whole, **self._frame_fit_options)
+        return whole, res, classify(res)
 
     def _window_data(self, fld: OrientationField):
         cfg = self.config
@@ -453,20 +462,30 @@ class Detector:
     def _fits(self, fld: OrientationField, raw: OrientationField, residual: bool):
         """Window fits of ``fld``, the whole-frame fit of ``raw`` and (``residual``) of ``fld``.
 
-        Each as ``(windows, result, portraits)``. With ``lsq`` all of them are
+        Each as ``(windows, result, portraits)``; the windows by ``method``,
+        the whole frame by ``frame_method``. The groups fitted by ``lsq`` are
         one stacked fit and one classification (row for row the numbers of
         separate calls), and each group's result and portraits are row views
         of the stacked ones (:class:`_Rows`).
         """
         data = self._window_data(fld)
-        groups = [data, make_windows(raw, None)] + ([make_windows(fld, None)] if residual else [])
-        if self.config.method != "lsq":
-            out = [(data, *self._fit_and_classify(data))]
-            out += [(g, *self._fit_and_classify(g)) for g in groups[1:]]
-            return out
+        frames = [make_windows(raw, None)] + ([make_windows(fld, None)] if residual else [])
+        if self.config.method == "lsq" and self._frame_method == "lsq":
+            return self._stacked([data] + frames)
+        out = [(data, *self._fit_and_classify(data))]
+        if self._frame_method == "lsq":
+            return out + self._stacked(frames)
+        for g in frames:
+            res = self._frame_fit(g, **self._frame_fit_options)
+            out.append((g, res, classify(res)))
+        return out
+
+    @staticmethod
+    def _stacked(groups) -> list:
+        """``lsq`` fits of ``groups`` as one stacked fit: ``(windows, result rows, portrait rows)`` each."""
         from ..fits._lsq import fit_lsq_stacked
 
-        res = fit_lsq_stacked(groups, **self._fit_options)
+        res = fit_lsq_stacked(groups)
         pt = classify(res)
         out, start = [], 0
         for g in groups:

@@ -43,7 +43,15 @@ class DetectorConfig:
     flow : str
         Flow backend name.
     method : str
-        Phase-portrait fit method (registry name).
+        Phase-portrait fit method of the windows (registry name).
+    frame_method : str
+        Fit method of the whole-frame fits (registry name; empty: ``method``).
+        ``lsq`` in every preset but ``thesis``: the whole-frame divergence and
+        critical point are measured in px / frame and px, which an
+        orientation-only fit (``linear``, ``lm``, ``cmaes``: ``A`` up to a
+        factor of either sign) cannot give and a robust one (``irls``) gives
+        of the cells it keeps, not of the frame; ``thesis`` fits everything
+        with ``method``, as the thesis does.
     block : int
         Block size ``B`` of the dominant orientation field (8: 320x240 -> 40x30).
     noise_threshold : float
@@ -172,6 +180,7 @@ class DetectorConfig:
     scorer: str = "scene"
     flow: str = "farneback"
     method: str = "lsq"
+    frame_method: str = "lsq"
     block: int = 8
     noise_threshold: float = 0.05
     window: int = 10
@@ -214,9 +223,10 @@ class DetectorConfig:
 
     def __post_init__(self) -> None:
         check_choice("scorer", self.scorer, SCORERS)
-        if not isinstance(self.name, str) or not isinstance(self.flow, str) or not isinstance(self.method, str):
+        if not all(isinstance(v, str) for v in (self.name, self.flow, self.method, self.frame_method)):
             raise FlowPortraitError(
-                f"`name`, `flow` and `method` must be strings, got {self.name!r}, {self.flow!r}, {self.method!r}"
+                f"`name`, `flow`, `method` and `frame_method` must be strings, got {self.name!r}, {self.flow!r}, "
+                f"{self.method!r}, {self.frame_method!r}"
             )
         check_positive_int("block", self.block)
         check_float_range("noise_threshold", self.noise_threshold, 0.0, float("inf"))
@@ -338,6 +348,7 @@ PRESETS: dict[str, DetectorConfig] = {
     "thesis": DetectorConfig(
         name="thesis",
         scorer="thesis",
+        frame_method="",
         block=8,
         noise_threshold=0.05,
         window=10,
