@@ -120,7 +120,8 @@ DIRECTION_MIN_SPEED = 0.5
 #: the path its cells travelled is net displacement (a crowd that runs, an object that passes: 0.75-1; leaves
 #: in the wind, a hand waved in front of the lens, water: 0.2-0.5, the flow reverses in place).
 TRANSLATION_SHARE = 0.5
-#: The criteria of how much the scene moves, which motion that goes nowhere cannot raise the alarm with.
+#: The criteria of how much the scene moves, which motion that goes nowhere cannot raise the alarm with (the speed
+#: criterion's comparison with the other things in view, one object outrunning the rest, is kept).
 _AMOUNT = ("magnitude", "speed", "divergence")
 
 
@@ -228,6 +229,7 @@ class SceneScorer:
         A = max(1, self._absorb)
         self._recent = {"mag": RingBuffer(A, (n,)), "fast": RingBuffer(A), "div": RingBuffer(A)}
         self._h_speed_new = RingBuffer(GLITCH_FRAMES)
+        self._h_other = RingBuffer(GLITCH_FRAMES)  # the speed criterion's comparison with the other things in view
         self._h_vec = RingBuffer(self._span, (*shape, 3))  # cell motion (dx, dy, |v|) of the last ``_span`` frames
         self._vsum = np.zeros((*shape, 3))  # ... and its running sum
         self._alarm = _Alarm(stale=self._R if L is None else 0)  # a learned reference is no reference being learnt
@@ -488,13 +490,21 @@ class SceneScorer:
                 anomaly = 1
         # the alarm is held like the score; its evidence of how much the scene moves counts only where
         # that motion goes somewhere (not a tree in the wind, not a hand waved in front of the lens)
-        E_alarm = E
+        # (one object outrunning everything else in view is evidence of the frame whatever its path: a bike that
+        # turns back is no flicker)
+        E_alarm, nowhere = E, False
+        self._h_other.push(other_now)
         translation = self._translation_share(changed | (crit[0] >= 1.0), cells)
         if translation < TRANSLATION_SHARE:
-            E_alarm = E_new = max([values[c] for c in self._use if c not in _AMOUNT] or [0.0])
+            kept = [values[c] for c in self._use if c not in _AMOUNT]
+            if "speed" in self._use:
+                kept.append(float(median(self._h_other.values())))
+            kept = min(E, max(kept or [0.0]))
+            nowhere = max(E, E_new) > 1.0 >= kept  # evidence that only motion going nowhere carries
+            E_alarm, E_new = kept, min(E_new, kept)
         alarm = 0 if warming else self._alarm.update(
             E, E_new, strong=escape, ramp=normal_motion, confirm=self._confirm,
-            release=self._release, hold=self._R, relearnt=relearnt, E_alarm=E_alarm)
+            release=self._release, hold=self._R, relearnt=relearnt, E_alarm=E_alarm, nowhere=nowhere)
         if "direction" in self._use:  # every frame, lagged: what moved there before (see _direction)
             self._dirref.push(sector, spot_v)
         if warming or (not self._state and anomaly == 0 and E <= 1.0):
@@ -622,16 +632,22 @@ class _Alarm:
         self._stale = int(stale)
 
     def update(self, E: float, E_new: float, *, strong: bool, ramp: Callable[[], float], confirm: int, release: int,
-               hold: int, relearnt: bool, E_alarm: float | None = None) -> int:
+               hold: int, relearnt: bool, E_alarm: float | None = None, nowhere: bool = False) -> int:
         """Feed one frame; returns 1 when the frame is flagged (``ramp()``: the frame's normal-motion evidence).
 
         ``E_alarm`` (default ``E``): the evidence against the reference that may raise the alarm (``E`` less
-        what cannot, see :data:`TRANSLATION_SHARE`); ``E`` keeps the reference's staleness.
+        what motion going nowhere carries, see :data:`TRANSLATION_SHARE`; ``E_new`` is already less it);
+        ``E`` keeps the reference's staleness. ``nowhere``: the frame's evidence above 1 was all carried by
+        motion going nowhere, which neither confirms a rising alarm nor counts against it (an object that
+        turns back is going nowhere for a moment, and then goes on).
         """
         E_alarm = E if E_alarm is None else E_alarm
         if not self.on:
             self._stale = (hold if E >= 1.0 else self._stale - 1) if self._stale > 0 else 0
-            self._above = self._above + 1 if (E_new if self._stale else E_alarm) > 1.0 else max(0, self._above - 1)
+            if (E_new if self._stale else E_alarm) > 1.0:
+                self._above += 1
+            elif not nowhere:
+                self._above = max(0, self._above - 1)
             if self._above < confirm:
                 return 0
             self.on, self._above, self._calm, self._quiet = True, 0, 0, 0.0
