@@ -42,60 +42,104 @@ __all__ = ["fit_linear", "kmeans_orientations", "elbow", "fit_lines", "lines_poi
 # --------------------------------------------------------------------------- k-means
 
 
-def _kpp_init(X, w, k, gen):
-    """k-means++ centres (n, k, 2): the first drawn with probability ~ w, then ~ w * D^2."""
-    n, M, _ = X.shape
+def _draws(gen, n, k_max):
+    """The uniform draws of the k-means++ initialisations, (k_max (k_max + 1) / 2, n): ``k = 1 .. k_max``, centre ``j < k``."""
+    return np.stack([gen.random(n) for k in range(1, k_max + 1) for _ in range(k)])
+
+
+def _kmeans_batched(X, w, U, n_iter):
+    """Weighted k-means with k-means++ init for every ``k = 1 .. k_max`` of every window at once.
+
+    X (n, P, 2), w (n, P), ``U`` from :func:`_draws`. The problems ``(k, i)``
+    (``k`` clusters, window ``i``) are stacked in the order of ``k``, so those
+    with more than ``j`` centres form a suffix; each problem iterates until its
+    labels stop changing (or ``n_iter``). Per problem the operations are
+    those of a plain k-means run on that window alone (centre ``j`` drawn with
+    probability ``~ w`` then ``~ w D^2``; squared distances ``|c|^2 - 2 x . c``,
+    the first nearest centre; centroids by weighted means), so the numbers do
+    not depend on the batch. Returns labels (k_max, n, P) and the distortion
+    ``sum w |x - c|^2`` (n, k_max).
+    """
+    n, P, _ = X.shape
+    k_max = int(round((np.sqrt(8 * U.shape[0] + 1) - 1) / 2))
+    Q = k_max * n
+    X0 = np.ascontiguousarray(X[..., 0])
+    X1 = np.ascontiguousarray(X[..., 1])
+    win = np.tile(np.arange(n), k_max)  # window of each problem
     sw = w.sum(1)
     safe = np.where(sw > 0, sw, 1.0)
-    cent = np.zeros((n, k, 2))
-    rows = np.arange(n)
-    prob = w / safe[:, None]
-    d2 = np.full((n, M), np.inf)
-    for j in range(k):
-        cdf = np.cumsum(prob, axis=1)
-        u = gen.random(n) * cdf[:, -1]
-        pick = np.minimum((cdf < u[:, None]).sum(1), M - 1)
-        cent[:, j] = X[rows, pick]
-        d2 = np.minimum(d2, ((X - cent[:, j, None, :]) ** 2).sum(-1))
-        prob = w * d2
-        tot = prob.sum(1)
-        # all remaining mass at distance 0: fall back to the weights
-        prob = np.where(tot[:, None] > 0, prob, w)
-    return cent
-
-
-def _kmeans_fixed_k(X, w, k, gen, n_iter):
-    """Weighted batched k-means with k-means++ init; X (n, M, 2), w (n, M).
-
-    Each window iterates until its labels stop changing (or ``n_iter``).
-    """
-    n, M, _ = X.shape
-    cent = _kpp_init(X, w, k, gen)
-    rows = np.arange(n)
-    labels = np.full((n, M), -1, dtype=np.int64)
-    act = rows  # windows whose labels still change
+    c0 = np.zeros((Q, k_max))
+    c1 = np.zeros((Q, k_max))
+    # k-means++: the probabilities of the problems with more than j centres
+    prob = np.tile(w / safe[:, None], (k_max, 1))
+    d2 = np.full((Q, P), np.inf)
+    wq = np.tile(w, (k_max, 1))
+    for j in range(k_max):
+        lo = j * n
+        cdf = np.cumsum(prob[lo:], axis=1)
+        u = np.concatenate([U[k * (k - 1) // 2 + j] for k in range(j + 1, k_max + 1)]) * cdf[:, -1]
+        pick = np.minimum((cdf < u[:, None]).sum(1), P - 1)
+        wi = win[lo:]
+        c0[lo:, j] = X0[wi, pick]
+        c1[lo:, j] = X1[wi, pick]
+        a = X0[wi] - c0[lo:, j, None]
+        b = X1[wi] - c1[lo:, j, None]
+        dd = a * a
+        dd += b * b
+        np.minimum(d2[lo:], dd, out=d2[lo:])
+        pr = wq[lo:] * d2[lo:]
+        tot = pr.sum(1)
+        prob[lo:] = np.where(tot[:, None] > 0, pr, wq[lo:])
+    # Lloyd iterations, each problem until its labels stop changing
+    wX0 = w * X0
+    wX1 = w * X1
+    cc = c0 * c0 + c1 * c1
+    m2X0, m2X1 = -2.0 * X0, -2.0 * X1  # exact: |c|^2 - 2 x.c = |c|^2 + ((-2 x0) c0 + (-2 x1) c1)
+    labels = np.full((Q, P), -1, dtype=np.int64)
+    act = np.arange(Q)
     for _ in range(n_iter):
         if act.size == 0:
             break
-        Xa, ca = X[act], cent[act]
-        # |x - c|^2 = |x|^2 - 2 x.c + |c|^2 (|x|^2 is the same for every c)
-        c0, c1 = ca[:, None, :, 0], ca[:, None, :, 1]
-        d = (c0 * c0 + c1 * c1) - 2.0 * (Xa[..., 0, None] * c0 + Xa[..., 1, None] * c1)
-        new = d.argmin(-1)
-        wa = w[act]
-        flat = (new + (k * np.arange(act.size))[:, None]).ravel()
-        size = act.size * k
-        cnt = np.bincount(flat, wa.ravel(), size).reshape(-1, k)
-        s0 = np.bincount(flat, (wa * Xa[..., 0]).ravel(), size).reshape(-1, k)
-        s1 = np.bincount(flat, (wa * Xa[..., 1]).ravel(), size).reshape(-1, k)
-        safe = np.where(cnt > 0, cnt, 1.0)
-        cent[act] = np.where((cnt > 0)[..., None], np.stack([s0 / safe, s1 / safe], -1), ca)
-        changed = (new != labels[act]).any(1)
-        labels[act] = new
+        A = act.size
+        wa = win[act]
+        Y0, Y1 = m2X0[wa], m2X1[wa]
+        best = np.zeros((A, P), dtype=np.int64)
+        bd = np.full((A, P), np.inf)
+        dj = np.empty((A, P))
+        tmp = np.empty((A, P))
+        less = np.empty((A, P), dtype=bool)
+        for j in range(k_max):
+            s = int(np.searchsorted(act, j * n))  # the active problems with more than j centres
+            if s >= A:
+                break
+            q = act[s:]
+            np.multiply(Y0[s:], c0[q, j, None], out=dj[s:])
+            np.multiply(Y1[s:], c1[q, j, None], out=tmp[s:])
+            dj[s:] += tmp[s:]
+            dj[s:] += cc[q, j, None]
+            np.less(dj[s:], bd[s:], out=less[s:])
+            np.putmask(best[s:], less[s:], j)  # the first nearest centre
+            np.minimum(bd[s:], dj[s:], out=bd[s:])
+        flat = (best + (k_max * np.arange(A))[:, None]).ravel()
+        size = A * k_max
+        cnt = np.bincount(flat, w[wa].ravel(), size).reshape(A, k_max)
+        s0 = np.bincount(flat, wX0[wa].ravel(), size).reshape(A, k_max)
+        s1 = np.bincount(flat, wX1[wa].ravel(), size).reshape(A, k_max)
+        pos = cnt > 0
+        sc = np.where(pos, cnt, 1.0)
+        c0[act] = np.where(pos, s0 / sc, c0[act])
+        c1[act] = np.where(pos, s1 / sc, c1[act])
+        cc[act] = c0[act] * c0[act] + c1[act] * c1[act]
+        changed = (best != labels[act]).any(1)
+        labels[act] = best
         act = act[changed]
-    d = ((X - cent[rows[:, None], labels]) ** 2).sum(-1)
-    J = (w * d).sum(1)
-    return labels, cent, J
+    rows = np.arange(Q)[:, None]
+    a = X0[win] - c0[rows, labels]
+    b = X1[win] - c1[rows, labels]
+    d = a * a
+    d += b * b
+    J = (wq * d).sum(1)
+    return labels.reshape(k_max, n, P), J.reshape(k_max, n).T
 
 
 @_jit.njit(exact=True)
@@ -228,47 +272,51 @@ def kmeans_orientations(theta, w, k_max=8, rng=None, n_iter=20, n_bins=64):
 
     Notes
     -----
-    Points ``x = (cos 2theta, sin 2theta)``; one Lloyd loop per ``k`` runs on all
-    windows at once (``(n, points, k)`` distance arrays), each window until its
-    labels stop changing.
+    Points ``x = (cos 2theta, sin 2theta)``; one Lloyd loop runs on every ``k``
+    of every window at once, each ``(k, window)`` until its labels stop changing
+    (:func:`_kmeans_batched`).
     """
-    gen = _rng(rng)
+    lab, bins, J = _kmeans_points(theta, w, k_max, _rng(rng), n_iter, n_bins)
+    return (lab if bins is None else np.stack([np.take_along_axis(lb, bins, 1) for lb in lab])), J
+
+
+def _kmeans_points(theta, w, k_max, gen, n_iter, n_bins):
+    """:func:`kmeans_orientations` before the labels are spread to the cells.
+
+    Returns the labels of the k-means points (k_max, n, P) (the bins, or the
+    cells when ``bins`` is None), ``bins`` (n, M) the bin of each cell, and
+    the monotone distortion (n, k_max).
+    """
     th = np.asarray(theta, dtype=np.float64)
     w = np.asarray(w, dtype=np.float64)
     n, M = th.shape
-    X = np.stack([np.cos(2 * th), np.sin(2 * th)], -1)
+    th2 = 2 * th
+    X0, X1 = np.cos(th2), np.sin(th2)
     if n_bins is not None and n_bins < M:
-        bins = np.minimum((np.mod(2 * th, 2 * np.pi) / (2 * np.pi) * n_bins).astype(np.int64), n_bins - 1)
+        bins = np.minimum((np.mod(th2, 2 * np.pi) / (2 * np.pi) * n_bins).astype(np.int64), n_bins - 1)
         flat = (bins + n_bins * np.arange(n)[:, None]).ravel()
         size = n * n_bins
         wb = np.bincount(flat, w.ravel(), size).reshape(n, n_bins)
-        sx = np.bincount(flat, (w * X[..., 0]).ravel(), size).reshape(n, n_bins)
-        sy = np.bincount(flat, (w * X[..., 1]).ravel(), size).reshape(n, n_bins)
+        sx = np.bincount(flat, (w * X0).ravel(), size).reshape(n, n_bins)
+        sy = np.bincount(flat, (w * X1).ravel(), size).reshape(n, n_bins)
         safe = np.where(wb > 0, wb, 1.0)
         Xb = np.stack([sx / safe, sy / safe], -1)
         within = (wb - (sx * sx + sy * sy) / safe).sum(1)
     else:
         bins = None
-        Xb, wb, within = X, w, 0.0
-    labels = np.zeros((k_max, n, M), dtype=np.int64)
-    J = np.zeros((n, k_max))
+        Xb, wb, within = np.stack([X0, X1], -1), w, np.zeros(n)
+    # the k-means++ draws in the order a loop over k = 1 .. k_max, centre by centre, takes them
+    U = _draws(gen, n, k_max)
     if _jit.use():
-        # the k-means++ draws in the order the loop below takes them
-        U = np.stack([gen.random(n) for k in range(1, k_max + 1) for _ in range(k)])
         lab = np.empty((k_max, n, Xb.shape[1]), dtype=np.int64)
         Jb = np.empty((n, k_max))
         _kmeans_kernel(np.ascontiguousarray(Xb), np.ascontiguousarray(wb, dtype=np.float64), U, int(n_iter), lab, Jb)
-        for k in range(1, k_max + 1):
-            labels[k - 1] = lab[k - 1] if bins is None else np.take_along_axis(lab[k - 1], bins, 1)
-        J[:] = Jb + np.reshape(within, (-1, 1))
     else:
-        for k in range(1, k_max + 1):
-            lab, _, Jk = _kmeans_fixed_k(Xb, wb, k, gen, n_iter)
-            labels[k - 1] = lab if bins is None else np.take_along_axis(lab, bins, 1)
-            J[:, k - 1] = Jk + within
+        lab, Jb = _kmeans_batched(Xb, wb, U, int(n_iter))
+    J = Jb + within[:, None]
     # k-means is a local method: J(k) can exceed J(k-1); the curve is made monotone
     J = np.minimum.accumulate(np.maximum(J, 0.0), axis=1)
-    return labels, J
+    return lab, bins, J
 
 
 def elbow(J, sw, rtol=1e-9):
@@ -304,16 +352,31 @@ def elbow(J, sw, rtol=1e-9):
 # --------------------------------------------------------------------------- lines
 
 
-def _tls(pn, wk):
-    """Weighted TLS lines of point sets: pn (n, M, 2), wk (n, K, M) -> normal, d, spread, length, count."""
-    cnt = wk.sum(-1)
+def _tls(pn, w, labels, K):
+    """Weighted TLS lines of the clusters of cells ``labels`` (n, M) in ``0 .. K-1``, pn (n, M, 2), w (n, M).
+
+    Returns normal, d, spread, length, the cluster weights and cell counts (n, K)
+    (per-cell sums by cluster: one pass over the cells, not one per cluster).
+    """
+    n, M = w.shape
+    flat = (labels + K * np.arange(n)[:, None]).ravel()
+    size = n * K
+
+    def by_cluster(v):
+        return np.bincount(flat, v.ravel(), size).reshape(n, K)
+
+    x, y = pn[..., 0], pn[..., 1]
+    cnt = by_cluster(w)
+    ncell = by_cluster((w > 0).astype(np.float64))
     safe = np.where(cnt > 0, cnt, 1.0)
-    cen = np.matmul(wk, pn) / safe[..., None]  # (n, K, 2)
-    x = pn[:, None, :, 0] - cen[..., 0:1]
-    y = pn[:, None, :, 1] - cen[..., 1:2]
-    sxx = (wk * x * x).sum(-1) / safe
-    syy = (wk * y * y).sum(-1) / safe
-    sxy = (wk * x * y).sum(-1) / safe
+    cen = np.stack([by_cluster(w * x), by_cluster(w * y)], -1) / safe[..., None]  # (n, K, 2)
+    rows = np.arange(n)[:, None]
+    xc = x - cen[rows, labels, 0]
+    yc = y - cen[rows, labels, 1]
+    wx = w * xc
+    sxx = by_cluster(wx * xc) / safe
+    sxy = by_cluster(wx * yc) / safe
+    syy = by_cluster(w * yc * yc) / safe
     # closed-form eigen-decomposition of [[sxx, sxy], [sxy, syy]]
     half_tr = (sxx + syy) / 2
     rad = np.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
@@ -322,7 +385,7 @@ def _tls(pn, wk):
     phi = 0.5 * np.arctan2(2 * sxy, sxx - syy)
     normal = np.stack([-np.sin(phi), np.cos(phi)], -1)
     d = (normal * cen).sum(-1)
-    return normal, d, np.sqrt(lmin), np.sqrt(lmax), cen
+    return normal, d, np.sqrt(lmin), np.sqrt(lmax), cnt, ncell
 
 
 def _lms_line(pts, gen, n_pairs=60):
@@ -389,20 +452,24 @@ def fit_lines(pn, w, labels, k, *, max_spread=0.35, min_cells=3, lms=False, rng=
         Lines that passed the rejection rule.
     """
     n, M = w.shape
+    return _fit_lines(pn, w, labels, k, max_spread, min_cells, lms, rng)[:5]
+
+
+def _fit_lines(pn, w, labels, k, max_spread, min_cells, lms, rng):
+    """:func:`fit_lines`, and the weight of each cluster (n, K)."""
+    n, M = w.shape
     K = int(max(1, np.max(k)))
-    wk = (labels[:, None, :] == np.arange(K)[None, :, None]) * w[:, None, :]
-    ncell = (wk > 0).sum(-1)
-    normal, d, spread, length, _ = _tls(pn, wk)
+    normal, d, spread, length, cnt, ncell = _tls(pn, w, labels, K)
     if lms:
         gen = _rng(rng)
         for i in range(n):
             for j in range(int(k[i])):
-                sel = wk[i, j] > 0
+                sel = (labels[i] == j) & (w[i] > 0)
                 out = _lms_line(pn[i, sel], gen)
                 if out is not None:
                     normal[i, j], d[i, j], spread[i, j], length[i, j], _ = out
     keep = (ncell >= min_cells) & (np.arange(K)[None] < k[:, None]) & (spread <= max_spread * length)
-    return normal, d, spread, length, keep
+    return normal, d, spread, length, keep, cnt
 
 
 def _masked_median(x, mask):
@@ -512,10 +579,19 @@ def _normal6(pn, theta, w):
     returns ``sum_i w_i r_i r_i^T``. Every later step (``A`` for a given ``p0``,
     ``b`` for a given ``A``, the joint solution) is a small function of it.
     """
-    nx, ny = -np.sin(theta), np.cos(theta)
-    x, y = pn[..., 0], pn[..., 1]
-    R = np.stack([nx * x, nx * y, ny * x, ny * y, nx, ny], 1)  # (n, 6, M)
-    return np.matmul(R * w[:, None, :], np.swapaxes(R, 1, 2))
+    return _normal6_cs(pn, np.cos(theta), np.sin(theta), w)
+
+
+def _normal6_cs(pn, c, s, w, Q=None):
+    """:func:`_normal6` from ``cos theta``, ``sin theta`` (and the monomials ``Q`` of ``pn``, when at hand).
+
+    The rows are those of the Jacobian of :func:`flowportrait.fits._objective._normal_equations`
+    with ``(gx, gy) = n_perp``: the matrix is built from the weighted moments
+    of ``n_perp n_perp^T`` times the monomials.
+    """
+    from ._objective import _monomials, _normal_equations
+
+    return _normal_equations(w, None, -s, c, _monomials(pn) if Q is None else Q)[0]
 
 
 def _A_given_p0(M6, p0):
@@ -683,30 +759,31 @@ def fit_linear(
     pn, th = prep.pn, prep.theta
     sw = w.sum(1)
     if k_fixed is None:
-        labels_all, J = kmeans_orientations(th, w, k_max, gen, n_bins=n_bins)
+        lab_all, bins, J = _kmeans_points(th, w, k_max, gen, 20, n_bins)
         kk = elbow(J, sw)
-        labels = labels_all[kk - 1, np.arange(n)]
     else:
-        labels_all, J = kmeans_orientations(th, w, k_fixed, gen, n_bins=n_bins)
+        lab_all, bins, J = _kmeans_points(th, w, k_fixed, gen, 20, n_bins)
         kk = np.full(n, k_fixed, dtype=np.int64)
         J1 = J[:, 0]
         kk[J1 <= 1e-9 * np.maximum(sw, 1e-300)] = 1
-        labels = labels_all[kk - 1, np.arange(n)]
-    normal, d, spread, length, keep = fit_lines(pn, w, labels, kk, max_spread=max_spread, lms=lms_lines, rng=gen)
-    # cluster weight as the weight of a line in the least-squares refinement
-    K = normal.shape[1]
-    wline = ((labels[:, None, :] == np.arange(K)[None, :, None]) * w[:, None, :]).sum(-1)
+    labels = lab_all[kk - 1, np.arange(n)]
+    if bins is not None:
+        labels = np.take_along_axis(labels, bins, 1)
+    # the cluster weight is the weight of a line in the least-squares refinement
+    normal, d, spread, length, keep, wline = _fit_lines(pn, w, labels, kk, max_spread, 3, lms_lines, gen)
     p0n, _, inl = lines_point(normal, d, keep, wline)
     single = kk == 1
     fallback = good & ~single & ~np.isfinite(p0n).all(1)
     params = np.zeros((n, 6))
-    M6 = _normal6(pn, th, w)
+    M6 = _normal6_cs(pn, *prep.cs, w, prep.monomials)
     joint_used = np.zeros(n, dtype=bool)
+    joint = None
     have = good & ~single & ~fallback
     if have.any():
         p0s = np.where(have[:, None], p0n, 0.0)
-        An = _A_given_p0(M6, p0s)
         act = np.flatnonzero(have)  # windows whose critical point still moves
+        An = np.zeros((n, 2, 2))
+        An[act] = _A_given_p0(M6[act], p0s[act])
         for _ in range(refine):
             if act.size == 0:
                 break
@@ -723,24 +800,22 @@ def fit_linear(
         if refine and not use_vectors:
             # the limit of the alternation: the joint solution of the orientation
             # condition, kept where its orientation residual is lower
-            joint = np.linalg.eigh(M6)[1][..., 0]
-            r_pipe = _mean_abs_sin(params, pn, th, w)
-            r_joint = _mean_abs_sin(joint, pn, th, w)
+            joint = _joint(M6, joint)
+            r_pipe, r_joint = _mean_abs_sin(np.stack([params, joint], 1), pn, *prep.cs, w).T
             take = have & (r_joint < r_pipe)
             params[take] = joint[take]
             joint_used = take
     if fallback.any():
-        params[fallback] = np.linalg.eigh(M6[fallback])[1][..., 0]
+        params[fallback] = _joint(M6, joint)[fallback]
     if refine and polish and not use_vectors:
         # from the pipeline's result and from the translation along the mean
         # orientation (the start that suits a far critical point)
         params = polish_best(prep, [params, translation_start(prep)], have | fallback, polish)
     if single.any():
-        C2 = (w * np.cos(2 * th)).sum(1)
-        S2 = (w * np.sin(2 * th)).sum(1)
-        thc = 0.5 * np.arctan2(S2, C2)
-        params[single, 4] = np.cos(thc[single])
-        params[single, 5] = np.sin(thc[single])
+        ws, ths = w[single], th[single]
+        thc = 0.5 * np.arctan2((ws * np.sin(2 * ths)).sum(1), (ws * np.cos(2 * ths)).sum(1))
+        params[single, 4] = np.cos(thc)
+        params[single, 5] = np.sin(thc)
     # lines and critical point in input pixels: n . (p - c)/s = d  ->  n . p = s d + n . c
     s_, c_ = prep.s, prep.c
     d_px = s_[:, None] * d + np.einsum("nki,ni->nk", normal, c_)
@@ -764,11 +839,17 @@ def fit_linear(
     return res
 
 
-def _mean_abs_sin(params, pn, th, w):
-    from ._objective import area_sum
+def _joint(M6, joint=None):
+    """The joint solution of the orientation condition (smallest eigenvector of ``M6``), unless already at hand."""
+    return np.linalg.eigh(M6)[1][..., 0] if joint is None else joint
+
+
+def _mean_abs_sin(params, pn, c, s, w):
+    """(n, L) weighted mean ``|sin|`` residual of the candidates ``params`` (n, L, 6)."""
+    from ._objective import _area_sum
 
     sw = w.sum(1)
-    return 2 * area_sum(params[:, None, :], pn, th, w)[:, 0] / np.where(sw > 0, sw, 1.0)
+    return 2 * _area_sum(params, pn, c, s, w) / np.where(sw > 0, sw, 1.0)[:, None]
 
 
 def _ols_A(prep, p0n):

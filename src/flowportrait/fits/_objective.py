@@ -99,7 +99,13 @@ def _clean(data: WindowData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     p = np.asarray(data.positions, dtype=np.float64)
     th = np.asarray(data.orientation, dtype=np.float64)
     w = np.asarray(data.weights, dtype=np.float64)
-    ok = np.isfinite(p).all(-1) & np.isfinite(th) & np.isfinite(w) & (w > 0)
+    ok = np.isfinite(p[..., 0])
+    ok &= np.isfinite(p[..., 1])
+    ok &= np.isfinite(th)
+    ok &= w > 0  # False for NaN
+    ok &= w < np.inf
+    if ok.all():
+        return p, th, w
     return np.where(ok[..., None], p, 0.0), np.where(ok, th, 0.0), np.where(ok, w, 0.0)
 
 
@@ -171,15 +177,24 @@ def area_sum(params: np.ndarray, pn: np.ndarray, theta: np.ndarray, w: np.ndarra
         ``1/2 sum_i w_i |sin(theta_i - angle(A p_i + b))|``; invariant to a
         non-zero rescaling of each parameter vector.
     """
-    x = pn[:, None, :, 0]
-    y = pn[:, None, :, 1]
-    P = params[..., None]
-    vx = P[:, :, 0] * x + P[:, :, 1] * y + P[:, :, 4]
-    vy = P[:, :, 2] * x + P[:, :, 3] * y + P[:, :, 5]
-    c = np.cos(theta)[:, None, :]
-    s = np.sin(theta)[:, None, :]
-    ratio = np.abs(vx * s - vy * c)
-    ratio /= np.maximum(np.sqrt(vx * vx + vy * vy), 1e-300)  # |cross| <= |v|: 0 where v = 0
+    return _area_sum(params, pn, np.cos(theta), np.sin(theta), w)
+
+
+def _area_sum(params, pn, cos_t, sin_t, w):
+    """:func:`area_sum` from ``cos theta``, ``sin theta`` (n, M)."""
+    n, L, _ = params.shape
+    ratio = np.empty((n, L, w.shape[1]))
+    for l in range(L):
+        vx, vy = _field(params[:, l], pn)
+        r = ratio[:, l]
+        np.multiply(vx, sin_t, out=r)
+        r -= vy * cos_t
+        np.abs(r, out=r)
+        vx *= vx
+        vy *= vy
+        vx += vy
+        np.sqrt(vx, out=vx)
+        r /= np.maximum(vx, 1e-300, out=vx)  # |cross| <= |v|: 0 where v = 0
     return 0.5 * np.matmul(ratio, w[:, :, None])[..., 0]
 
 
@@ -226,17 +241,24 @@ class Prepared:
         self.c = (lo + hi) / 2.0
         half = (hi - lo).max(1) / 2.0
         self.s = np.where(half > 0, half, 1.0)
-        self.pn = np.where(used[..., None], (p - self.c[:, None, :]) / self.s[:, None, None], 0.0)
+        pn = np.empty_like(p)
+        for i in range(2):
+            np.subtract(p[..., i], self.c[:, i, None], out=pn[..., i])
+            pn[..., i] /= self.s[:, None]
+        self.pn = pn if used.all() else np.where(used[..., None], pn, 0.0)
         # status: too few cells, collinear cells
         status = np.full(n, STATUS_OK, dtype=np.int8)
         status[self.n_cells < MIN_CELLS] = STATUS_TOO_FEW_CELLS
         sw = w.sum(1)
         safe = np.where(sw > 0, sw, 1.0)
-        mu = np.einsum("nm,nmk->nk", w, self.pn) / safe[:, None]
-        q = self.pn - mu[:, None, :]
-        S = np.einsum("nm,nmi,nmj->nij", w, q, q) / safe[:, None, None]
-        tr = S[:, 0, 0] + S[:, 1, 1]
-        det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] ** 2
+        qx = self.pn[..., 0] - ((w * self.pn[..., 0]).sum(1) / safe)[:, None]
+        qy = self.pn[..., 1] - ((w * self.pn[..., 1]).sum(1) / safe)[:, None]
+        wqx = w * qx
+        Sxx = (wqx * qx).sum(1) / safe
+        Sxy = (wqx * qy).sum(1) / safe
+        Syy = (w * qy * qy).sum(1) / safe
+        tr = Sxx + Syy
+        det = Sxx * Syy - Sxy**2
         # det / (tr/2)^2 = 4 l1 l2 / (l1 + l2)^2: 0 for collinear, 1 for isotropic
         iso = np.divide(4.0 * det, tr * tr, out=np.zeros_like(tr), where=tr > 0)
         status[(status == STATUS_OK) & (iso <= COLLINEAR_RTOL)] = STATUS_SINGULAR
@@ -257,7 +279,7 @@ class Prepared:
 
     @cached_property
     def monomials(self) -> np.ndarray:
-        """(n, M, 6) ``(1, x, y, x^2, xy, y^2)`` of the normalised positions."""
+        """(n, 6, M) ``(1, x, y, x^2, xy, y^2)`` of the normalised positions."""
         return _monomials(self.pn)
 
 
@@ -293,18 +315,34 @@ def normalise_scale(params: np.ndarray, prep: Prepared) -> np.ndarray:
         and where that sum is zero (no vectors) makes the largest-magnitude
         entry positive.
     """
+    return _normalise_scale(params, prep)[0]
+
+
+def _normalise_scale(params, prep):
+    """:func:`normalise_scale`, and the predicted field ``(vx, vy)`` (n, M) of the result at ``prep.pn``."""
     params = np.asarray(params, dtype=np.float64)
     norm = np.linalg.norm(params, axis=1)
     out = params / np.where(norm > 0, norm, 1.0)[:, None]
     v = np.asarray(prep.data.vectors, dtype=np.float64)
     v = np.where(np.isfinite(v), v, 0.0)
-    pn = prep.pn
-    px = out[:, 0, None] * pn[..., 0] + out[:, 1, None] * pn[..., 1] + out[:, 4, None]
-    py = out[:, 2, None] * pn[..., 0] + out[:, 3, None] * pn[..., 1] + out[:, 5, None]
+    px, py = _field(out, prep.pn)
     agree = (prep.w * (px * v[..., 0] + py * v[..., 1])).sum(1)
     big = out[np.arange(out.shape[0]), np.abs(out).argmax(1)]
     sign = np.where(agree != 0, np.sign(agree), np.where(big < 0, -1.0, 1.0))
-    return out * sign[:, None]
+    # a sign flip is exact: the field of -x is -(the field of x)
+    return out * sign[:, None], px * sign[:, None], py * sign[:, None]
+
+
+def _field(x, pn):
+    """The predicted field ``(vx, vy)`` (n, M) of parameters ``x`` (n, 6) at positions ``pn`` (n, M, 2)."""
+    X, Y = pn[..., 0], pn[..., 1]
+    vx = x[:, 0, None] * X
+    vx += x[:, 1, None] * Y
+    vx += x[:, 4, None]
+    vy = x[:, 2, None] * X
+    vy += x[:, 3, None] * Y
+    vy += x[:, 5, None]
+    return vx, vy
 
 
 def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01, inflation=None) -> tuple[np.ndarray, np.ndarray]:
@@ -399,18 +437,21 @@ def orientation_result(
     status = prep.status.copy() if status is None else status
     good = status == STATUS_OK
     params = np.where(good[:, None] & np.isfinite(params).all(1)[:, None], params, 0.0)
-    params = normalise_scale(params, prep)
+    params, vx, vy = _normalise_scale(params, prep)
     An = params[:, :4].reshape(-1, 2, 2)
     bn = params[:, 4:]
     A, b = to_pixels(An, bn, prep.c, prep.s)
-    pred = np.einsum("nij,nmj->nmi", An, prep.pn) + bn[:, None, :]
-    s = abs_sin(prep.theta, pred)
+    # one evaluation of the predicted field for the fit, the covariance and the uniform test
+    r, gx, gy, v2, nrm = _residuals(vx, vy, *prep.cs)
+    s = np.abs(r)
+    s[v2 <= 0] = 0.0  # no predicted orientation at a zero prediction
     sw = prep.w.sum(1)
     resid = np.divide((prep.w * s).sum(1), sw, out=np.full_like(sw, np.nan), where=sw > 0)
     fit = 1.0 - resid
-    cov, infl = orientation_covariance(prep, params, good)
+    rho = _rho(v2, prep.w)
+    cov, infl = _orientation_covariance(prep, params, good, r, gx, gy, rho)
     # the affine model's residuals weighted by their precisions (a translation has rho = 1)
-    uni_test, F = uniform_test(prep, s * np.sqrt(noise_weights(params, prep.pn, prep.w)), alpha, infl)
+    uni_test, F = uniform_test(prep, s * np.sqrt(rho), alpha, infl)
     uniform = uni_test if uniform is None else (uniform | uni_test)
     A[~good] = np.nan
     b[~good] = np.nan
@@ -440,15 +481,27 @@ def _sin_grad(params, pn, c, sn):
     The Jacobian in the parameters is ``(gx x, gx y, gy x, gy y, gx, gy)``;
     it is never formed (see :func:`_normal_equations`).
     """
-    x, y = pn[..., 0], pn[..., 1]
-    P = params
-    vx = P[:, 0, None] * x + P[:, 1, None] * y + P[:, 4, None]
-    vy = P[:, 2, None] * x + P[:, 3, None] * y + P[:, 5, None]
-    nrm = np.sqrt(np.maximum(vx * vx + vy * vy, 1e-300))
-    r = (vx * sn - vy * c) / nrm
-    gx = (sn - r * vx / nrm) / nrm
-    gy = (-c - r * vy / nrm) / nrm
-    return r, gx, gy
+    return _residuals(*_field(params, pn), c, sn)[:3]
+
+
+def _residuals(vx, vy, c, sn):
+    """``r = sin(theta - theta_pred)``, ``dr/dv`` (``gx, gy``), ``|v|^2`` and ``max(|v|, 1e-150)`` of a predicted field."""
+    v2 = vx * vx
+    v2 += vy * vy
+    nrm = np.sqrt(np.maximum(v2, 1e-300))
+    r = vx * sn
+    r -= vy * c
+    r /= nrm
+    gx = r * vx
+    gx /= nrm
+    np.subtract(sn, gx, out=gx)
+    gx /= nrm
+    gy = r * vy
+    gy /= nrm
+    np.add(c, gy, out=gy)
+    np.negative(gy, out=gy)
+    gy /= nrm
+    return r, gx, gy, v2, nrm
 
 
 def noise_weights(params, pn, w):
@@ -467,10 +520,7 @@ def noise_weights(params, pn, w):
     ``rho`` averages out). ``|v|^2`` is floored at ``1e-12`` of its window
     maximum.
     """
-    x, y = pn[..., 0], pn[..., 1]
-    P = params
-    vx = P[:, 0, None] * x + P[:, 1, None] * y + P[:, 4, None]
-    vy = P[:, 2, None] * x + P[:, 3, None] * y + P[:, 5, None]
+    vx, vy = _field(params, pn)
     return _rho(vx * vx + vy * vy, w)
 
 
@@ -484,14 +534,7 @@ def _rho(v2, w):
 
 def _ml_objective(x, pn, c, sn, w):
     """``sum w rho r^2``, the residuals ``r``, ``dr/dv`` and ``rho`` (one pass over the predicted field)."""
-    X, Y = pn[..., 0], pn[..., 1]
-    vx = x[:, 0, None] * X + x[:, 1, None] * Y + x[:, 4, None]
-    vy = x[:, 2, None] * X + x[:, 3, None] * Y + x[:, 5, None]
-    v2 = vx * vx + vy * vy
-    nrm = np.sqrt(np.maximum(v2, 1e-300))
-    r = (vx * sn - vy * c) / nrm
-    gx = (sn - r * vx / nrm) / nrm
-    gy = (-c - r * vy / nrm) / nrm
+    r, gx, gy, v2, _ = _residuals(*_field(x, pn), c, sn)
     rho = _rho(v2, w)
     return (w * rho * r * r).sum(1), r, gx, gy, rho
 
@@ -500,25 +543,43 @@ def _ml_objective(x, pn, c, sn, w):
 _COMP = np.array([0, 0, 1, 1, 0, 1])  # gx or gy
 _MONO = np.array([1, 2, 1, 2, 0, 0])  # x, y or 1 (index into (1, x, y))
 _PROD = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])  # monomial index of (1, x, y)_i (1, x, y)_j
+_PAIR = np.array([[0, 1], [1, 2]])  # (comp_i, comp_j) -> moment row: xx, xy, yy
 
 
 def _monomials(pn):
+    """(n, 6, M) ``(1, x, y, x^2, xy, y^2)`` of positions ``pn`` (n, M, 2), each monomial contiguous."""
     x, y = pn[..., 0], pn[..., 1]
-    return np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], -1)
+    Q = np.empty((x.shape[0], 6, x.shape[1]))
+    Q[:, 0] = 1.0
+    Q[:, 1] = x
+    Q[:, 2] = y
+    np.multiply(x, x, out=Q[:, 3])
+    np.multiply(x, y, out=Q[:, 4])
+    np.multiply(y, y, out=Q[:, 5])
+    return Q
 
 
 def _normal_equations(w, r, gx, gy, Q):
-    """``J^T W J`` (n, 6, 6) and ``J^T W r`` (n, 6) from weighted moments, without the (n, M, 6) Jacobian."""
+    """``J^T W J`` (n, 6, 6) and ``J^T W r`` (n, 6) from weighted moments, without the (n, M, 6) Jacobian.
+
+    The Jacobian rows are ``(gx x, gx y, gy x, gy y, gx, gy)``; ``Q`` (n, 6, M)
+    the monomials ``(1, x, y, x^2, xy, y^2)`` (:func:`_monomials`). ``r=None``: ``J^T W J`` only.
+    """
+    n, m = w.shape
+    Z = np.empty((n, 5 if r is not None else 3, m))
     wgx, wgy = w * gx, w * gy
-    S = np.stack([np.einsum("nm,nmk->nk", wgx * gx, Q), np.einsum("nm,nmk->nk", wgx * gy, Q),
-                  np.einsum("nm,nmk->nk", wgy * gy, Q)], 1)  # (n, 3, 6): xx, xy, yy
-    pair = np.array([[0, 1], [1, 2]])  # (comp_i, comp_j) -> S row
-    H = S[:, pair[_COMP[:, None], _COMP[None, :]], _PROD[_MONO[:, None], _MONO[None, :]]]
-    wr = w * r
-    Gx = np.einsum("nm,nmk->nk", wr * gx, Q[..., :3])
-    Gy = np.einsum("nm,nmk->nk", wr * gy, Q[..., :3])
-    G = np.stack([Gx, Gy], 1)  # (n, 2, 3)
-    g = G[:, _COMP, _MONO]
+    np.multiply(wgx, gx, out=Z[:, 0])
+    np.multiply(wgx, gy, out=Z[:, 1])
+    np.multiply(wgy, gy, out=Z[:, 2])
+    if r is not None:
+        wr = w * r
+        np.multiply(wr, gx, out=Z[:, 3])
+        np.multiply(wr, gy, out=Z[:, 4])
+    S = np.matmul(Z, np.swapaxes(Q, 1, 2))  # (n, 5, 6): the xx, xy, yy moments, then those of r gx and r gy
+    H = S[:, _PAIR[_COMP[:, None], _COMP[None, :]], _PROD[_MONO[:, None], _MONO[None, :]]]
+    if r is None:
+        return H, None
+    g = S[:, 3 + _COMP, _MONO]
     return H, g
 
 
@@ -535,15 +596,24 @@ def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int
     no longer falls. Returns unit-norm parameters; windows not ``good`` are
     returned unchanged.
     """
-    pn, w = prep.pn, prep.w
-    c, sn = prep.cs
-    Q = prep.monomials
     x = np.array(params, dtype=np.float64, copy=True)
     nrm = np.linalg.norm(x, axis=1)
     x /= np.where(nrm > 0, nrm, 1.0)[:, None]
+    idx = np.flatnonzero(good)
+    if idx.size:
+        c, sn = prep.cs
+        x[idx] = _polish(prep.pn[idx], c[idx], sn[idx], prep.w[idx], prep.monomials[idx], prep.n_cells[idx],
+                         x[idx], iterations)[0]
+    return x
+
+
+def _polish(pn, c, sn, w, Q, n_cells, x, iterations):
+    """:func:`polish` of every window given (unit-norm or zero ``x``); returns ``x`` and its objective."""
+    x = x.copy()
+    nrm = np.linalg.norm(x, axis=1)
     f, r, gx, gy, rho = _ml_objective(x, pn, c, sn, w)
-    floor = prep.n_cells * ORIENTATION_NOISE_FLOOR**2
-    live = good & (nrm > 0) & (f > floor)
+    floor = n_cells * ORIENTATION_NOISE_FLOOR**2
+    live = (nrm > 0) & (f > floor)
     lam = np.full(x.shape[0], 1e-3)
     eye = np.eye(6)
     for _ in range(iterations):
@@ -568,7 +638,7 @@ def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int
         lam[idx] = np.where(better, lam[idx] / 10.0, lam[idx] * 10.0)
         live[b[(gain < 1e-9) | (fn[better] <= floor[b])]] = False
         live &= lam < 1e8
-    return x
+    return x, f
 
 
 def translation_start(prep: Prepared) -> np.ndarray:
@@ -597,14 +667,22 @@ def polish_best(prep: Prepared, starts, good: np.ndarray, iterations: int = 8) -
     best, best_f = None, None
     todo = good.copy()
     for x0 in starts:
-        x = polish(prep, x0, todo, iterations)
-        f = _ml_objective(x, prep.pn, c, sn, prep.w)[0]
+        x = np.array(x0, dtype=np.float64, copy=True)
+        nrm = np.linalg.norm(x, axis=1)
+        x /= np.where(nrm > 0, nrm, 1.0)[:, None]
+        idx = np.flatnonzero(todo)  # only these are polished and compared
         if best is None:
-            best, best_f = x, f
+            best, best_f = x, np.full(x.shape[0], np.inf)
+        if idx.size == 0:
+            continue
+        if idx.size == x.shape[0]:
+            xs, f = _polish(prep.pn, c, sn, prep.w, prep.monomials, prep.n_cells, x, iterations)
         else:
-            take = todo & (f < best_f)
-            best = np.where(take[:, None], x, best)
-            best_f = np.where(take, f, best_f)
+            xs, f = _polish(prep.pn[idx], c[idx], sn[idx], prep.w[idx], prep.monomials[idx], prep.n_cells[idx],
+                            x[idx], iterations)
+        take = f < best_f[idx]
+        best[idx[take]] = xs[take]
+        best_f[idx[take]] = f[take]
         todo = todo & (best_f > floor)
     return best
 
@@ -641,18 +719,21 @@ def orientation_covariance(prep: Prepared, params: np.ndarray, good: np.ndarray)
     covariance ``Cov(A_n) / s^2``. A window that the system fits exactly (mean
     ``|sin|`` below ``ORIENTATION_NOISE_FLOOR``) gets a zero covariance.
     """
+    r, gx, gy, v2, _ = _residuals(*_field(params, prep.pn), *prep.cs)
+    return _orientation_covariance(prep, params, good, r, gx, gy, _rho(v2, prep.w))
+
+
+def _orientation_covariance(prep, P, good, r, gx, gy, rho):
+    """:func:`orientation_covariance` from the residuals ``r``, their gradients and precisions at ``P``."""
     from ._lsq import _layout
     from ._ncells import inflation
 
-    pn, w = prep.pn, prep.w
-    P = params
-    r, gx, gy = _sin_grad(P, pn, *prep.cs)
+    w = prep.w
     m = prep.n_cells.astype(np.float64)
     sw = w.sum(1)
     scale = np.divide(m, sw, out=np.zeros_like(sw), where=sw > 0)
-    rho = noise_weights(P, pn, w)
     ws = w * rho * scale[:, None]
-    H, _ = _normal_equations(ws, r, gx, gy, prep.monomials)
+    H, _ = _normal_equations(ws, None, gx, gy, prep.monomials)
     rss = (ws * r * r).sum(1)
     used = (w > 0) & good[:, None]
     exact = rss <= np.maximum(m, 1) * ORIENTATION_NOISE_FLOOR**2
@@ -664,14 +745,42 @@ def orientation_covariance(prep: Prepared, params: np.ndarray, good: np.ndarray)
     # near-zero eigenvalue) gets a huge variance, not a pseudo-inverse's zero
     Hs = np.where((good & np.isfinite(H).all((1, 2)))[:, None, None], H, 0.0)
     tr = np.trace(Hs, axis1=1, axis2=2) / 6.0
-    lam, V = np.linalg.eigh(Hs + uu * np.where(tr > 0, tr, 1.0)[:, None, None])
-    lam = np.maximum(lam, np.maximum(1e-12 * lam[:, -1:], 1e-280))
-    Hi = np.einsum("nik,nk,njk->nij", V, 1.0 / lam, V)
+    Hi = _floored_inverse(Hs + uu * np.where(tr > 0, tr, 1.0)[:, None, None])
     Hi -= uu / np.where(tr > 0, tr, 1.0)[:, None, None]
     cov6 = (sigma2 * infl)[:, None, None] * Hi
     cov = cov6[:, :4, :4] / (prep.s**2)[:, None, None]
     cov[~good] = np.nan
     return cov, infl
+
+
+def _floored_inverse(H):
+    """Inverses of symmetric positive semi-definite matrices (n, k, k), eigenvalues floored at 1e-12 of the largest.
+
+    Where the 1-norm condition bound ``||H||_1 ||H^-1||_1`` (at least the
+    2-norm condition number) is below 1e10 no eigenvalue reaches the floor and
+    the plain inverse is the floored one; the other matrices go through their
+    eigen-decomposition.
+    """
+    out = np.empty_like(H)
+    todo = np.ones(H.shape[0], dtype=bool)
+    easy = np.flatnonzero((np.diagonal(H, axis1=1, axis2=2) > 0).all(1))
+    if easy.size:
+        try:
+            with np.errstate(all="ignore"):
+                inv = np.linalg.inv(H[easy])
+                bound = np.abs(H[easy]).sum(1).max(1) * np.abs(inv).sum(1).max(1)
+        except np.linalg.LinAlgError:  # an exactly singular matrix among them
+            inv = bound = None
+        if inv is not None:
+            ok = np.isfinite(bound) & (bound < 1e10)
+            out[easy[ok]] = inv[ok]
+            todo[easy[ok]] = False
+    hard = np.flatnonzero(todo)
+    if hard.size:
+        lam, V = np.linalg.eigh(H[hard])
+        lam = np.maximum(lam, np.maximum(1e-12 * lam[:, -1:], 1e-280))
+        out[hard] = np.einsum("nik,nk,njk->nij", V, 1.0 / lam, V)
+    return out
 
 
 def orientation_crb(data: WindowData, A, b, sigma) -> np.ndarray:
