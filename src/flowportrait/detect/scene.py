@@ -60,7 +60,10 @@ escape). ``anomaly`` is the alarm
 (:class:`_Alarm`): it rises with the episode and ends once the evidence that is *new* (also
 against the last ``absorb_s`` seconds of frames) stayed below 1 for ``release_s``, so a steady
 new activity that is no escape raises a bounded alarm; an escape's alarm is held while the
-scene is emptier than normal. When the camera starts or stops moving (the ego-motion decision
+scene is emptier than normal. Motion that goes nowhere (leaves in the wind, water, a hand waved
+in front of the lens: over ``smooth_s + confirm_s`` its net displacement is less than
+``TRANSLATION_SHARE`` of its path, the ``translation`` column) cannot raise the alarm with the
+magnitude, speed or divergence criteria; the score keeps their evidence. When the camera starts or stops moving (the ego-motion decision
 changes), or at a shot cut (one frame whose flow leaves a large change unexplained,
 :class:`~flowportrait.detect._reliability.CutRule`; for flow inputs without their
 frames, one frame whose motion level jumps ``CUT_RATIO`` times above both
