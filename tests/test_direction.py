@@ -3,7 +3,7 @@
 Truth comes from construction: textured patches cut from a real photograph
 (scikit-image's ``camera``) moved by known whole-pixel steps over another real
 photograph (``brick``), seen through Farneback flow by the full detector; and
-hand-computed Dirichlet frequencies.
+hand-computed frequencies and Wilson score bounds.
 """
 
 from __future__ import annotations
@@ -12,7 +12,20 @@ import numpy as np
 import pytest
 
 from flowportrait.detect import Detector, get_preset
-from flowportrait.detect._direction import N_SECTORS, PRIOR, DirectionReference, TurnTracker, spot_motion, type_surprise
+from statistics import NormalDist
+
+from sklearn.metrics import roc_auc_score
+
+from flowportrait.detect._direction import (
+    N_SECTORS,
+    PRIOR,
+    DirectionReference,
+    TurnTracker,
+    line_surprise,
+    spot_motion,
+    type_surprise,
+    wilson_upper,
+)
 
 FPS = 30.0
 W, H = 256, 128
@@ -65,24 +78,27 @@ def _run(frames, **over):
 
 @pytest.fixture(scope="module")
 def lanes():
-    n = 190
-    counter = (LANE_Y + 22, W, -SPEED, 150, n)  # enters from the right at frame 150, against the lane
-    one_way = _run(_frames(n, _lane(n, False) + [counter]))
-    two_way = _run(_frames(n, _lane(n, True) + [counter]))
-    return one_way, two_way
+    """A patch walking left from the first frame: in a one-way lane going right, and on the left-going line of
+    a two-way walkway (the other line 22 px above it)."""
+    n = 160
+    counter = (LANE_Y + 22, 200, -SPEED, 0, n)  # in view from the first frame, leaving at about frame 100
+    one_way = [(y + 22, x0, v, t0, t1) for y, x0, v, t0, t1 in _lane(n, False)]  # the lane on the patch's line
+    labels = np.array([-24 < 200 - SPEED * t for t in range(n)], int)  # in view
+    return labels, _run(_frames(n, one_way + [counter])), _run(_frames(n, _lane(n, True) + [counter]))
 
 
-def test_a_patch_against_an_established_lane_is_flagged(lanes):
-    (a, d), _ = lanes
-    assert not a[:150].any() and d[60:150].max() < 1.0, "the lane alone is normal"
-    assert a[170:].all(), "the counter-flow patch is an anomaly while it is there"
-    assert d[165:].min() > 1.5
+def test_a_patch_against_a_lane_ranks_above_the_lane_alone_from_the_first_frame(lanes):
+    """In view from the first frame (no reference can hold the lane without it): its line holds the lane."""
+    labels, (a, d), _ = lanes
+    assert roc_auc_score(labels[10:], d[10:]) > 0.95
+    assert np.median(d[10:90]) > 0.5 and d[120:].max() < 0.2  # the lane alone: nothing against it on its line
+    assert not a.any()  # a lane of 256 px holds too few walkers for a rare direction at 95 % confidence
 
 
 def test_the_same_patch_in_two_way_traffic_is_normal(lanes):
-    _, (a, d) = lanes
+    labels, _, (a, d) = lanes
     assert not a.any()
-    assert d[60:].max() < 1.0
+    assert d[10:].max() < 0.5  # its line holds its own direction
 
 
 def test_spot_motion_keeps_coherent_spots_only():
@@ -114,14 +130,50 @@ def test_direction_reference_counts_late_and_in_passages():
         ref.push(sec, speed)
     assert ref.counts[1, 1, 2] == pytest.approx(4 * 0.5)  # only the last `capacity` counted frames
     # surprise of the opposite sector at the centre, by hand: own evidence 2 passages / 9 (pooled), the scene's
-    # frequency of sector 6 is PRIOR / (2 + 8 PRIOR), the prior weighs 2 passages
+    # frequency of sector 6 is PRIOR / (2 + 8 PRIOR), the prior weighs 2 passages; the frequency's upper bound
+    # at 95 % over those 2 2/9 observations (Wilson score) is far above 5 %: a handful is no evidence
     s = np.full((3, 3), -1, np.int8)
     s[1, 1] = 6
     p_scene = PRIOR / (2.0 + N_SECTORS * PRIOR)
-    p = (0.0 + 2.0 * p_scene) / (2.0 / 9.0 + 2.0)
-    got = ref.surprise(s, 2.0, 0.05)
-    assert got[1, 1] == pytest.approx(np.log(p) / np.log(0.05))
+    got = ref.surprise(s, 2.0, 0.05, 0.95)
+    assert got[1, 1] == pytest.approx(np.log(_wilson(2.0 * p_scene, 2.0 / 9.0 + 2.0)) / np.log(0.05))
+    assert 0.0 < got[1, 1] < 0.5
     assert got[0, 0] == 0.0
+
+
+def _wilson(n, N, conf=0.95):
+    """The upper Wilson score bound, written out."""
+    z = NormalDist().inv_cdf(conf)
+    p = n / N
+    return (p + z * z / (2 * N) + z * np.sqrt(p * (1 - p) / N + z * z / (4 * N * N))) / (1 + z * z / N)
+
+
+def test_wilson_upper_bound():
+    z2 = NormalDist().inv_cdf(0.95) ** 2
+    assert wilson_upper(0, 5, 0.95) == pytest.approx(z2 / (5 + z2))  # 0 of 5: 0.35
+    assert wilson_upper(0, 50, 0.95) == pytest.approx(0.0513, abs=1e-4)  # 0 of 50: about the rare frequency
+    assert wilson_upper(3, 10, 0.95) == pytest.approx(_wilson(3, 10))
+    assert wilson_upper(0, 0, 0.95) == 1.0
+
+
+def test_line_surprise_counts_the_coherent_spots_on_the_line_of_motion():
+    """A band of cells moving right, one cell in it moving left: by hand, the left-mover's line (its row, pooled
+    over the three rows) holds 13 places fully moving right and the two edge places two-thirds (zero padding),
+    outside its own cells (2 steps either way); none moves left."""
+    sec = np.zeros((3, 20), np.int8)
+    sec[1, 10] = 4
+    got = line_surprise(sec, 0.05, 0.95)
+    N = 13 + 2 * 6 / 9
+    assert got[1, 10] == pytest.approx(np.log(_wilson(0.0, N)) / np.log(0.05))
+    assert got[1, 3] < 0.2  # the right-movers: their line holds their own direction (half of it: sectors share)
+    sec[:] = -1
+    sec[1, 10] = 4
+    assert line_surprise(sec, 0.05, 0.95)[1, 10] == 0.0  # alone on its line: no evidence, no surprise
+    sec[1, :5] = 0  # ... and five right-movers: 0 of 5 bounds the frequency at 0.35
+    assert line_surprise(sec, 0.05, 0.95)[1, 10] < 0.5
+    vertical = np.zeros((20, 3), np.int8)
+    vertical[10, 1] = 2  # down, in a column moving right: its line (the column) holds right-movers only
+    assert line_surprise(vertical, 0.05, 0.95)[10, 1] == pytest.approx(got[1, 10])
 
 
 def test_type_surprise_needs_evidence_and_counts_moving_frames_only():

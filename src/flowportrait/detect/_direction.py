@@ -1,4 +1,4 @@
-"""Direction criterion of the scene scorer: coherent motion in a direction rare for its place.
+"""Direction criterion of the scene scorer: coherent motion in a direction rare for its line and its place.
 
 The unit is a *spot*, the 3x3-cell neighbourhood of each cell (24x24 pixels at
 ``block = 8``, about one person or one vehicle). A spot's motion is the
@@ -8,28 +8,41 @@ way). Only coherent spots (``R >= direction_coherence``) moving at a real
 speed take part, so that the swinging limbs of a walker and flow noise never
 count: a spot's direction is the direction of an object, not of its parts.
 
-The reference is, per spot, the histogram of the coherent directions it took
-(8 sectors) in the frames judged normal, pooled over the 3x3 neighbouring
-spots. A direction's probability there is its Dirichlet posterior mean
-``p = (c + a) / (N + 8 a)`` (``a = PRIOR``). It is called rare only where the
-spot has seen ``direction_evidence`` frames of coherent motion or more (before
-that every direction is new: a path seen twice tells nothing). The criterion of
-a spot is the surprise ``-log p`` in units of ``-log rare_frequency`` (1 at
-the rare frequency); of a window, the largest of its spots.
+A direction is *rare* where the evidence says its frequency is below
+``rare_frequency`` with confidence: the criterion of a spot is ``-log u`` in
+units of ``-log rare_frequency`` (1 at the rare frequency), where ``u`` is the
+upper confidence bound (Wilson score, one-sided ``direction_confidence``) of its
+direction's frequency among ``N`` observations of coherent motion. A handful
+of observations never makes a direction rare (0 of 5 bounds the frequency at
+0.35 with 95 % confidence, a surprise of 0.35), a lane does. Two
+references, the larger surprise counts:
 
-A walkway with walkers going both ways makes both directions normal; a lane
-with one direction makes the opposite rare (counter-flow), and a vehicle that
-turns where traffic goes straight moves in directions no spot there has seen
-(a U-turn).
+*its line, now* (spatial contrast, :func:`line_surprise`)
+    The coherent spots of this frame on the spot's line of motion (the cells
+    along its direction, both ways, across the whole view, three cells wide),
+    outside its own spot: a walker against a lane of walkers moves against
+    everything on its line, from the first frame it is in view; a walker on a
+    two-way walkway shares its line with walkers both ways, or with none.
+*its place, before* (:class:`DirectionReference`)
+    The coherent directions its spot took in the last ``reference_s``, counted
+    ``direction_lag_s`` late (an object never makes its own direction normal
+    while it passes), in passages, pooled over the 3x3 neighbouring spots, with
+    the whole scene's frequencies as a prior worth ``direction_prior`` passages.
+
+Neighbouring sectors share half of each count (45 degrees off a path is the
+same path with flow error).
 """
 
 from __future__ import annotations
 
 from collections import deque
+from functools import lru_cache
+from statistics import NormalDist
 
 import numpy as np
 
-__all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "DirectionReference", "type_surprise", "TurnTracker"]
+__all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "wilson_upper", "line_surprise", "DirectionReference",
+           "type_surprise", "TurnTracker"]
 
 #: Direction sectors of the spot histograms.
 N_SECTORS = 8
@@ -44,6 +57,111 @@ def box3(a: np.ndarray) -> np.ndarray:
     p[1:-1, 1:-1] = a
     r = p[:-2] + p[1:-1] + p[2:]
     return r[:, :-2] + r[:, 1:-1] + r[:, 2:]
+
+
+#: Half of each sector's count stays, a quarter goes to each neighbouring sector (a circulant matrix).
+_SHARE = 0.5 * np.eye(N_SECTORS) + 0.25 * (np.roll(np.eye(N_SECTORS), 1, 1) + np.roll(np.eye(N_SECTORS), -1, 1))
+
+
+def _share(c: np.ndarray) -> np.ndarray:
+    """Half of each sector's count stays, a quarter goes to each neighbouring sector (last axis)."""
+    return c @ _SHARE
+
+
+def wilson_upper(n, N, confidence: float):
+    """Upper Wilson score bound of a frequency seen ``n`` times in ``N`` observations (1 where ``N`` is 0).
+
+    One-sided at ``confidence``: with ``n = 0`` it is ``z^2 / (N + z^2)``
+    (``z`` the standard normal quantile of ``confidence``; 0 of 50 at 95 %:
+    0.051).
+    """
+    z = NormalDist().inv_cdf(float(confidence))
+    n = np.asarray(n, float)
+    N = np.asarray(N, float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ph = np.clip(n / N, 0.0, 1.0)
+        z2n = z * z / N
+        u = (ph + z2n / 2 + z * np.sqrt(np.maximum(ph * (1 - ph) / N + z2n * z2n / (4 * z * z), 0.0))) / (1 + z2n)
+    return np.where(N > 1e-9, np.clip(u, 1e-12, 1.0), 1.0)
+
+
+#: Cells within this many steps of a spot's centre along its line are its own spot (pooled 3x3 of a 3x3 spot).
+OWN_SPOT = 2
+
+
+@lru_cache(maxsize=16)
+def _line_index(shape: tuple[int, int]):
+    """Per orientation (horizontal, falling diagonal, vertical, rising diagonal: sectors k and k + 4), each
+    cell's line number, and the cells within ``OWN_SPOT`` steps of it along that line (flat indices of the
+    field padded by one cell, whose border is 0: outside the field)."""
+    H, W = shape
+    y, x = np.mgrid[0:H, 0:W]
+    out = []
+    for dx, dy, line in ((1, 0, y), (1, 1, x - y + H - 1), (0, 1, x), (-1, 1, x + y)):
+        near = []
+        for j in range(-OWN_SPOT, OWN_SPOT + 1):
+            yy, xx = y + j * dy, x + j * dx
+            ok = (yy >= 0) & (yy < H) & (xx >= 0) & (xx < W)
+            near.append(np.where(ok, (yy + 1) * (W + 2) + xx + 1, 0).ravel())
+        line = line.ravel()
+        n_lines = int(line.max()) + 1
+        out.append((line, n_lines, (line[:, None] * N_SECTORS + np.arange(N_SECTORS)).ravel(), np.stack(near)))
+    return out
+
+
+def _box3_padded(a: np.ndarray) -> np.ndarray:
+    """:func:`box3` of ``a`` (h, w, k), returned with a border of zeros (h + 2, w + 2, k)."""
+    p = np.zeros((a.shape[0] + 4, a.shape[1] + 4) + a.shape[2:], dtype=float)
+    p[2:-2, 2:-2] = a
+    r = p[:-2] + p[1:-1] + p[2:]
+    r = r[:, :-2] + r[:, 1:-1] + r[:, 2:]
+    r[0] = r[-1] = 0.0
+    r[:, 0] = r[:, -1] = 0.0
+    return r
+
+
+def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) -> np.ndarray:
+    """Each coherent spot's surprise at its direction among the coherent spots on its line of motion, now.
+
+    The line is the field's cells along the spot's direction (both ways, the
+    whole view) pooled three cells wide, less the spot's own cells (within
+    ``OWN_SPOT`` steps); the evidence is the number of coherent spot-sized
+    places on it (each cell's 3x3 neighbourhood's share of coherent cells) and
+    the frequency is that of the spot's direction among them. 1 at
+    ``rare_frequency``, 0 where the spot does not move coherently.
+
+    Parameters
+    ----------
+    sector : (h, w) int
+        Each spot's sector (:func:`spot_motion`), -1 where it does not move coherently.
+    rare_frequency, confidence : float
+        See :func:`wilson_upper`.
+    """
+    sector = np.asarray(sector)
+    H, W = sector.shape
+    flat = np.flatnonzero(sector >= 0)
+    out = np.zeros(H * W)
+    if not len(flat):
+        return out.reshape(H, W)
+    s = sector.ravel()[flat].astype(np.int64)
+    onehot = np.zeros((H * W, N_SECTORS))
+    onehot[flat, s] = 1.0
+    c = _box3_padded(onehot.reshape(H, W, N_SECTORS)) / 9.0  # (H + 2, W + 2, 8), zero border
+    inner = c[1:-1, 1:-1].ravel()
+    cp = c.reshape(-1, N_SECTORS)
+    on_line = np.zeros((len(flat), N_SECTORS))
+    for o, (line, n_lines, line8, near) in enumerate(_line_index((H, W))):
+        pick = np.flatnonzero((s % 4) == o)
+        if not len(pick):
+            continue
+        cells = flat[pick]
+        total = np.bincount(line8, weights=inner, minlength=n_lines * N_SECTORS).reshape(n_lines, N_SECTORS)
+        on_line[pick] = total[line[cells]] - cp[near[:, cells]].sum(0)  # the line less the spot's own cells
+    on_line = _share(np.maximum(on_line, 0.0))
+    N = on_line.sum(-1)
+    n = on_line[np.arange(len(flat)), s]
+    out[flat] = np.log(wilson_upper(n, N, confidence)) / np.log(rare_frequency)
+    return out.reshape(H, W)
 
 
 def spot_motion(m: np.ndarray, direction: np.ndarray, min_speed: float, coherence: float):
@@ -143,22 +261,31 @@ class DirectionReference:
         r, c = np.nonzero(sector >= 0)
         self.counts[r, c, sector[r, c].astype(np.int64)] += sign * w[r, c]
 
-    def surprise(self, sector: np.ndarray, prior: float, rare_frequency: float) -> np.ndarray:
-        """Each coherent spot's surprise at its direction, 1 at ``rare_frequency`` (0 where not moving).
+    def surprise(self, sector: np.ndarray, prior: float, rare_frequency: float, confidence: float) -> np.ndarray:
+        """Each coherent spot's surprise at its direction for its place, 1 at ``rare_frequency`` (0 where not moving).
 
-        The probability of a direction at a spot is the posterior mean of a
-        Dirichlet whose prior is the whole scene's direction frequencies with
-        the weight of ``prior`` passages: where a spot has seen little, a
-        direction is as rare as it is in the scene; where it has seen much,
-        as rare as it is there.
+        The frequency of a direction at a spot is bounded from above
+        (:func:`wilson_upper`) over the spot's passages and a prior of the
+        whole scene's direction frequencies worth ``prior`` passages: where a
+        spot has seen few passages, no direction is rare there.
         """
-        c = box3(self.counts) / 9.0
-        c = 0.5 * c + 0.25 * (np.roll(c, 1, -1) + np.roll(c, -1, -1))  # neighbouring sectors are alike
-        scene = c.sum((0, 1))
-        p_scene = (scene + PRIOR) / (scene.sum() + N_SECTORS * PRIOR)
-        s = np.clip(sector, 0, N_SECTORS - 1).astype(np.int64)
-        p = (np.take_along_axis(c, s[..., None], -1)[..., 0] + prior * p_scene[s]) / (c.sum(-1) + prior)
-        return np.where(sector >= 0, np.log(p) / np.log(rare_frequency), 0.0)
+        H, W = self.shape
+        out = np.zeros(H * W)
+        flat = np.flatnonzero(np.asarray(sector) >= 0)
+        if not len(flat):
+            return out.reshape(H, W)
+        scene = self.counts.sum((0, 1))  # the pooled, shared counts sum to the same (edges aside)
+        p_scene = _share((scene + PRIOR) / (scene.sum() + N_SECTORS * PRIOR))
+        p = np.zeros((H + 2, W + 2, N_SECTORS))
+        p[1:-1, 1:-1] = self.counts
+        r, c = np.divmod(flat, W)
+        c9 = sum(p[r + i, c + j] for i in range(3) for j in range(3)) / 9.0  # (n, 8): the 3x3 neighbouring spots
+        c9 = _share(c9)
+        s = np.asarray(sector).ravel()[flat].astype(np.int64)
+        n = c9[np.arange(len(flat)), s] + prior * p_scene[s]
+        u = wilson_upper(n, c9.sum(-1) + prior, confidence)
+        out[flat] = np.log(u) / np.log(rare_frequency)
+        return out.reshape(H, W)
 
 
 def type_surprise(counts: np.ndarray, typ: np.ndarray, moving: np.ndarray, evidence: float,

@@ -141,6 +141,12 @@ class DetectorConfig:
         Direction criterion: the whole scene's direction frequencies weigh as
         much as this many passages of objects through a spot; where a spot has
         seen fewer, a direction is as rare as it is in the scene.
+    direction_confidence : float
+        Direction criterion: a direction is rare where the upper bound of its
+        frequency at this one-sided confidence (Wilson score) is below
+        ``rare_frequency``, among the coherent spots on its line of motion in
+        this frame or the passages its place saw (a handful of observations
+        never makes a direction rare).
     direction_lag_s : float
         Direction criterion: a frame enters the direction reference this many
         seconds late, so that an object never makes its own direction normal
@@ -205,11 +211,12 @@ class DetectorConfig:
     use_cp_shift: bool = False
     cp_min_fit: float = 0.8
     ego_motion: bool = True
-    criteria: str = "magnitude,speed,divergence,cp_shift"
+    criteria: str = "magnitude,speed,direction,divergence,cp_shift"
     speed_ratio: float = 2.5
     rare_frequency: float = 0.05
     direction_coherence: float = 0.8
     direction_prior: float = 2.0
+    direction_confidence: float = 0.95
     direction_lag_s: float = 1.0
     type_evidence_s: float = 2.0
     turn_s: float = 0.4
@@ -259,6 +266,7 @@ class DetectorConfig:
         check_float_range("speed_ratio", self.speed_ratio, 1.0, float("inf"), lo_open=True, hi_open=True)
         check_float_range("direction_coherence", self.direction_coherence, 0.0, 1.0)
         check_float_range("direction_prior", self.direction_prior, 0.0, float("inf"), lo_open=True, hi_open=True)
+        check_float_range("direction_confidence", self.direction_confidence, 0.5, 1.0, hi_open=True)
         check_float_range("direction_lag_s", self.direction_lag_s, 0.0, 3600.0)
         check_float_range("type_evidence_s", self.type_evidence_s, 0.0, 3600.0)
         check_float_range("turn_s", self.turn_s, 0.0, 60.0, lo_open=True)

@@ -21,11 +21,15 @@ criterion is 1 at its threshold:
     reference's lower quartile of that, confirmed by this frame's own: a bike among
     walkers, wherever it is, however few cells it covers. Scored from the
     first frame (an empty reference: the frame's own levels).
-``direction`` (not in the default score: see docs/detector.md, ablation)
+``direction``
     A coherently moving 3x3-cell spot (one object, not a walker's limbs) moves
-    in a direction rare for its place: its surprise ``-log p`` in units of
-    ``-log rare_frequency``, with ``p`` from the spot's own lagged history and
-    the whole scene's (counter-flow, a U-turn; :mod:`flowportrait.detect._direction`).
+    in a direction rare for its line of motion in this frame (the coherent
+    spots along its direction across the view: a walker against a lane of
+    walkers, from the first frame it is in view) or for its place (its spot's
+    lagged history): ``-log u`` in units of ``-log rare_frequency``, ``u`` the
+    upper confidence bound (``direction_confidence``) of the direction's
+    frequency there, so that a handful of observations never makes a
+    direction rare (:mod:`flowportrait.detect._direction`).
 ``type`` (not in the default score)
     A window with motion in at least a fifth of its cells takes a portrait type
     whose frequency among the frames it moved in is below ``rare_frequency``
@@ -83,7 +87,7 @@ from .criteria import (
 )
 from ._reliability import CutRule
 from ._speed import second_fastest
-from ._direction import N_SECTORS, DirectionReference, TurnTracker, spot_motion, type_surprise
+from ._direction import N_SECTORS, DirectionReference, TurnTracker, line_surprise, spot_motion, type_surprise
 from ._direction import box3 as _box3
 from .ego import INLIER_TOLERANCE
 from .presets import DetectorConfig
@@ -388,8 +392,10 @@ class SceneScorer:
             e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg,
                                          noise=INLIER_TOLERANCE * ego.speed if ego_on else 0.0)
             e_cp = cp_criterion(cp, self._cp.values(), features, cfg)
-            if "direction" in self._use:  # coherent spots moving in a direction rare for their place
-                surprise = self._dirref.surprise(sector, cfg.direction_prior, cfg.rare_frequency)
+            if "direction" in self._use:  # coherent spots moving in a direction rare for their line or place
+                surprise = np.maximum(
+                    line_surprise(sector, cfg.rare_frequency, cfg.direction_confidence),
+                    self._dirref.surprise(sector, cfg.direction_prior, cfg.rare_frequency, cfg.direction_confidence))
                 crit[1] = surprise.ravel()[cells].max(1)
             if "type" in self._use:  # portrait type rare for the window, among the frames it moved in
                 crit[2] = type_surprise(self._type_counts, typ, typ_moving, self._type_evidence, cfg.rare_frequency)
