@@ -211,7 +211,7 @@ class DetectorConfig:
     use_cp_shift: bool = False
     cp_min_fit: float = 0.8
     ego_motion: bool = True
-    criteria: str = "magnitude,speed,direction,divergence,cp_shift"
+    criteria: str = "magnitude,speed,divergence,cp_shift"
     speed_ratio: float = 2.5
     rare_frequency: float = 0.05
     direction_coherence: float = 0.8

@@ -21,7 +21,7 @@ criterion is 1 at its threshold:
     reference's lower quartile of that, confirmed by this frame's own: a bike among
     walkers, wherever it is, however few cells it covers. Scored from the
     first frame (an empty reference: the frame's own levels).
-``direction``
+``direction`` (not in the default score: see docs/detector.md)
     A coherently moving 3x3-cell spot (one object, not a walker's limbs) moves
     in a direction rare for its line of motion in this frame (the coherent
     spots along its direction across the view: a walker against a lane of
