@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from flowportrait.detect import Detector, get_preset
-from flowportrait.detect._direction import N_SECTORS, PRIOR, DirectionReference, TurnTracker, spot_motion, type_surprise
+from flowportrait.detect._direction import (
+    N_SECTORS, PRIOR, DirectionReference, TurnTracker, spot_motion, turn_evidence, type_surprise,
+)
 
 FPS = 30.0
 W, H = 256, 128
@@ -137,31 +139,61 @@ def test_type_surprise_needs_evidence_and_counts_moving_frames_only():
     assert type_surprise(counts, np.array([1, 7]), np.array([True, False]), 20, 0.05)[0] < 1.0
 
 
-def _blob_stream(headings, speed=1.5, shape=(20, 20)):
-    """Cell maps of a 4x4-cell object at the centre moving with the given heading (radians) in each frame."""
+def _blob_stream(headings, speed=1.5, shape=(20, 20), rows=slice(8, 12), cols=slice(8, 12)):
+    """Cell maps of an object (a 4x4-cell block at the centre) moving with the given heading (radians) in each frame."""
     for th in headings:
         m = np.zeros(shape)
-        m[8:12, 8:12] = speed
+        m[rows, cols] = speed
         yield m, np.full(shape, th)
 
 
-@pytest.mark.parametrize("rate_deg, expected", [(0.0, 0.0), (4.0, 4.0 * 12)])
-def test_turn_tracker_measures_a_steady_turn(rate_deg, expected):
-    """An object whose heading turns 4 degrees a frame turned 48 degrees over 12 frames; a straight one 0."""
-    tr = TurnTracker((20, 20), 12)
-    for m, d in _blob_stream(np.radians(rate_deg) * np.arange(40)):
-        out = tr.update(m, d, 0.5, 0.8)
-    assert np.degrees(out.max()) == pytest.approx(expected, abs=0.5)
+def _turn_out(stream, frames=12):
+    tr = TurnTracker((20, 20), frames)
+    return [tr.update(m, d, 0.5, 0.8) for m, d in stream]
+
+
+@pytest.mark.parametrize("rate_deg", [0.0, 4.0])
+def test_turn_tracker_measures_a_steady_turn(rate_deg):
+    """Heading turning 4 degrees a frame for 40 frames: the turn since the first window, 39 x 4 = 156 degrees."""
+    out = _turn_out(_blob_stream(np.radians(rate_deg) * np.arange(40)))
+    assert np.degrees(out[-1].max()) == pytest.approx(rate_deg * 39, abs=0.5)
+
+
+def test_turn_tracker_adds_up_a_whole_u_turn_and_drops_when_it_ends():
+    """20 frames east, a U-turn of 4 degrees a frame (45 frames, 180 degrees), 20 frames west: the whole turn
+    (not the 48 degrees of one 12-frame window) while it turns, nothing within a few frames of its end."""
+    heading = np.radians(4.0) * np.clip(np.arange(85) - 20, 0, 45)
+    out = [o.max() for o in _turn_out(_blob_stream(heading))]
+    assert np.degrees(out[65]) == pytest.approx(180.0, abs=1.0)  # frame 65: the last step of the turn
+    assert np.degrees(out[40]) == pytest.approx(80.0, abs=1.0)  # on the way: the heading so far
+    assert max(out[:22]) == 0.0  # straight, and a turn within the direction error (4 degrees)
+    assert max(out[69:]) == 0.0  # four frames after its end
+    # the criterion: octaves above the direction error, 1 at turn_angle, the U-turn log(36) / log(12) at 60
+    assert turn_evidence(out[65], np.radians(60.0)) == pytest.approx(np.log(180.0 / 5.0) / np.log(12.0), rel=0.01)
+
+
+def test_turn_evidence_is_a_log_ratio_above_the_direction_error():
+    a = np.radians([2.0, 5.0, 20.0, 60.0, 120.0])
+    got = turn_evidence(a, np.radians(60.0))
+    assert got == pytest.approx([0.0, 0.0, np.log(4.0) / np.log(12.0), 1.0, np.log(24.0) / np.log(12.0)])
 
 
 def test_turn_tracker_ignores_jitter_and_a_change_of_object():
     rng = np.random.default_rng(0)
-    tr = TurnTracker((20, 20), 12)
     jitter = np.radians(20.0) * rng.standard_normal(60)  # a walker's gait: the heading swings, not steadily
-    assert max(tr.update(m, d, 0.5, 0.8).max() for m, d in _blob_stream(jitter)) < np.radians(1.0)
-    tr = TurnTracker((20, 20), 12)
+    assert max(o.max() for o in _turn_out(_blob_stream(jitter))) < np.radians(1.0)
     jump = np.where(np.arange(60) < 30, 0.0, np.pi / 2)  # one object going east, then another going north
-    assert max(tr.update(m, d, 0.5, 0.8).max() for m, d in _blob_stream(jump)) < np.radians(1.0)
-    tr = TurnTracker((20, 20), 12)
+    assert max(o.max() for o in _turn_out(_blob_stream(jump))) < np.radians(1.0)
     slow = [(m * 0.1, d) for m, d in _blob_stream(np.radians(4.0) * np.arange(40))]  # below the speed floor
-    assert max(tr.update(m, d, 0.5, 0.8).max() for m, d in slow) < np.radians(1.0)
+    assert max(o.max() for o in _turn_out(slow)) < np.radians(1.0)
+
+
+def test_turn_tracker_follows_objects_with_room_around_them_inside_the_field():
+    """A body that fills every 7x7-cell neighbourhood (a face close to the camera) turning as steadily as a
+    U-turn: no turn; an object at the field's border: only neighbourhoods that lie inside the field follow it;
+    the same object in the open: the turn."""
+    heading = np.radians(4.0) * np.arange(40)
+    assert max(o.max() for o in _turn_out(_blob_stream(heading, rows=slice(0, 20), cols=slice(0, 20)))) == 0.0
+    edge = _turn_out(_blob_stream(heading, rows=slice(8, 12), cols=slice(0, 2)))[-1]
+    assert edge[:, :3].max() == 0.0 and np.degrees(edge[:, 3:].max()) > 150.0
+    assert np.degrees(_turn_out(_blob_stream(heading))[-1].max()) > 150.0

@@ -188,3 +188,50 @@ def test_second_fastest_leaves_out_a_box_around_the_fastest_spot():
     assert second_fastest(local, 10) == 2.0
     assert second_fastest(local, 3) == 4.0
     assert second_fastest(np.full((4, 4), 1.0), 10) == 0.0  # the box covers the whole field
+
+
+def _u_turn(n_frames=200, start=100, speed=1.5, radius=20.0, seed=0):
+    """Walkers going right in two bands, and a 2x2-cell vehicle driving right through the middle, making a
+    U-turn of ``radius`` px at ``speed`` px / frame from frame ``start`` and driving back; labels: the turn."""
+    rng = np.random.default_rng(seed)
+    maps = walkers(n_frames, rng, n=4)
+    maps[:, 8:22] = 0.0  # the walkers keep to the bands above and below the junction
+    dirs = np.zeros_like(maps)
+    cx, cy = W * B / 2, H * B / 2  # the turn's centre (px)
+    n_turn = int(round(np.pi * radius / speed))
+    labels = np.zeros(n_frames, int)
+    labels[start:start + n_turn] = 1
+    for t in range(n_frames):
+        s = speed * (t - start)
+        if s < 0:  # eastbound in the lower lane
+            x, y, th = cx + s, cy + radius, 0.0
+        elif t < start + n_turn:  # on the arc, counter-clockwise on screen
+            phi = np.pi / 2 - s / radius
+            x, y, th = cx + radius * np.cos(phi), cy + radius * np.sin(phi), -s / radius
+        else:  # westbound in the upper lane
+            x, y, th = cx - (s - np.pi * radius), cy - radius, np.pi
+        if 0 <= x < W * B - B:
+            r, c = int(y // B), int(x // B)
+            maps[t, r:r + 2, c:c + 2] = speed
+            dirs[t, r:r + 2, c:c + 2] = th
+    return maps, dirs, labels
+
+
+def test_u_turn_among_straight_traffic_ranks_above_it():
+    """One vehicle's steady U-turn is what the default score ranks highest (frame AUC, sklearn: its first two
+    frames turn within the direction error, and the turn still counts for 4 frames after its end, 0.94 here);
+    without the turn criterion the slow turning vehicle ranks below the traffic."""
+    from sklearn.metrics import roc_auc_score
+
+    maps, dirs, labels = _u_turn()
+    got = {}
+    for crit in ("default", "magnitude,speed,divergence,cp_shift"):
+        cfg = get_preset("default") if crit == "default" else get_preset("default", criteria=crit)
+        sc = SceneScorer(cfg, FPS)
+        out = [sc.update(feats(i, m, d)) for i, (m, d) in enumerate(zip(maps, dirs))]
+        got[crit] = roc_auc_score(labels, [r.score for r in out]), [r.components["turn"] for r in out]
+    auc, turn = got["default"]
+    assert auc >= 0.9 and got["magnitude,speed,divergence,cp_shift"][0] < 0.8
+    on = np.flatnonzero(labels)
+    assert min(turn[on[len(on) // 2]:on[-1]]) > 1.0  # past 90 degrees it counts as a U-turn
+    assert max(turn[:on[0]] + turn[on[-1] + 6:]) < 0.5  # straight traffic: no turn

@@ -29,7 +29,8 @@ from collections import deque
 
 import numpy as np
 
-__all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "DirectionReference", "type_surprise", "TurnTracker"]
+__all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "DirectionReference", "type_surprise", "TurnTracker",
+           "turn_evidence"]
 
 #: Direction sectors of the spot histograms.
 N_SECTORS = 8
@@ -187,10 +188,18 @@ def type_surprise(counts: np.ndarray, typ: np.ndarray, moving: np.ndarray, evide
 
 #: Cells (per side) of the neighbourhood whose dominant motion the turn criterion follows (56 px at block 8).
 TURN_SPOT = 7
-#: A turn is steady when the direction's residual about its straight-line fit in time stays below this (radians).
+#: A turn is steady when the direction's residual about its straight-line fit in time stays below this (radians);
+#: a window that turned by less than this is not turning (its turn is within that error), and the turn
+#: criterion counts a turn in octaves above it.
 TURN_STEADY = np.radians(5.0)
 #: Between two frames the dominant direction of one object turns by less than this (radians); more: another object.
 TURN_STEP = np.pi / 4
+#: Still turning: the last half of the window turned at least this share of the window's mean rate, the same way
+#: (a turn that ends stops counting within a few frames, not a window later).
+TURN_KEEP = 0.5
+#: A neighbourhood whose cells nearly all move (more than this share) lies inside a larger moving body (a face,
+#: a hand close to the camera): its motion is a part of that body's, not an object's path, and is not followed.
+TURN_FILL = 0.9
 
 
 def _box(a: np.ndarray, k: int) -> np.ndarray:
@@ -202,18 +211,26 @@ def _box(a: np.ndarray, k: int) -> np.ndarray:
 
 
 class TurnTracker:
-    """How far the dominant motion of each neighbourhood turned, steadily, over the last ``frames`` frames.
+    """How far the dominant motion of each neighbourhood has turned, steadily, in its current turn.
 
     The dominant motion of a cell's ``TURN_SPOT`` x ``TURN_SPOT`` neighbourhood
     is the magnitude-weighted mean of its moving cells' motion; it is followed
     from frame to frame while it stays coherent (mean resultant length at least
-    ``coherence``) and fast (magnitude-weighted speed at least ``min_speed``) and
-    turns by less than ``TURN_STEP`` per frame (one object). Where it has been
-    followed for ``frames`` frames, the turn is the slope of a straight-line
-    fit of its unwrapped direction against time, times the duration, counted
-    only where the fit's residual is below ``TURN_STEADY``: an object turning
-    at a steady rate (a vehicle making a U-turn), not a walker's gait or two
-    objects in turn. No look-ahead.
+    ``coherence``) and fast (magnitude-weighted speed at least ``min_speed``),
+    turns by less than ``TURN_STEP`` per frame (one object), lies inside the
+    field (at the border an object enters or leaves view) and holds still cells
+    too (``TURN_FILL``: an object with room around it, not a part of a larger
+    body). Over the last ``frames`` frames (a window) of a followed motion, its
+    unwrapped direction is *turning* where it is steady (its residual about a
+    straight-line fit in time below ``TURN_STEADY``), turned by more than that
+    residual, and still turns (its last half at least ``TURN_KEEP`` of the
+    window's mean rate, the same way). A *turn* is a run of frames turning the
+    same way; its angle is how far the direction turned since the start of the
+    run's first window. An object turning at a steady rate (a vehicle making a
+    U-turn, at any rate its flow resolves) adds up to its whole turn (180
+    degrees); a walker's gait, two objects in turn or a straight motion start
+    none; the angle drops to 0 within a few frames once the turning ends, and a
+    turn that is interrupted starts again. No look-ahead.
     """
 
     def __init__(self, shape: tuple[int, int], frames: int):
@@ -223,17 +240,25 @@ class TurnTracker:
         self._acc = np.zeros(self.shape)
         self._run = np.zeros(self.shape, np.int64)
         self._hist: deque = deque(maxlen=self.frames + 1)
+        self._base = np.zeros(self.shape)  # the direction at the start of the current turn
+        self._way = np.zeros(self.shape)  # the sense of the current turn (+1, -1; 0: none)
+        self._half = max(1, int(round(0.5 * self.frames)))
         t = np.arange(self.frames + 1) - self.frames / 2.0
         self._t = t / (t ** 2).sum()
+        r = TURN_SPOT // 2
+        self._inside = np.zeros(self.shape, bool)
+        self._inside[r:self.shape[0] - r, r:self.shape[1] - r] = True
 
     def update(self, m: np.ndarray, direction: np.ndarray, min_speed: float, coherence: float) -> np.ndarray:
-        """The steady turn (radians, >= 0) of each cell's neighbourhood over the last ``frames`` frames."""
+        """The angle (radians, >= 0) each cell's neighbourhood has turned in its current steady turn."""
         k = TURN_SPOT
-        z = _box(np.stack([m * np.cos(direction), m * np.sin(direction), m, m * m], -1), k)
+        z = _box(np.stack([m * np.cos(direction), m * np.sin(direction), m, m * m, (m > 0).astype(float)], -1), k)
         Z = z[..., 0] + 1j * z[..., 1]
         res = np.abs(Z)
-        # coherent, and its magnitude-weighted speed (slow flow-noise cells weigh little) a real speed
-        ok = (z[..., 2] > 0) & (res >= coherence * z[..., 2]) & (z[..., 3] >= min_speed * z[..., 2])
+        # coherent, and its magnitude-weighted speed (slow flow-noise cells weigh little) a real speed; one
+        # object with room around it, inside the field
+        ok = ((z[..., 2] > 0) & (res >= coherence * z[..., 2]) & (z[..., 3] >= min_speed * z[..., 2])
+              & (z[..., 4] <= TURN_FILL * k * k) & self._inside)
         step = np.angle(Z * np.conj(self._prev))
         follow = ok & (self._prev != 0) & (np.abs(step) < TURN_STEP)
         self._acc = np.where(follow, self._acc + step, 0.0)
@@ -243,8 +268,26 @@ class TurnTracker:
         if len(self._hist) <= self.frames:
             return np.zeros(self.shape)
         h = np.asarray(self._hist)
-        h = h - h.mean(0)
-        slope = np.tensordot(self._t, h, 1)  # radians per frame
+        net = h[-1] - h[0]  # the turn over the window
+        way = np.sign(net)
+        hc = h - h.mean(0)
+        slope = np.tensordot(self._t, hc, 1)  # radians per frame
         fit = slope * (np.arange(self.frames + 1) - self.frames / 2.0)[:, None, None]
-        steady = np.sqrt(((h - fit) ** 2).mean(0)) < TURN_STEADY
-        return np.where((self._run >= self.frames) & steady, np.abs(slope) * self.frames, 0.0)
+        steady = np.sqrt(((hc - fit) ** 2).mean(0)) < TURN_STEADY
+        recent = (h[-1] - h[-1 - self._half]) * way  # the last half's turn, the window's way positive
+        turning = ((self._run >= self.frames) & steady & (np.abs(net) > TURN_STEADY)
+                   & (recent * self.frames >= TURN_KEEP * np.abs(net) * self._half))
+        go_on = turning & (way == self._way)  # the turn goes on: its start stays
+        self._base = np.where(go_on, self._base, h[0])
+        self._way = np.where(turning, way, 0.0)
+        return np.where(turning, np.abs(h[-1] - self._base), 0.0)
+
+
+def turn_evidence(angle: np.ndarray, turn_angle: float) -> np.ndarray:
+    """The turn criterion of a turn of ``angle`` radians: octaves above ``TURN_STEADY``, 1 at ``turn_angle``.
+
+    Like the speed and magnitude criteria, a log ratio: a turn within the flow's direction error scores 0,
+    ``turn_angle`` scores 1, a U-turn (180 degrees, with ``turn_angle`` 60) 1.44.
+    """
+    with np.errstate(divide="ignore"):
+        return np.maximum(np.log(np.maximum(angle, 1e-12) / TURN_STEADY), 0.0) / np.log(turn_angle / TURN_STEADY)

@@ -143,8 +143,10 @@ class DetectorConfig:
         taken over the frames in which it moved).
     turn_s, turn_angle : float
         Turn criterion: the dominant motion of a 7x7-cell neighbourhood
-        turning steadily by ``turn_angle`` degrees within ``turn_s`` seconds
-        counts 1 (a vehicle making a U-turn; a walker's gait is not steady).
+        turning steadily (every ``turn_s`` seconds of it steady and still
+        turning) by ``turn_angle`` degrees in all counts 1, on a log scale
+        above the 5-degree direction error (a vehicle making a U-turn, 180
+        degrees, 1.44; a walker's gait is not steady).
     release_s : float
         Scene scorer: the anomalous state ends after the evidence has stayed
         below 1 for this long (seconds) ...
@@ -196,7 +198,7 @@ class DetectorConfig:
     use_cp_shift: bool = False
     cp_min_fit: float = 0.8
     ego_motion: bool = True
-    criteria: str = "magnitude,speed,divergence,cp_shift"
+    criteria: str = "magnitude,speed,turn,divergence,cp_shift"
     speed_ratio: float = 2.5
     rare_frequency: float = 0.05
     direction_coherence: float = 0.8

@@ -31,9 +31,11 @@ criterion is 1 at its threshold:
     whose frequency among the frames it moved in is below ``rare_frequency``
     (log scale: 1 at that frequency; a new source, sink or rotation), once it
     has moved for ``type_evidence_s``.
-``turn`` (not in the default score)
-    The dominant motion of a 7x7-cell neighbourhood turns steadily by
-    ``turn_angle`` degrees within ``turn_s`` (one object turning, a U-turn;
+``turn``
+    One object's motion turning steadily: how far the dominant motion of a
+    7x7-cell neighbourhood has turned since it started turning, each
+    ``turn_s`` of it steady and still turning, in octaves above the flow's
+    direction error, 1 at ``turn_angle`` degrees (a U-turn: 180;
     :class:`~flowportrait.detect._direction.TurnTracker`).
 ``divergence``
     The whole-frame divergence of the compensated field as a robust z-score.
@@ -83,7 +85,7 @@ from .criteria import (
 )
 from ._reliability import CutRule
 from ._speed import second_fastest
-from ._direction import N_SECTORS, DirectionReference, TurnTracker, spot_motion, type_surprise
+from ._direction import N_SECTORS, DirectionReference, TurnTracker, spot_motion, turn_evidence, type_surprise
 from ._direction import box3 as _box3
 from .ego import INLIER_TOLERANCE
 from .presets import DetectorConfig
@@ -215,10 +217,9 @@ class SceneScorer:
         self._h_crit = RingBuffer(GLITCH_FRAMES, (3,))
         self._h_win = RingBuffer(k, (3, n))
         self._turn = TurnTracker(shape, self._turn_frames)
-        self._h_turn = RingBuffer(GLITCH_FRAMES, (n,))
         self._h_div = RingBuffer(k)
         A = max(1, self._absorb)
-        self._recent = {"mag": RingBuffer(A, (n,)), "fast": RingBuffer(A), "div": RingBuffer(A)}
+        self._recent = {"mag": RingBuffer(A, (n,)), "fast": RingBuffer(A), "div": RingBuffer(A), "turn": RingBuffer(A)}
         self._h_speed_new = RingBuffer(GLITCH_FRAMES)
         self._alarm = _Alarm(stale=self._R if L is None else 0)  # a learned reference is no reference being learnt
         self._state = False
@@ -394,7 +395,7 @@ class SceneScorer:
             if "type" in self._use:  # portrait type rare for the window, among the frames it moved in
                 crit[2] = type_surprise(self._type_counts, typ, typ_moving, self._type_evidence, cfg.rare_frequency)
         if turned is not None and have_ref:  # the steady turn of a neighbourhood's dominant motion, 1 at turn_angle
-            crit[3] = turned.ravel()[cells].max(1) / np.radians(cfg.turn_angle)
+            crit[3] = turn_evidence(turned.ravel()[cells].max(1), np.radians(cfg.turn_angle))
         # the fastest spot against the other things in view: evidence of this frame, never absorbed (the alarm's)
         with np.errstate(invalid="ignore"):
             other_now = float(np.nanmax(other, initial=0.0)) / unit if np.size(other) else 0.0
@@ -405,9 +406,8 @@ class SceneScorer:
         self._h_win.push(crit[1:])
         e_speed = float(median(self._h_crit.values()[:, 0]))
         e_dir, e_type, _ = (float(v) for v in median(self._h_win.values(), axis=0).max(1))
-        # the turn is already a steady change over turn_s: only a one-frame glitch is filtered
-        self._h_turn.push(crit[3])
-        e_turn = float(median(self._h_turn.values(), axis=0).max())
+        # the turn is already a steady change over turn_s (a glitch of one frame ends a turn, never starts one)
+        e_turn = float(crit[3].max())
 
         gf = self._gfit.values()
         one_portrait = bool(len(gf) and np.isfinite(gf).any() and float(_nanmedian(gf)) >= cfg.cp_min_fit)
@@ -520,10 +520,13 @@ class SceneScorer:
                 speed_now = (np.log2(max(fastest, 1e-6)) - level) / np.log2(cfg.speed_ratio)
             speed_now = max(0.0, float(speed_now) if np.isfinite(speed_now) else 0.0, other_now)
             recent = {"magnitude": e_mag, "divergence": e_div}
+            # the turn beyond the recent frames' typical one (a hand that moves in arcs again and again is absorbed)
+            recent["turn"] = max(0.0, values["turn"] - float(median(rc["turn"].values())))
         self._h_speed_new.push(speed_now)
         rc["mag"].push(x)
         rc["fast"].push(fastest)
         rc["div"].push(dv)
+        rc["turn"].push(values["turn"])
         if recent is None:
             return E
         recent["speed"] = float(median(self._h_speed_new.values()))
