@@ -219,7 +219,7 @@ def _u_turn(n_frames=200, start=100, speed=1.5, radius=20.0, seed=0):
 
 def test_u_turn_among_straight_traffic_ranks_above_it():
     """One vehicle's steady U-turn is what the default score ranks highest (frame AUC, sklearn: its first two
-    frames turn within the direction error, and the turn still counts for 4 frames after its end, 0.94 here);
+    frames turn within the direction error, and the turn still counts for 4 frames after its end: 0.943);
     without the turn criterion the slow turning vehicle ranks below the traffic."""
     from sklearn.metrics import roc_auc_score
 

@@ -197,6 +197,10 @@ TURN_STEP = np.pi / 4
 #: Still turning: the last half of the window turned at least this share of the window's mean rate, the same way
 #: (a turn that ends stops counting within a few frames, not a window later).
 TURN_KEEP = 0.5
+#: ... and its turn over the window is at least this many robust standard errors of its steps from no turn
+#: (``TURN_SIGNIFICANCE`` x 1.4826 x the median absolute deviation of the steps x sqrt(frames)): a walker
+#: whose heading wanders at random is not turning, however far it wandered.
+TURN_SIGNIFICANCE = 3.0
 #: A neighbourhood whose cells nearly all move (more than this share) lies inside a larger moving body (a face,
 #: a hand close to the camera): its motion is a part of that body's, not an object's path, and is not followed.
 TURN_FILL = 0.9
@@ -223,7 +227,8 @@ class TurnTracker:
     body). Over the last ``frames`` frames (a window) of a followed motion, its
     unwrapped direction is *turning* where it is steady (its residual about a
     straight-line fit in time below ``TURN_STEADY``), turned by more than that
-    residual, and still turns (its last half at least ``TURN_KEEP`` of the
+    residual and by ``TURN_SIGNIFICANCE`` robust standard errors of its steps
+    (a heading that wanders at random is no turn), and still turns (its last half at least ``TURN_KEEP`` of the
     window's mean rate, the same way). A *turn* is a run of frames turning the
     same way; its angle is how far the direction turned since the start of the
     run's first window. An object turning at a steady rate (a vehicle making a
@@ -275,7 +280,10 @@ class TurnTracker:
         fit = slope * (np.arange(self.frames + 1) - self.frames / 2.0)[:, None, None]
         steady = np.sqrt(((hc - fit) ** 2).mean(0)) < TURN_STEADY
         recent = (h[-1] - h[-1 - self._half]) * way  # the last half's turn, the window's way positive
+        steps = np.diff(h, axis=0)
+        spread = 1.4826 * np.median(np.abs(steps - np.median(steps, 0)), 0)  # robust s.d. of the steps
         turning = ((self._run >= self.frames) & steady & (np.abs(net) > TURN_STEADY)
+                   & (np.abs(net) >= TURN_SIGNIFICANCE * spread * np.sqrt(self.frames))
                    & (recent * self.frames >= TURN_KEEP * np.abs(net) * self._half))
         go_on = turning & (way == self._way)  # the turn goes on: its start stays
         self._base = np.where(go_on, self._base, h[0])

@@ -221,6 +221,7 @@ class SceneScorer:
         A = max(1, self._absorb)
         self._recent = {"mag": RingBuffer(A, (n,)), "fast": RingBuffer(A), "div": RingBuffer(A), "turn": RingBuffer(A)}
         self._h_speed_new = RingBuffer(GLITCH_FRAMES)
+        self._turn_run = 0  # frames of the current run of turning frames (before this one)
         self._alarm = _Alarm(stale=self._R if L is None else 0)  # a learned reference is no reference being learnt
         self._state = False
         self._above = 0
@@ -520,13 +521,16 @@ class SceneScorer:
                 speed_now = (np.log2(max(fastest, 1e-6)) - level) / np.log2(cfg.speed_ratio)
             speed_now = max(0.0, float(speed_now) if np.isfinite(speed_now) else 0.0, other_now)
             recent = {"magnitude": e_mag, "divergence": e_div}
-            # the turn beyond the recent frames' typical one (a hand that moves in arcs again and again is absorbed)
-            recent["turn"] = max(0.0, values["turn"] - float(median(rc["turn"].values())))
+            # the turn beyond the largest of the recent frames before the current turn began (a hand that moves
+            # in arcs again and again is absorbed; a turn is not absorbed by its own beginning)
+            before = np.asarray(rc["turn"].values())[:max(0, len(rc["turn"]) - self._turn_run)]
+            recent["turn"] = max(0.0, values["turn"] - float(before.max(initial=0.0)))
         self._h_speed_new.push(speed_now)
         rc["mag"].push(x)
         rc["fast"].push(fastest)
         rc["div"].push(dv)
         rc["turn"].push(values["turn"])
+        self._turn_run = self._turn_run + 1 if values["turn"] > 0 else 0
         if recent is None:
             return E
         recent["speed"] = float(median(self._h_speed_new.values()))
