@@ -107,4 +107,4 @@ def test_the_same_motion_going_somewhere_raises_the_alarm(passing):
     assert not a[:START].any()
     on = np.flatnonzero(a)
     assert on.size and START <= on[0] <= START + fps  # seen when it appears
-    assert np.median(share[START + 20:START + 60]) >= scene.TRANSLATION_SHARE
+    assert np.nanmedian(share[START + 20:START + 60]) >= scene.TRANSLATION_SHARE

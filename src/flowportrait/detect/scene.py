@@ -240,8 +240,9 @@ class SceneScorer:
         self._recent = {"mag": RingBuffer(A, (n,)), "fast": RingBuffer(A), "div": RingBuffer(A), "turn": RingBuffer(A)}
         self._h_speed_new = RingBuffer(GLITCH_FRAMES)
         self._h_other = RingBuffer(GLITCH_FRAMES)  # the speed criterion's comparison with the other things in view
-        self._h_vec = RingBuffer(self._span, (*shape, 3))  # cell motion (dx, dy, |v|) of the last ``_span`` frames
-        self._vsum = np.zeros((*shape, 3))  # ... and its running sum
+        self._vring = np.zeros((self._span, 3, *shape))  # cell motion (dx, dy, |v|) of the last ``_span`` frames
+        self._vpos = 0
+        self._vsum = np.zeros((3, *shape))  # ... and its running sum
         self._turn_run = 0  # frames of the current run of turning frames (before this one)
         self._alarm = _Alarm(stale=self._R if L is None else 0)  # a learned reference is no reference being learnt
         self._state = False
@@ -362,10 +363,7 @@ class SceneScorer:
         self._last_levels = [*prev[-1:], level]
 
         # -- this frame's maps
-        theta = np.asarray(dir_c, float)
-        vec = np.stack([m * np.cos(theta), m * np.sin(theta), m], -1)
-        old = self._h_vec.push(vec)
-        self._vsum += vec if old is None else vec - old
+        self._push_motion(m, dir_c)
         local = _box3(m) / 9.0  # mean motion of each cell's 3x3 neighbourhood
         picked = local.ravel()[cells]
         fast = picked.max(1) if picked.shape[-1] else np.zeros(len(picked))  # (n,) the fastest spot of each window
@@ -504,9 +502,10 @@ class SceneScorer:
         # that motion goes somewhere (not a tree in the wind, not a hand waved in front of the lens)
         # (one object outrunning everything else in view is evidence of the frame whatever its path: a bike that
         # turns back is no flicker)
-        E_alarm, nowhere = E, False
+        E_alarm, nowhere, translation = E, False, float("nan")
         self._h_other.push(other_now)
-        translation = self._translation_share(changed | (crit[0] >= 1.0), cells)
+        if not warming and max(E, E_new) > 1.0:  # (below 1 there is nothing to gate)
+            translation = self._translation_share(changed | (crit[0] >= 1.0), cells)
         if translation < TRANSLATION_SHARE:
             kept = [values[c] for c in self._use if c not in _AMOUNT]
             if "speed" in self._use:
@@ -532,6 +531,19 @@ class SceneScorer:
         }
         return FrameScore(float(score), int(alarm), comps, changed)
 
+    def _push_motion(self, m: np.ndarray, direction) -> None:
+        """Enter this frame's cell motion vectors into the ring of the last ``smooth_s + confirm_s`` s and its sum."""
+        slot = self._vring[self._vpos]
+        self._vsum -= slot
+        np.cos(direction, out=slot[0])
+        np.sin(direction, out=slot[1])
+        slot[:2] *= m
+        slot[2] = m
+        if not np.isfinite(slot).all():  # (a cell without a direction moves nowhere)
+            np.nan_to_num(slot, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        self._vsum += slot
+        self._vpos = (self._vpos + 1) % len(self._vring)
+
     def _translation_share(self, windows: np.ndarray, cells: np.ndarray) -> float:
         """The share of the recent path of the cells of ``windows`` (all cells where none) that is net displacement.
 
@@ -540,13 +552,13 @@ class SceneScorer:
         (an object passing, a crowd running), near 0 for motion that reverses in place (leaves, water, a
         waved hand); 1 where nothing moved.
         """
-        S = self._vsum.reshape(-1, 3)
+        S = self._vsum.reshape(3, -1)
         if windows.any():
-            keep = np.zeros(len(S), bool)
+            keep = np.zeros(S.shape[1], bool)
             keep[cells[windows].ravel()] = True
-            S = S[keep]
-        path = float(S[:, 2].sum())
-        return float(np.hypot(S[:, 0], S[:, 1]).sum()) / path if path > 1e-9 else 1.0
+            S = S[:, keep]
+        path = float(S[2].sum())
+        return float(np.hypot(S[0], S[1]).sum()) / path if path > 1e-9 else 1.0
 
     def _normal_motion(self, g: float) -> float:
         """Normal-motion evidence of a frame of activity ``g``: 1 at the reference's level or above, 0 at
