@@ -39,6 +39,7 @@ from collections import deque
 from functools import lru_cache
 from statistics import NormalDist
 
+import cv2
 import numpy as np
 
 __all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "wilson_upper", "line_surprise", "DirectionReference",
@@ -333,11 +334,8 @@ TURN_FILL = 0.9
 
 
 def _box(a: np.ndarray, k: int) -> np.ndarray:
-    """Sum over each cell's k x k neighbourhood (zero padding, k odd), over the first two axes."""
-    r = k // 2
-    p = np.pad(a, ((r + 1, r), (r + 1, r)) + ((0, 0),) * (a.ndim - 2))
-    c = p.cumsum(0).cumsum(1)
-    return c[k:, k:] - c[:-k, k:] - c[k:, :-k] + c[:-k, :-k]
+    """Sum over each cell's k x k neighbourhood (zero padding, k odd) of a 2-d array."""
+    return cv2.boxFilter(np.asarray(a, np.float64), -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
 
 
 class TurnTracker:
@@ -367,54 +365,76 @@ class TurnTracker:
     def __init__(self, shape: tuple[int, int], frames: int):
         self.frames = max(2, int(frames))
         self.shape = tuple(shape)
-        self._prev = np.zeros(self.shape, complex)
-        self._acc = np.zeros(self.shape)
-        self._run = np.zeros(self.shape, np.int64)
-        self._hist: deque = deque(maxlen=self.frames + 1)
-        self._base = np.zeros(self.shape)  # the direction at the start of the current turn
-        self._way = np.zeros(self.shape)  # the sense of the current turn (+1, -1; 0: none)
+        n = int(np.prod(self.shape))
+        self._prev = np.zeros(n, complex)
+        self._acc = np.zeros(n)
+        self._run = np.zeros(n, np.int64)
+        self._ring = np.zeros((self.frames + 1, n))  # the last frames + 1 accumulated directions
+        self._pushed = 0
+        self._base = np.zeros(n)  # the direction at the start of the current turn
+        self._way = np.zeros(n)  # the sense of the current turn (+1, -1; 0: none)
         self._half = max(1, int(round(0.5 * self.frames)))
         t = np.arange(self.frames + 1) - self.frames / 2.0
         self._t = t / (t ** 2).sum()
+        self._tt = t
         r = TURN_SPOT // 2
-        self._inside = np.zeros(self.shape, bool)
-        self._inside[r:self.shape[0] - r, r:self.shape[1] - r] = True
+        inside = np.zeros(self.shape, bool)
+        inside[r:self.shape[0] - r, r:self.shape[1] - r] = True
+        self._inside = inside.ravel()
 
     def update(self, m: np.ndarray, direction: np.ndarray, min_speed: float, coherence: float) -> np.ndarray:
         """The angle (radians, >= 0) each cell's neighbourhood has turned in its current steady turn."""
         k = TURN_SPOT
-        z = _box(np.stack([m * np.cos(direction), m * np.sin(direction), m, m * m, (m > 0).astype(float)], -1), k)
-        Z = z[..., 0] + 1j * z[..., 1]
-        res = np.abs(Z)
+        m = np.asarray(m, float)
+        c = [_box(a, k).ravel() for a in (m * np.cos(direction), m * np.sin(direction), m, m * m,
+                                          (m > 0).astype(float))]
+        Z = c[0] + 1j * c[1]
         # coherent, and its magnitude-weighted speed (slow flow-noise cells weigh little) a real speed; one
         # object with room around it, inside the field
-        ok = ((z[..., 2] > 0) & (res >= coherence * z[..., 2]) & (z[..., 3] >= min_speed * z[..., 2])
-              & (z[..., 4] <= TURN_FILL * k * k) & self._inside)
+        ok = ((c[2] > 0) & (np.abs(Z) >= coherence * c[2]) & (c[3] >= min_speed * c[2])
+              & (c[4] <= TURN_FILL * k * k) & self._inside)
         step = np.angle(Z * np.conj(self._prev))
         follow = ok & (self._prev != 0) & (np.abs(step) < TURN_STEP)
         self._acc = np.where(follow, self._acc + step, 0.0)
         self._run = np.where(follow, self._run + 1, 0)
         self._prev = np.where(ok, Z, 0)
-        self._hist.append(self._acc)
-        if len(self._hist) <= self.frames:
-            return np.zeros(self.shape)
-        h = np.asarray(self._hist)
+        F = self.frames
+        self._ring[self._pushed % (F + 1)] = self._acc
+        self._pushed += 1
+        out = np.zeros(self._acc.shape)
+        idx = np.flatnonzero(self._run >= F)  # followed for a whole window (none before F + 1 frames)
+        if idx.size == 0:
+            self._way[:] = 0.0
+            return out.reshape(self.shape)
+        order = (self._pushed + np.arange(F + 1)) % (F + 1)  # oldest first
+        h = self._ring[order][:, idx]
         net = h[-1] - h[0]  # the turn over the window
         way = np.sign(net)
-        hc = h - h.mean(0)
-        slope = np.tensordot(self._t, hc, 1)  # radians per frame
-        fit = slope * (np.arange(self.frames + 1) - self.frames / 2.0)[:, None, None]
-        steady = np.sqrt(((hc - fit) ** 2).mean(0)) < TURN_STEADY
         recent = (h[-1] - h[-1 - self._half]) * way  # the last half's turn, the window's way positive
-        steps = np.diff(h, axis=0)
-        spread = 1.4826 * np.median(np.abs(steps - np.median(steps, 0)), 0)  # robust s.d. of the steps
-        turning = ((self._run >= self.frames) & steady & (np.abs(net) > TURN_STEADY)
-                   & (np.abs(net) >= TURN_SIGNIFICANCE * spread * np.sqrt(self.frames))
-                   & (recent * self.frames >= TURN_KEEP * np.abs(net) * self._half))
-        go_on = turning & (way == self._way)  # the turn goes on: its start stays
-        self._base = np.where(go_on, self._base, h[0])
-        self._way = np.where(turning, way, 0.0)
-        return np.where(turning, np.abs(h[-1] - self._base), 0.0)
+        turning = (np.abs(net) > TURN_STEADY) & (recent * F >= TURN_KEEP * np.abs(net) * self._half)
+        sel = np.flatnonzero(turning)  # the tests of the whole window only where the cheap ones hold
+        if sel.size:
+            hs = h[:, sel]
+            hc = hs - hs.mean(0)
+            slope = self._t @ hc  # radians per frame
+            steady = np.sqrt(((hc - slope * self._tt[:, None]) ** 2).mean(0)) < TURN_STEADY
+            spread = 1.4826 * _median0(np.abs((steps := np.diff(hs, axis=0)) - _median0(steps)))  # robust s.d.
+            turning[sel] = steady & (np.abs(net[sel]) >= TURN_SIGNIFICANCE * spread * np.sqrt(F))
+        go_on = turning & (way == self._way[idx])  # the turn goes on: its start stays
+        base = np.where(go_on, self._base[idx], h[0])
+        self._base[idx] = base
+        self._way[:] = 0.0
+        self._way[idx] = np.where(turning, way, 0.0)
+        out[idx] = np.where(turning, np.abs(h[-1] - base), 0.0)
+        return out.reshape(self.shape)
+
+
+def _median0(a: np.ndarray) -> np.ndarray:
+    """The median over the first axis (of a few rows: one partition)."""
+    n = a.shape[0]
+    k = [(n - 1) // 2, n // 2]
+    p = np.partition(a, k, axis=0)
+    return 0.5 * (p[k[0]] + p[k[1]])
 
 
 def turn_evidence(angle: np.ndarray, turn_angle: float) -> np.ndarray:
