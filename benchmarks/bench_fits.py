@@ -13,16 +13,26 @@ cells, windows of 10 x 10 cells at stride 1, 651 windows), beside the
 pure-numpy path in the same process when the compiled kernels (numba, the
 ``fast`` extra) are in use.
 
+Then the issue's own measure: the whole ``flowportrait fit FIELD --method M
+--window 16`` command on that field (saved as ``.npy``), run as a subprocess,
+its time minus ``--method lsq``'s, per window (best of ``--command-repeat``;
+wall clock and the child's CPU time); with the compiled kernels installed also
+with ``FLOWPORTRAIT_NO_JIT=1`` (the numpy path). ``--command-repeat 0`` skips it.
+
 Targets: cmaes <= 5 ms, linear <= 0.1 ms per 16 x 16 window; lsq <= 1 us per
 10 x 10 window.
 
-    python benchmarks/bench_fits.py [--repeat 3] [--threads 1] [--methods lsq,linear,cmaes]
+    python benchmarks/bench_fits.py [--repeat 3] [--threads 1] [--methods lsq,linear,cmaes] [--command-repeat 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
+import subprocess
+import sys
+import tempfile
 import time
 
 
@@ -31,6 +41,7 @@ def _parse():
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--methods", default="lsq,linear,cmaes")
+    ap.add_argument("--command-repeat", type=int, default=3)
     return ap.parse_args()
 
 
@@ -84,6 +95,42 @@ def lstsq_loop(data):
     return out
 
 
+def _command(path, method, env):
+    """Wall and CPU seconds of one ``flowportrait fit`` subprocess."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "flowportrait", "fit", str(path), "--method", method, "--window", "16"],
+                   stdout=subprocess.DEVNULL, check=True, env=env)
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime + r1.ru_stime) - (r0.ru_utime + r0.ru_stime)
+
+
+def command_times(flow, methods, repeat, n):
+    """Per window: each method's whole ``fit`` command minus ``lsq``'s (ms), wall and CPU, per path."""
+    paths = [("numpy", {"FLOWPORTRAIT_NO_JIT": "1"})]
+    if _jit.available():
+        paths.insert(0, ("compiled", {}))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "field.npy")
+        np.save(path, flow)
+        for label, extra in paths:
+            env = dict(os.environ, **extra)
+            best = {m: [np.inf, np.inf] for m in ["lsq"] + methods}
+            for _ in range(repeat):  # the methods interleaved: the machine's load hits them alike
+                for m in best:
+                    w, c = _command(path, m, env)
+                    best[m] = [min(best[m][0], w), min(best[m][1], c)]
+            base = best["lsq"]
+            print(f"  whole command, {label} path: lsq {base[0]:.2f} s wall / {base[1]:.2f} s cpu (the baseline);"
+                  " per window, minus lsq's:")
+            for m in methods:
+                dw, dc = ((best[m][k] - base[k]) / n * 1e3 for k in (0, 1))
+                tgt = TARGET_MS.get(m)
+                verdict = "" if tgt is None else f"  <= {tgt:g} ms: {'met' if dc <= tgt else 'NOT met'} (cpu)"
+                print(f"    {m:<8} {dw:8.4f} ms wall {dc:8.4f} ms cpu{verdict}")
+
+
 def main():
     args = ARGS
     rng = np.random.default_rng(12)
@@ -118,6 +165,8 @@ def main():
             _jit.USE = True
             note = f"   {t_np / n * 1e3:.4f} ({t_np / t:.1f}x)"
         print(f"  {m:<8} {ms:10.4f} {c / n * 1e3:8.4f} {c / c_lsq:7.1f}x {np.mean(labels == truth):7.1%}  {verdict}{note}")
+    if args.command_repeat > 0:
+        command_times(flow, [m for m in args.methods.split(",") if m != "lsq"], args.command_repeat, n)
     # lsq on 10 x 10 windows
     ys, xs = np.mgrid[0:240, 0:320].astype(np.float64)
     A = np.array([[0.01, -0.03], [0.03, 0.01]])

@@ -15,7 +15,6 @@ import time
 from dataclasses import replace
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from .._validate import check_float_range
 from .._validate import check_int as _check_int
@@ -540,6 +539,8 @@ def fit_lm(
     Jacobian. This is the thesis's baseline (Table 4.1); it is a local method and
     its answer depends on the start.
     """
+    from scipy.optimize import least_squares  # imported here: heavy, and only lm needs it
+
     starts = _check_int("starts", starts, 1)
     max_nfev = _check_int("max_nfev", max_nfev, 1)
     xtol = _check_pos("xtol", xtol)

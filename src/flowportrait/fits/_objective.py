@@ -35,7 +35,7 @@ from __future__ import annotations
 from functools import cached_property
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from .. import _jit
 from .._numeric import norm2
@@ -418,7 +418,7 @@ def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01, in
     # with sum_h rho^2 = 1 + (f - 1) / 2 for a Gaussian correlation (the largest of the
     # exponential-to-Gaussian family of the inflation estimate; 1 + (f - 1) / 4 exponential)
     df2_eff = np.where(df2 >= 1, np.maximum(2.0 * m / (f + 1.0) - 5, 1), 1)
-    fcrit = stats.f.isf(alpha, 4, df2_eff)
+    fcrit = special.fdtri(4, df2_eff, 1.0 - alpha)  # F_{1 - alpha}(4, df2): scipy.stats.f.isf(alpha, 4, df2)
     uniform = np.where(df2 >= 1, F / f < fcrit, rss0 <= np.maximum(m, 1) * floor2)
     return uniform & prep.good, F
 
