@@ -1,12 +1,12 @@
 """The batched passes of the orientation fits against plain per-window computations.
 
 ``linear``'s k-means runs every ``k`` of every window in one Lloyd loop; the
-orientation fits build their normal equations from weighted moments, invert
-their covariances by a plain inverse where it is well conditioned, and
-(with numba, the ``fast`` extra) run compiled per-window passes. Each is
-checked here against a direct computation written out window by window
-(a k-means run per window and ``k``, an explicit Jacobian, an eigen-
-decomposition), and ``linear`` against analytic fields of known ``A``.
+orientation fits build their normal equations from weighted moments and
+invert their covariances by a plain inverse where it is well conditioned.
+Each is checked here against a direct computation written out window by
+window (a k-means run per window and ``k``, an explicit Jacobian, an eigen-
+decomposition), and ``linear`` against analytic fields of known ``A``; with
+numba (the ``fast`` extra) the compiled path against the numpy path.
 """
 
 from __future__ import annotations
@@ -112,7 +112,7 @@ def test_normal_equations_are_those_of_the_explicit_jacobian(noisy_windows):
     x = np.random.default_rng(1).normal(size=(prep.w.shape[0], 6))
     f, r, gx, gy, rho = _ml_objective(x, prep.pn, *prep.cs, prep.w)
     W = prep.w * rho
-    H, g = _normal_equations(W, r, gx, gy, prep.pn)
+    H, g = _normal_equations(W, r, gx, gy, prep.monomials)
     X, Y = prep.pn[..., 0], prep.pn[..., 1]
     Jac = np.stack([gx * X, gx * Y, gy * X, gy * Y, gx, gy], -1)  # (n, M, 6)
     np.testing.assert_allclose(H, np.einsum("nm,nmi,nmj->nij", W, Jac, Jac), rtol=1e-10, atol=1e-10)
@@ -140,7 +140,7 @@ def test_floored_inverse_is_the_eigen_inverse():
 
 
 @pytest.mark.skipif(not _jit.available(), reason="numba (the fast extra) not installed")
-def test_compiled_orientation_passes_give_the_numpy_numbers(monkeypatch, noisy_windows):
+def test_compiled_path_gives_the_numpy_numbers(monkeypatch, noisy_windows):
     out = {}
     for on in (True, False):
         monkeypatch.setattr(_jit, "USE", on)

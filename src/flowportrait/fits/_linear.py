@@ -31,10 +31,9 @@ from .._validate import check_int as _check_int
 from .._validate import check_positive_float as _check_pos
 from .._validate import check_rng as _rng
 from ..errors import FlowPortraitError
-from . import _orient_kernels as _k
 from ._data import STATUS_OK, FitResult, WindowData
 from ._objective import orientation_result, prepare, to_pixels
-from ._objective import _basis, polish_best, translation_start
+from ._objective import polish_best, translation_start
 from .interface import register
 
 __all__ = ["fit_linear", "kmeans_orientations", "elbow", "fit_lines", "lines_point", "solve_A_homogeneous"]
@@ -360,11 +359,6 @@ def _tls(pn, w, labels, K):
     (per-cell sums by cluster: one pass over the cells, not one per cluster).
     """
     n, M = w.shape
-    if _jit.use():
-        mom = np.empty((n, K, 7))
-        _k.cluster_moments_kernel(np.ascontiguousarray(pn, dtype=np.float64), np.ascontiguousarray(w, dtype=np.float64),
-                                  np.ascontiguousarray(labels, dtype=np.int64), mom)
-        return _tls_lines(mom[..., 2:4], mom[..., 4], mom[..., 5], mom[..., 6]) + (mom[..., 0], mom[..., 1])
     flat = (labels + K * np.arange(n)[:, None]).ravel()
     size = n * K
 
@@ -383,11 +377,6 @@ def _tls(pn, w, labels, K):
     sxx = by_cluster(wx * xc) / safe
     sxy = by_cluster(wx * yc) / safe
     syy = by_cluster(w * yc * yc) / safe
-    return _tls_lines(cen, sxx, sxy, syy) + (cnt, ncell)
-
-
-def _tls_lines(cen, sxx, sxy, syy):
-    """Lines through the centroids ``cen`` (n, K, 2) along the major axes of the scatter; normal, d, spread, length."""
     # closed-form eigen-decomposition of [[sxx, sxy], [sxy, syy]]
     half_tr = (sxx + syy) / 2
     rad = np.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
@@ -396,7 +385,7 @@ def _tls_lines(cen, sxx, sxy, syy):
     phi = 0.5 * np.arctan2(2 * sxy, sxx - syy)
     normal = np.stack([-np.sin(phi), np.cos(phi)], -1)
     d = (normal * cen).sum(-1)
-    return normal, d, np.sqrt(lmin), np.sqrt(lmax)
+    return normal, d, np.sqrt(lmin), np.sqrt(lmax), cnt, ncell
 
 
 def _lms_line(pts, gen, n_pairs=60):
@@ -600,9 +589,9 @@ def _normal6_cs(pn, c, s, w, Q=None):
     with ``(gx, gy) = n_perp``: the matrix is built from the weighted moments
     of ``n_perp n_perp^T`` times the monomials.
     """
-    from ._objective import _normal_equations
+    from ._objective import _monomials, _normal_equations
 
-    return _normal_equations(w, None, -s, c, pn, Q)[0]
+    return _normal_equations(w, None, -s, c, _monomials(pn) if Q is None else Q)[0]
 
 
 def _A_given_p0(M6, p0):
@@ -786,7 +775,7 @@ def fit_linear(
     single = kk == 1
     fallback = good & ~single & ~np.isfinite(p0n).all(1)
     params = np.zeros((n, 6))
-    M6 = _normal6_cs(pn, *prep.cs, w, _basis(prep))
+    M6 = _normal6_cs(pn, *prep.cs, w, prep.monomials)
     joint_used = np.zeros(n, dtype=bool)
     joint = None
     have = good & ~single & ~fallback

@@ -37,10 +37,8 @@ from functools import cached_property
 import numpy as np
 from scipy import special
 
-from .. import _jit
 from .._numeric import norm2
 from ..errors import FlowPortraitError
-from . import _orient_kernels as _k
 from ._data import (
     COLLINEAR_RTOL,
     MIN_CELLS,
@@ -185,10 +183,6 @@ def area_sum(params: np.ndarray, pn: np.ndarray, theta: np.ndarray, w: np.ndarra
 def _area_sum(params, pn, cos_t, sin_t, w):
     """:func:`area_sum` from ``cos theta``, ``sin theta`` (n, M)."""
     n, L, _ = params.shape
-    if _jit.use():
-        out = np.empty((n, L))
-        _k.area_kernel(np.ascontiguousarray(params, dtype=np.float64), _c(pn), _c(cos_t), _c(sin_t), _c(w), out)
-        return out
     ratio = np.empty((n, L, w.shape[1]))
     for l in range(L):
         vx, vy = _field(params[:, l], pn)
@@ -448,17 +442,13 @@ def orientation_result(
     bn = params[:, 4:]
     A, b = to_pixels(An, bn, prep.c, prep.s)
     # one evaluation of the predicted field for the fit, the covariance and the uniform test
-    if _jit.use():
-        _, r, gx, gy, rho = _ml_objective(params, prep.pn, *prep.cs, prep.w)
-        s = np.abs(r)  # 0 at a zero prediction (no predicted orientation)
-    else:
-        r, gx, gy, v2, nrm = _residuals(vx, vy, *prep.cs)
-        s = np.abs(r)
-        s[v2 <= 0] = 0.0  # no predicted orientation at a zero prediction
-        rho = _rho(v2, prep.w)
+    r, gx, gy, v2, nrm = _residuals(vx, vy, *prep.cs)
+    s = np.abs(r)
+    s[v2 <= 0] = 0.0  # no predicted orientation at a zero prediction
     sw = prep.w.sum(1)
     resid = np.divide((prep.w * s).sum(1), sw, out=np.full_like(sw, np.nan), where=sw > 0)
     fit = 1.0 - resid
+    rho = _rho(v2, prep.w)
     cov, infl = _orientation_covariance(prep, params, good, r, gx, gy, rho)
     # the affine model's residuals weighted by their precisions (a translation has rho = 1)
     uni_test, F = uniform_test(prep, s * np.sqrt(rho), alpha, infl)
@@ -544,11 +534,6 @@ def _rho(v2, w):
 
 def _ml_objective(x, pn, c, sn, w):
     """``sum w rho r^2``, the residuals ``r``, ``dr/dv`` and ``rho`` (one pass over the predicted field)."""
-    if _jit.use():
-        r, gx, gy, rho = (np.empty(w.shape) for _ in range(4))
-        f = np.empty(w.shape[0])
-        _k.objective_kernel(np.ascontiguousarray(x, dtype=np.float64), _c(pn), _c(c), _c(sn), _c(w), r, gx, gy, rho, f)
-        return f, r, gx, gy, rho
     r, gx, gy, v2, _ = _residuals(*_field(x, pn), c, sn)
     rho = _rho(v2, w)
     return (w * rho * r * r).sum(1), r, gx, gy, rho
@@ -559,16 +544,6 @@ _COMP = np.array([0, 0, 1, 1, 0, 1])  # gx or gy
 _MONO = np.array([1, 2, 1, 2, 0, 0])  # x, y or 1 (index into (1, x, y))
 _PROD = np.array([[0, 1, 2], [1, 3, 4], [2, 4, 5]])  # monomial index of (1, x, y)_i (1, x, y)_j
 _PAIR = np.array([[0, 1], [1, 2]])  # (comp_i, comp_j) -> moment row: xx, xy, yy
-
-
-def _c(a):
-    """``a`` as a C-contiguous float64 array (the kernels' layout)."""
-    return np.ascontiguousarray(a, dtype=np.float64)
-
-
-def _basis(prep):
-    """The monomials the numpy normal equations need (:attr:`Prepared.monomials`); None on the compiled path."""
-    return None if _jit.use() else prep.monomials
 
 
 def _monomials(pn):
@@ -584,28 +559,12 @@ def _monomials(pn):
     return Q
 
 
-def _normal_equations(w, r, gx, gy, pn, Q=None):
+def _normal_equations(w, r, gx, gy, Q):
     """``J^T W J`` (n, 6, 6) and ``J^T W r`` (n, 6) from weighted moments, without the (n, M, 6) Jacobian.
 
-    The Jacobian rows are ``(gx x, gx y, gy x, gy y, gx, gy)`` at the positions
-    ``pn`` (n, M, 2); ``Q`` (n, 6, M) their monomials ``(1, x, y, x^2, xy, y^2)``
-    (:func:`_monomials`) when at hand. ``r=None``: ``J^T W J`` only.
+    The Jacobian rows are ``(gx x, gx y, gy x, gy y, gx, gy)``; ``Q`` (n, 6, M)
+    the monomials ``(1, x, y, x^2, xy, y^2)`` (:func:`_monomials`). ``r=None``: ``J^T W J`` only.
     """
-    n, m = w.shape
-    if _jit.use():
-        S = np.empty((n, 5 if r is not None else 3, 6))
-        _k.moments_kernel(_c(w), _c(gx), _c(gy), _c(gx if r is None else r), _c(pn), S)
-    else:
-        S = _moments_numpy(w, r, gx, gy, _monomials(pn) if Q is None else Q)
-    H = S[:, _PAIR[_COMP[:, None], _COMP[None, :]], _PROD[_MONO[:, None], _MONO[None, :]]]
-    if r is None:
-        return H, None
-    g = S[:, 3 + _COMP, _MONO]
-    return H, g
-
-
-def _moments_numpy(w, r, gx, gy, Q):
-    """(n, 3 or 5, 6) the weighted moments of :func:`_normal_equations` by one batched product."""
     n, m = w.shape
     Z = np.empty((n, 5 if r is not None else 3, m))
     wgx, wgy = w * gx, w * gy
@@ -616,7 +575,12 @@ def _moments_numpy(w, r, gx, gy, Q):
         wr = w * r
         np.multiply(wr, gx, out=Z[:, 3])
         np.multiply(wr, gy, out=Z[:, 4])
-    return np.matmul(Z, np.swapaxes(Q, 1, 2))  # the xx, xy, yy moments, then those of r gx and r gy
+    S = np.matmul(Z, np.swapaxes(Q, 1, 2))  # (n, 5, 6): the xx, xy, yy moments, then those of r gx and r gy
+    H = S[:, _PAIR[_COMP[:, None], _COMP[None, :]], _PROD[_MONO[:, None], _MONO[None, :]]]
+    if r is None:
+        return H, None
+    g = S[:, 3 + _COMP, _MONO]
+    return H, g
 
 
 def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int = 8) -> np.ndarray:
@@ -638,8 +602,7 @@ def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int
     idx = np.flatnonzero(good)
     if idx.size:
         c, sn = prep.cs
-        Q = _basis(prep)
-        x[idx] = _polish(prep.pn[idx], c[idx], sn[idx], prep.w[idx], None if Q is None else Q[idx], prep.n_cells[idx],
+        x[idx] = _polish(prep.pn[idx], c[idx], sn[idx], prep.w[idx], prep.monomials[idx], prep.n_cells[idx],
                          x[idx], iterations)[0]
     return x
 
@@ -658,7 +621,7 @@ def _polish(pn, c, sn, w, Q, n_cells, x, iterations):
         if idx.size == 0:
             break
         xi = x[idx]
-        H, g = _normal_equations(w[idx] * rho[idx], r[idx], gx[idx], gy[idx], pn[idx], None if Q is None else Q[idx])
+        H, g = _normal_equations(w[idx] * rho[idx], r[idx], gx[idx], gy[idx], Q[idx])
         uu = xi[:, :, None] * xi[:, None, :]
         scale = np.maximum(np.trace(H, axis1=1, axis2=2) / 6.0, 1e-12)
         Hd = H + ((lam[idx] + 1e-12) * scale)[:, None, None] * eye + uu * scale[:, None, None]
@@ -712,12 +675,11 @@ def polish_best(prep: Prepared, starts, good: np.ndarray, iterations: int = 8) -
             best, best_f = x, np.full(x.shape[0], np.inf)
         if idx.size == 0:
             continue
-        Q = _basis(prep)
         if idx.size == x.shape[0]:
-            xs, f = _polish(prep.pn, c, sn, prep.w, Q, prep.n_cells, x, iterations)
+            xs, f = _polish(prep.pn, c, sn, prep.w, prep.monomials, prep.n_cells, x, iterations)
         else:
-            xs, f = _polish(prep.pn[idx], c[idx], sn[idx], prep.w[idx], None if Q is None else Q[idx],
-                            prep.n_cells[idx], x[idx], iterations)
+            xs, f = _polish(prep.pn[idx], c[idx], sn[idx], prep.w[idx], prep.monomials[idx], prep.n_cells[idx],
+                            x[idx], iterations)
         take = f < best_f[idx]
         best[idx[take]] = xs[take]
         best_f[idx[take]] = f[take]
@@ -771,7 +733,7 @@ def _orientation_covariance(prep, P, good, r, gx, gy, rho):
     sw = w.sum(1)
     scale = np.divide(m, sw, out=np.zeros_like(sw), where=sw > 0)
     ws = w * rho * scale[:, None]
-    H, _ = _normal_equations(ws, None, gx, gy, prep.pn, _basis(prep))
+    H, _ = _normal_equations(ws, None, gx, gy, prep.monomials)
     rss = (ws * r * r).sum(1)
     used = (w > 0) & good[:, None]
     exact = rss <= np.maximum(m, 1) * ORIENTATION_NOISE_FLOOR**2
