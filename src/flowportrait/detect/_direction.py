@@ -1,4 +1,4 @@
-"""Direction criterion of the scene scorer: coherent motion in a direction rare for its place.
+"""Direction criterion of the scene scorer: coherent motion in a direction rare for its line and its place.
 
 The unit is a *spot*, the 3x3-cell neighbourhood of each cell (24x24 pixels at
 ``block = 8``, about one person or one vehicle). A spot's motion is the
@@ -8,28 +8,41 @@ way). Only coherent spots (``R >= direction_coherence``) moving at a real
 speed take part, so that the swinging limbs of a walker and flow noise never
 count: a spot's direction is the direction of an object, not of its parts.
 
-The reference is, per spot, the histogram of the coherent directions it took
-(8 sectors) in the frames judged normal, pooled over the 3x3 neighbouring
-spots. A direction's probability there is its Dirichlet posterior mean
-``p = (c + a) / (N + 8 a)`` (``a = PRIOR``). It is called rare only where the
-spot has seen ``direction_evidence`` frames of coherent motion or more (before
-that every direction is new: a path seen twice tells nothing). The criterion of
-a spot is the surprise ``-log p`` in units of ``-log rare_frequency`` (1 at
-the rare frequency); of a window, the largest of its spots.
+A direction is *rare* where the evidence says its frequency is below
+``rare_frequency`` with confidence: the criterion of a spot is ``-log u`` in
+units of ``-log rare_frequency`` (1 at the rare frequency), where ``u`` is the
+upper confidence bound (Wilson score, one-sided ``direction_confidence``) of its
+direction's frequency among ``N`` observations of coherent motion. A handful
+of observations never makes a direction rare (0 of 5 bounds the frequency at
+0.35 with 95 % confidence, a surprise of 0.35), a lane does. Two
+references, the larger surprise counts:
 
-A walkway with walkers going both ways makes both directions normal; a lane
-with one direction makes the opposite rare (counter-flow), and a vehicle that
-turns where traffic goes straight moves in directions no spot there has seen
-(a U-turn).
+*its line, now* (spatial contrast, :func:`line_surprise`)
+    The coherent spots of this frame on the spot's line of motion (the cells
+    along its direction, both ways, across the whole view, three cells wide),
+    outside its own spot: a walker against a lane of walkers moves against
+    everything on its line, from the first frame it is in view; a walker on a
+    two-way walkway shares its line with walkers both ways, or with none.
+*its place, before* (:class:`DirectionReference`)
+    The coherent directions its spot took in the last ``reference_s``, counted
+    ``direction_lag_s`` late (an object never makes its own direction normal
+    while it passes), in passages, pooled over the 3x3 neighbouring spots, with
+    the whole scene's frequencies as a prior worth ``direction_prior`` passages.
+
+Neighbouring sectors share half of each count (45 degrees off a path is the
+same path with flow error).
 """
 
 from __future__ import annotations
 
 from collections import deque
+from functools import lru_cache
+from statistics import NormalDist
 
 import numpy as np
 
-__all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "DirectionReference", "type_surprise", "TurnTracker"]
+__all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "wilson_upper", "line_surprise", "DirectionReference",
+           "type_surprise", "TurnTracker", "turn_evidence"]
 
 #: Direction sectors of the spot histograms.
 N_SECTORS = 8
@@ -44,6 +57,111 @@ def box3(a: np.ndarray) -> np.ndarray:
     p[1:-1, 1:-1] = a
     r = p[:-2] + p[1:-1] + p[2:]
     return r[:, :-2] + r[:, 1:-1] + r[:, 2:]
+
+
+#: Half of each sector's count stays, a quarter goes to each neighbouring sector (a circulant matrix).
+_SHARE = 0.5 * np.eye(N_SECTORS) + 0.25 * (np.roll(np.eye(N_SECTORS), 1, 1) + np.roll(np.eye(N_SECTORS), -1, 1))
+
+
+def _share(c: np.ndarray) -> np.ndarray:
+    """Half of each sector's count stays, a quarter goes to each neighbouring sector (last axis)."""
+    return c @ _SHARE
+
+
+def wilson_upper(n, N, confidence: float):
+    """Upper Wilson score bound of a frequency seen ``n`` times in ``N`` observations (1 where ``N`` is 0).
+
+    One-sided at ``confidence``: with ``n = 0`` it is ``z^2 / (N + z^2)``
+    (``z`` the standard normal quantile of ``confidence``; 0 of 50 at 95 %:
+    0.051).
+    """
+    z = NormalDist().inv_cdf(float(confidence))
+    n = np.asarray(n, float)
+    N = np.asarray(N, float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ph = np.clip(n / N, 0.0, 1.0)
+        z2n = z * z / N
+        u = (ph + z2n / 2 + z * np.sqrt(np.maximum(ph * (1 - ph) / N + z2n * z2n / (4 * z * z), 0.0))) / (1 + z2n)
+    return np.where(N > 1e-9, np.clip(u, 1e-12, 1.0), 1.0)
+
+
+#: Cells within this many steps of a spot's centre along its line are its own spot (pooled 3x3 of a 3x3 spot).
+OWN_SPOT = 2
+
+
+@lru_cache(maxsize=16)
+def _line_index(shape: tuple[int, int]):
+    """Per orientation (horizontal, falling diagonal, vertical, rising diagonal: sectors k and k + 4), each
+    cell's line number, and the cells within ``OWN_SPOT`` steps of it along that line (flat indices of the
+    field padded by one cell, whose border is 0: outside the field)."""
+    H, W = shape
+    y, x = np.mgrid[0:H, 0:W]
+    out = []
+    for dx, dy, line in ((1, 0, y), (1, 1, x - y + H - 1), (0, 1, x), (-1, 1, x + y)):
+        near = []
+        for j in range(-OWN_SPOT, OWN_SPOT + 1):
+            yy, xx = y + j * dy, x + j * dx
+            ok = (yy >= 0) & (yy < H) & (xx >= 0) & (xx < W)
+            near.append(np.where(ok, (yy + 1) * (W + 2) + xx + 1, 0).ravel())
+        line = line.ravel()
+        n_lines = int(line.max()) + 1
+        out.append((line, n_lines, (line[:, None] * N_SECTORS + np.arange(N_SECTORS)).ravel(), np.stack(near)))
+    return out
+
+
+def _box3_padded(a: np.ndarray) -> np.ndarray:
+    """:func:`box3` of ``a`` (h, w, k), returned with a border of zeros (h + 2, w + 2, k)."""
+    p = np.zeros((a.shape[0] + 4, a.shape[1] + 4) + a.shape[2:], dtype=float)
+    p[2:-2, 2:-2] = a
+    r = p[:-2] + p[1:-1] + p[2:]
+    r = r[:, :-2] + r[:, 1:-1] + r[:, 2:]
+    r[0] = r[-1] = 0.0
+    r[:, 0] = r[:, -1] = 0.0
+    return r
+
+
+def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) -> np.ndarray:
+    """Each coherent spot's surprise at its direction among the coherent spots on its line of motion, now.
+
+    The line is the field's cells along the spot's direction (both ways, the
+    whole view) pooled three cells wide, less the spot's own cells (within
+    ``OWN_SPOT`` steps); the evidence is the number of coherent spot-sized
+    places on it (each cell's 3x3 neighbourhood's share of coherent cells) and
+    the frequency is that of the spot's direction among them. 1 at
+    ``rare_frequency``, 0 where the spot does not move coherently.
+
+    Parameters
+    ----------
+    sector : (h, w) int
+        Each spot's sector (:func:`spot_motion`), -1 where it does not move coherently.
+    rare_frequency, confidence : float
+        See :func:`wilson_upper`.
+    """
+    sector = np.asarray(sector)
+    H, W = sector.shape
+    flat = np.flatnonzero(sector >= 0)
+    out = np.zeros(H * W)
+    if not len(flat):
+        return out.reshape(H, W)
+    s = sector.ravel()[flat].astype(np.int64)
+    onehot = np.zeros((H * W, N_SECTORS))
+    onehot[flat, s] = 1.0
+    c = _box3_padded(onehot.reshape(H, W, N_SECTORS)) / 9.0  # (H + 2, W + 2, 8), zero border
+    inner = c[1:-1, 1:-1].ravel()
+    cp = c.reshape(-1, N_SECTORS)
+    on_line = np.zeros((len(flat), N_SECTORS))
+    for o, (line, n_lines, line8, near) in enumerate(_line_index((H, W))):
+        pick = np.flatnonzero((s % 4) == o)
+        if not len(pick):
+            continue
+        cells = flat[pick]
+        total = np.bincount(line8, weights=inner, minlength=n_lines * N_SECTORS).reshape(n_lines, N_SECTORS)
+        on_line[pick] = total[line[cells]] - cp[near[:, cells]].sum(0)  # the line less the spot's own cells
+    on_line = _share(np.maximum(on_line, 0.0))
+    N = on_line.sum(-1)
+    n = on_line[np.arange(len(flat)), s]
+    out[flat] = np.log(wilson_upper(n, N, confidence)) / np.log(rare_frequency)
+    return out.reshape(H, W)
 
 
 def spot_motion(m: np.ndarray, direction: np.ndarray, min_speed: float, coherence: float):
@@ -143,22 +261,31 @@ class DirectionReference:
         r, c = np.nonzero(sector >= 0)
         self.counts[r, c, sector[r, c].astype(np.int64)] += sign * w[r, c]
 
-    def surprise(self, sector: np.ndarray, prior: float, rare_frequency: float) -> np.ndarray:
-        """Each coherent spot's surprise at its direction, 1 at ``rare_frequency`` (0 where not moving).
+    def surprise(self, sector: np.ndarray, prior: float, rare_frequency: float, confidence: float) -> np.ndarray:
+        """Each coherent spot's surprise at its direction for its place, 1 at ``rare_frequency`` (0 where not moving).
 
-        The probability of a direction at a spot is the posterior mean of a
-        Dirichlet whose prior is the whole scene's direction frequencies with
-        the weight of ``prior`` passages: where a spot has seen little, a
-        direction is as rare as it is in the scene; where it has seen much,
-        as rare as it is there.
+        The frequency of a direction at a spot is bounded from above
+        (:func:`wilson_upper`) over the spot's passages and a prior of the
+        whole scene's direction frequencies worth ``prior`` passages: where a
+        spot has seen few passages, no direction is rare there.
         """
-        c = box3(self.counts) / 9.0
-        c = 0.5 * c + 0.25 * (np.roll(c, 1, -1) + np.roll(c, -1, -1))  # neighbouring sectors are alike
-        scene = c.sum((0, 1))
-        p_scene = (scene + PRIOR) / (scene.sum() + N_SECTORS * PRIOR)
-        s = np.clip(sector, 0, N_SECTORS - 1).astype(np.int64)
-        p = (np.take_along_axis(c, s[..., None], -1)[..., 0] + prior * p_scene[s]) / (c.sum(-1) + prior)
-        return np.where(sector >= 0, np.log(p) / np.log(rare_frequency), 0.0)
+        H, W = self.shape
+        out = np.zeros(H * W)
+        flat = np.flatnonzero(np.asarray(sector) >= 0)
+        if not len(flat):
+            return out.reshape(H, W)
+        scene = self.counts.sum((0, 1))  # the pooled, shared counts sum to the same (edges aside)
+        p_scene = _share((scene + PRIOR) / (scene.sum() + N_SECTORS * PRIOR))
+        p = np.zeros((H + 2, W + 2, N_SECTORS))
+        p[1:-1, 1:-1] = self.counts
+        r, c = np.divmod(flat, W)
+        c9 = sum(p[r + i, c + j] for i in range(3) for j in range(3)) / 9.0  # (n, 8): the 3x3 neighbouring spots
+        c9 = _share(c9)
+        s = np.asarray(sector).ravel()[flat].astype(np.int64)
+        n = c9[np.arange(len(flat)), s] + prior * p_scene[s]
+        u = wilson_upper(n, c9.sum(-1) + prior, confidence)
+        out[flat] = np.log(u) / np.log(rare_frequency)
+        return out.reshape(H, W)
 
 
 def type_surprise(counts: np.ndarray, typ: np.ndarray, moving: np.ndarray, evidence: float,
@@ -187,10 +314,22 @@ def type_surprise(counts: np.ndarray, typ: np.ndarray, moving: np.ndarray, evide
 
 #: Cells (per side) of the neighbourhood whose dominant motion the turn criterion follows (56 px at block 8).
 TURN_SPOT = 7
-#: A turn is steady when the direction's residual about its straight-line fit in time stays below this (radians).
+#: A turn is steady when the direction's residual about its straight-line fit in time stays below this (radians);
+#: a window that turned by less than this is not turning (its turn is within that error), and the turn
+#: criterion counts a turn in octaves above it.
 TURN_STEADY = np.radians(5.0)
 #: Between two frames the dominant direction of one object turns by less than this (radians); more: another object.
 TURN_STEP = np.pi / 4
+#: Still turning: the last half of the window turned at least this share of the window's mean rate, the same way
+#: (a turn that ends stops counting within a few frames, not a window later).
+TURN_KEEP = 0.5
+#: ... and its turn over the window is at least this many robust standard errors of its steps from no turn
+#: (``TURN_SIGNIFICANCE`` x 1.4826 x the median absolute deviation of the steps x sqrt(frames)): a walker
+#: whose heading wanders at random is not turning, however far it wandered.
+TURN_SIGNIFICANCE = 3.0
+#: A neighbourhood whose cells nearly all move (more than this share) lies inside a larger moving body (a face,
+#: a hand close to the camera): its motion is a part of that body's, not an object's path, and is not followed.
+TURN_FILL = 0.9
 
 
 def _box(a: np.ndarray, k: int) -> np.ndarray:
@@ -202,18 +341,27 @@ def _box(a: np.ndarray, k: int) -> np.ndarray:
 
 
 class TurnTracker:
-    """How far the dominant motion of each neighbourhood turned, steadily, over the last ``frames`` frames.
+    """How far the dominant motion of each neighbourhood has turned, steadily, in its current turn.
 
     The dominant motion of a cell's ``TURN_SPOT`` x ``TURN_SPOT`` neighbourhood
     is the magnitude-weighted mean of its moving cells' motion; it is followed
     from frame to frame while it stays coherent (mean resultant length at least
-    ``coherence``) and fast (magnitude-weighted speed at least ``min_speed``) and
-    turns by less than ``TURN_STEP`` per frame (one object). Where it has been
-    followed for ``frames`` frames, the turn is the slope of a straight-line
-    fit of its unwrapped direction against time, times the duration, counted
-    only where the fit's residual is below ``TURN_STEADY``: an object turning
-    at a steady rate (a vehicle making a U-turn), not a walker's gait or two
-    objects in turn. No look-ahead.
+    ``coherence``) and fast (magnitude-weighted speed at least ``min_speed``),
+    turns by less than ``TURN_STEP`` per frame (one object), lies inside the
+    field (at the border an object enters or leaves view) and holds still cells
+    too (``TURN_FILL``: an object with room around it, not a part of a larger
+    body). Over the last ``frames`` frames (a window) of a followed motion, its
+    unwrapped direction is *turning* where it is steady (its residual about a
+    straight-line fit in time below ``TURN_STEADY``), turned by more than that
+    residual and by ``TURN_SIGNIFICANCE`` robust standard errors of its steps
+    (a heading that wanders at random is no turn), and still turns (its last half at least ``TURN_KEEP`` of the
+    window's mean rate, the same way). A *turn* is a run of frames turning the
+    same way; its angle is how far the direction turned since the start of the
+    run's first window. An object turning at a steady rate (a vehicle making a
+    U-turn, at any rate its flow resolves) adds up to its whole turn (180
+    degrees); a walker's gait, two objects in turn or a straight motion start
+    none; the angle drops to 0 within a few frames once the turning ends, and a
+    turn that is interrupted starts again. No look-ahead.
     """
 
     def __init__(self, shape: tuple[int, int], frames: int):
@@ -223,17 +371,25 @@ class TurnTracker:
         self._acc = np.zeros(self.shape)
         self._run = np.zeros(self.shape, np.int64)
         self._hist: deque = deque(maxlen=self.frames + 1)
+        self._base = np.zeros(self.shape)  # the direction at the start of the current turn
+        self._way = np.zeros(self.shape)  # the sense of the current turn (+1, -1; 0: none)
+        self._half = max(1, int(round(0.5 * self.frames)))
         t = np.arange(self.frames + 1) - self.frames / 2.0
         self._t = t / (t ** 2).sum()
+        r = TURN_SPOT // 2
+        self._inside = np.zeros(self.shape, bool)
+        self._inside[r:self.shape[0] - r, r:self.shape[1] - r] = True
 
     def update(self, m: np.ndarray, direction: np.ndarray, min_speed: float, coherence: float) -> np.ndarray:
-        """The steady turn (radians, >= 0) of each cell's neighbourhood over the last ``frames`` frames."""
+        """The angle (radians, >= 0) each cell's neighbourhood has turned in its current steady turn."""
         k = TURN_SPOT
-        z = _box(np.stack([m * np.cos(direction), m * np.sin(direction), m, m * m], -1), k)
+        z = _box(np.stack([m * np.cos(direction), m * np.sin(direction), m, m * m, (m > 0).astype(float)], -1), k)
         Z = z[..., 0] + 1j * z[..., 1]
         res = np.abs(Z)
-        # coherent, and its magnitude-weighted speed (slow flow-noise cells weigh little) a real speed
-        ok = (z[..., 2] > 0) & (res >= coherence * z[..., 2]) & (z[..., 3] >= min_speed * z[..., 2])
+        # coherent, and its magnitude-weighted speed (slow flow-noise cells weigh little) a real speed; one
+        # object with room around it, inside the field
+        ok = ((z[..., 2] > 0) & (res >= coherence * z[..., 2]) & (z[..., 3] >= min_speed * z[..., 2])
+              & (z[..., 4] <= TURN_FILL * k * k) & self._inside)
         step = np.angle(Z * np.conj(self._prev))
         follow = ok & (self._prev != 0) & (np.abs(step) < TURN_STEP)
         self._acc = np.where(follow, self._acc + step, 0.0)
@@ -243,8 +399,29 @@ class TurnTracker:
         if len(self._hist) <= self.frames:
             return np.zeros(self.shape)
         h = np.asarray(self._hist)
-        h = h - h.mean(0)
-        slope = np.tensordot(self._t, h, 1)  # radians per frame
+        net = h[-1] - h[0]  # the turn over the window
+        way = np.sign(net)
+        hc = h - h.mean(0)
+        slope = np.tensordot(self._t, hc, 1)  # radians per frame
         fit = slope * (np.arange(self.frames + 1) - self.frames / 2.0)[:, None, None]
-        steady = np.sqrt(((h - fit) ** 2).mean(0)) < TURN_STEADY
-        return np.where((self._run >= self.frames) & steady, np.abs(slope) * self.frames, 0.0)
+        steady = np.sqrt(((hc - fit) ** 2).mean(0)) < TURN_STEADY
+        recent = (h[-1] - h[-1 - self._half]) * way  # the last half's turn, the window's way positive
+        steps = np.diff(h, axis=0)
+        spread = 1.4826 * np.median(np.abs(steps - np.median(steps, 0)), 0)  # robust s.d. of the steps
+        turning = ((self._run >= self.frames) & steady & (np.abs(net) > TURN_STEADY)
+                   & (np.abs(net) >= TURN_SIGNIFICANCE * spread * np.sqrt(self.frames))
+                   & (recent * self.frames >= TURN_KEEP * np.abs(net) * self._half))
+        go_on = turning & (way == self._way)  # the turn goes on: its start stays
+        self._base = np.where(go_on, self._base, h[0])
+        self._way = np.where(turning, way, 0.0)
+        return np.where(turning, np.abs(h[-1] - self._base), 0.0)
+
+
+def turn_evidence(angle: np.ndarray, turn_angle: float) -> np.ndarray:
+    """The turn criterion of a turn of ``angle`` radians: octaves above ``TURN_STEADY``, 1 at ``turn_angle``.
+
+    Like the speed and magnitude criteria, a log ratio: a turn within the flow's direction error scores 0,
+    ``turn_angle`` scores 1, a U-turn (180 degrees, with ``turn_angle`` 60) 1.44.
+    """
+    with np.errstate(divide="ignore"):
+        return np.maximum(np.log(np.maximum(angle, 1e-12) / TURN_STEADY), 0.0) / np.log(turn_angle / TURN_STEADY)
