@@ -42,6 +42,29 @@ def umn_root(shared_data) -> Path:
     return d
 
 
+@pytest.fixture(scope="session")
+def avenue_frames(shared_data):
+    """``read(name, start, n)``: frames ``start .. start + n - 1`` of ``avenue-normal/<name>`` at 320x180
+    (grey uint8, stacked) and the video's frame rate; skips when the video is absent."""
+    from flowportrait.io.video import open_source
+
+    def read(name: str, start: int, n: int):
+        path = shared_data / "avenue-normal" / name
+        if not path.is_file():
+            pytest.skip(f"{path} not present")
+        frames = []
+        with open_source(path, kind="frames", resize=(320, 180)) as src:
+            for i, f in enumerate(src):
+                if i >= start + n:
+                    break
+                if i >= start:
+                    frames.append(f)
+            fps = src.fps
+        return np.stack(frames), fps
+
+    return read
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)

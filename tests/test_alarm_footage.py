@@ -20,7 +20,6 @@ import pytest
 
 from flowportrait.detect.detector import Detector
 from flowportrait.detect.presets import get_preset
-from flowportrait.io.video import open_source
 from flowportrait.synthetic.composites import _bike_sprite, walking_speed
 from flowportrait.synthetic.scenes import _composite
 
@@ -30,19 +29,8 @@ T, START = 225, 75  # 9 s at 25 fps; the patch from 3 s on (after the 2 s warm-u
 
 
 @pytest.fixture(scope="module")
-def composite(shared_data):
-    path = shared_data / "avenue-normal" / "train10.avi"
-    if not path.is_file():
-        pytest.skip(f"{path} not present")
-    frames = []
-    with open_source(path, kind="frames", resize=(320, 180)) as src:
-        for i, f in enumerate(src):
-            if i >= 300 + T:
-                break
-            if i >= 300:
-                frames.append(f)
-        fps = src.fps
-    frames = np.stack(frames)
+def composite(avenue_frames):
+    frames, fps = avenue_frames("train10.avi", 300, T)
     v = walking_speed(frames)
     sprite = _bike_sprite(np.random.default_rng(2), 60, 80)
     out = frames.astype(np.float32)

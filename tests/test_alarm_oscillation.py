@@ -22,7 +22,6 @@ import pytest
 import flowportrait.detect.scene as scene
 from flowportrait.detect.detector import Detector
 from flowportrait.detect.presets import get_preset
-from flowportrait.io.video import open_source
 from flowportrait.synthetic.composites import _bike_sprite, walking_speed
 from flowportrait.synthetic.scenes import _composite
 
@@ -33,19 +32,8 @@ PERIOD = 12  # frames: the waving patch goes back and forth about twice a second
 
 
 @pytest.fixture(scope="module")
-def footage(shared_data):
-    path = shared_data / "avenue-normal" / "train11.avi"
-    if not path.is_file():
-        pytest.skip(f"{path} not present")
-    frames = []
-    with open_source(path, kind="frames", resize=(320, 180)) as src:
-        for i, f in enumerate(src):
-            if i >= 200 + T:
-                break
-            if i >= 200:
-                frames.append(f)
-        fps = src.fps
-    frames = np.stack(frames)
+def footage(avenue_frames):
+    frames, fps = avenue_frames("train11.avi", 200, T)
     return frames, walking_speed(frames), fps
 
 

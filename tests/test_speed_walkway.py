@@ -20,24 +20,12 @@ import pytest
 
 from flowportrait.detect.detector import Detector
 from flowportrait.detect.presets import get_preset
-from flowportrait.io.video import open_source
 from flowportrait.synthetic.composites import _bike_sprite, walking_speed
 from flowportrait.synthetic.scenes import _composite
 
 pytestmark = pytest.mark.data
 
 T = 80  # frames (3.2 s at 25 fps: past the 2 s warm-up)
-
-
-def _frames(path, start=600):
-    out = []
-    with open_source(path, kind="frames", resize=(320, 180)) as src:
-        for i, f in enumerate(src):
-            if i >= start + T:
-                break
-            if i >= start:
-                out.append(f)
-    return np.stack(out), src.fps
 
 
 def _run(frames, fps):
@@ -66,11 +54,8 @@ def _noisy(f):
 
 
 @pytest.fixture(scope="module")
-def footage(shared_data):
-    path = shared_data / "avenue-normal" / "train10.avi"
-    if not path.is_file():
-        pytest.skip(f"{path} not present")
-    frames, fps = _frames(path)
+def footage(avenue_frames):
+    frames, fps = avenue_frames("train10.avi", 600, T)
     v = walking_speed(frames)
     assert 0.3 < v < 3.0  # px/frame: people walking in 320x180 Avenue frames
     plain = _run(_noisy(frames.astype(np.float32)), fps)
