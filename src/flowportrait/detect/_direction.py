@@ -112,13 +112,7 @@ def _line_index(shape: tuple[int, int]):
 
 def _box3_padded(a: np.ndarray) -> np.ndarray:
     """:func:`box3` of ``a`` (h, w, k), returned with a border of zeros (h + 2, w + 2, k)."""
-    p = np.zeros((a.shape[0] + 4, a.shape[1] + 4) + a.shape[2:], dtype=float)
-    p[2:-2, 2:-2] = a
-    r = p[:-2] + p[1:-1] + p[2:]
-    r = r[:, :-2] + r[:, 1:-1] + r[:, 2:]
-    r[0] = r[-1] = 0.0
-    r[:, 0] = r[:, -1] = 0.0
-    return r
+    return np.pad(box3(np.asarray(a, dtype=float)), ((1, 1), (1, 1), (0, 0)))
 
 
 def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) -> np.ndarray:
