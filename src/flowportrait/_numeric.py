@@ -2,9 +2,42 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-__all__ = ["norm2", "median", "quantile"]
+__all__ = ["norm2", "median", "quantile", "by_identity", "fixed"]
+
+
+def fixed(a) -> bool:
+    """Whether ``a`` is an array that owns its data and is read-only (its contents cannot change)."""
+    return isinstance(a, np.ndarray) and a.flags.owndata and not a.flags.writeable
+
+
+def by_identity(fn):
+    """``fn(a)`` of a fixed array cached per array object.
+
+    The cache holds arrays that own their data and are read-only (the
+    cached geometry of a window layout, which repeats every frame): such an
+    array's identity stands for its contents, and the key costs nothing
+    where hashing its bytes costs a pass over them. Other arrays are passed
+    to ``fn`` every time. Bounded (cleared at 128 entries); the cache keeps
+    its arrays alive, so an ``id`` is never reused while cached.
+    """
+    cache: dict = {}
+
+    @functools.wraps(fn)
+    def cached(a):
+        if not fixed(a):
+            return fn(a)
+        hit = cache.get(id(a))
+        if hit is None or hit[0] is not a:
+            if len(cache) >= 128:
+                cache.clear()
+            hit = cache[id(a)] = (a, fn(a))
+        return hit[1]
+
+    return cached
 
 
 def norm2(x, y) -> np.ndarray:

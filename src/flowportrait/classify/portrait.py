@@ -33,7 +33,8 @@ from ._types import (
     UNSTABLE,
 )
 
-__all__ = ["Tolerances", "Portraits", "classify", "classify_matrices", "window_geometry", "vector_bound"]
+__all__ = ["Tolerances", "Portraits", "classify", "classify_matrices", "classify_types", "window_geometry",
+           "vector_bound"]
 
 
 @dataclass(frozen=True)
@@ -168,13 +169,23 @@ def _se(g: np.ndarray, cov: np.ndarray | None) -> np.ndarray:
     return np.sqrt(v)
 
 
+@lru_cache(maxsize=64)
+def _trace_gradients(n: int) -> np.ndarray:
+    """:data:`_TRACE_GRADIENT` broadcast to (n, 4) (a read-only view, one per stack size)."""
+    return np.broadcast_to(_TRACE_GRADIENT, (n, 4))
+
+
 def _rule(A: np.ndarray, cov, ok: np.ndarray, uni: np.ndarray, tol: "Tolerances", z=None):
     """Type codes of stacked ``A`` (n, 2, 2) by the rule of :func:`classify_matrices`; also ``p, q, D``.
 
     ``z`` (scalar or (n,)): standard errors of the equality tests, default ``tol.z``.
     """
     n = A.shape[0]
-    z = np.broadcast_to(np.asarray(tol.z if z is None else z, dtype=np.float64), (n,))
+    if z is None:  # one level for all (the usual case)
+        z, one_z = float(tol.z), True
+    else:
+        z = np.broadcast_to(np.asarray(z, dtype=np.float64), (n,))
+        one_z = n == 0 or bool((z == z[0]).all())
     a, bb, c, d = A[:, 0, 0], A[:, 0, 1], A[:, 1, 0], A[:, 1, 1]
     p = a + d
     q = a * d - bb * c
@@ -182,45 +193,46 @@ def _rule(A: np.ndarray, cov, ok: np.ndarray, uni: np.ndarray, tol: "Tolerances"
     nrm2 = a * a + bb * bb + c * c + d * d
     zero = nrm2 == 0.0
 
-    se_p = _se(np.broadcast_to(_TRACE_GRADIENT, (n, 4)), cov)
-    se_D = _se(np.stack([2 * (a - d), 4 * c, 4 * bb, -2 * (a - d)], -1), cov)
+    se_p = _se(_trace_gradients(n), cov)
+    amd = a - d
+    g = np.empty((n, 4))  # the gradient of D in A.ravel()
+    np.multiply(amd, 2, out=g[:, 0])
+    np.multiply(c, 4, out=g[:, 1])
+    np.multiply(bb, 4, out=g[:, 2])
+    np.multiply(amd, -2, out=g[:, 3])
+    se_D = _se(g, cov)
     q_zero = np.abs(q) <= tol.degenerate * nrm2 / 2.0
     # Star: the traceless part t = ((a-d)/2, b, c) is zero: relative size or chi^2(3) test.
-    t = np.stack([(a - d) / 2.0, bb, c], -1)
-    t_rel = np.sqrt((a - d) ** 2 / 2.0 + bb * bb + c * c) <= tol.star * np.sqrt(nrm2)
+    t_rel = np.sqrt(amd ** 2 / 2.0 + bb * bb + c * c) <= tol.star * np.sqrt(nrm2)
     if cov is not None:
+        t = np.empty((n, 3))
+        np.divide(amd, 2.0, out=t[:, 0])
+        t[:, 1] = bb
+        t[:, 2] = c
         J = _TRACELESS
         St = np.einsum("ij,njk,lk->nil", J, np.where(np.isfinite(cov), cov, 0.0), J) + _TINY_EYE3
         with np.errstate(all="ignore"):
             chi2 = np.einsum("ni,ni->n", t, np.linalg.solve(St, t[..., None])[..., 0])
-        one_z = n == 0 or bool((z == z[0]).all())  # one level for all (the usual case): one cached quantile
-        crit = _chi2_crit(float(z[0])) if one_z and n else np.vectorize(_chi2_crit, otypes=[np.float64])(z)
+        zf = z if np.ndim(z) == 0 else float(z[0])
+        crit = _chi2_crit(float(zf)) if one_z and n else np.vectorize(_chi2_crit, otypes=[np.float64])(z)
         t_stat = np.isfinite(chi2) & (chi2 <= crit)
+        star = t_rel | t_stat
     else:
-        t_stat = np.zeros(n, bool)
-    star = t_rel | t_stat
+        star = t_rel
     D_zero = np.abs(D) <= np.maximum(tol.equal * nrm2, z * se_D)
-    sq = np.sqrt(np.clip(q, 0.0, None))
+    sq = np.sqrt(np.maximum(q, 0.0))
     p_zero = np.abs(p) <= np.maximum(tol.center * 2.0 * sq, z * se_p)
 
-    typ = np.full(n, NODE, dtype=np.int8)
-    rest = np.ones(n, bool)
-
-    def assign(mask, code):
-        nonlocal rest
-        m = rest & mask
-        typ[m] = code
-        rest = rest & ~m
-
-    assign(~ok, STILL)
-    assign(uni | zero, UNIFORM)
-    assign(q_zero, DEGENERATE)
-    assign(q < 0, SADDLE)
-    assign(star, STAR_NODE)
-    assign(D_zero, IMPROPER_NODE)
-    assign(D > 0, NODE)
-    assign(p_zero, CENTER)
-    assign(np.ones(n, bool), SPIRAL)
+    # the rule's tests in order, the first that holds decides: assigned from the last to the first
+    typ = np.full(n, SPIRAL, dtype=np.int8)
+    typ[p_zero] = CENTER
+    typ[D > 0] = NODE
+    typ[D_zero] = IMPROPER_NODE
+    typ[star] = STAR_NODE
+    typ[q < 0] = SADDLE
+    typ[q_zero] = DEGENERATE
+    typ[uni | zero] = UNIFORM
+    typ[~ok] = STILL
 
     return typ, p, q, D
 
@@ -380,14 +392,49 @@ def classify_matrices(
         rotation[rot & (curl > 0)] = CW
         rotation[rot & (curl < 0)] = CCW
 
+    cp = _type_critical_points(A, b, typ)
+    eig = np.stack([(p + np.sqrt(D + 0j)) / 2.0, (p - np.sqrt(D + 0j)) / 2.0], -1)
+    return Portraits(type=typ, stability=stability, rotation=rotation, critical_point=cp, eigenvalues=eig,
+                     determined=None if not (undetermined and cov is not None) else determined)
+
+
+def _type_critical_points(A, b, typ) -> np.ndarray:
+    """``-A^-1 b`` (n, 2), NaN for the types without a critical point (and without ``b``)."""
+    n = A.shape[0]
     if b is None:
         cp = np.full((n, 2), np.nan)
     else:
         cp = critical_points(A, np.asarray(b, dtype=np.float64).reshape(n, 2))
     cp[_NO_CRITICAL_POINT[typ]] = np.nan
-    eig = np.stack([(p + np.sqrt(D + 0j)) / 2.0, (p - np.sqrt(D + 0j)) / 2.0], -1)
-    return Portraits(type=typ, stability=stability, rotation=rotation, critical_point=cp, eigenvalues=eig,
-                     determined=None if not (undetermined and cov is not None) else determined)
+    return cp
+
+
+class PortraitTypes:
+    """The types and critical points of :func:`classify_types` (the first fields of :class:`Portraits`)."""
+
+    __slots__ = ("type", "critical_point")
+
+    def __init__(self, type, critical_point):
+        self.type = type
+        self.critical_point = critical_point
+
+
+def classify_types(result: FitResult) -> PortraitTypes:
+    """``classify(result)``'s ``type`` and ``critical_point`` alone, for a signed fit (``lsq``, ``irls``).
+
+    The same rule and numbers, without stability, rotation and eigenvalues
+    (a streaming detector reads only the types and critical points of its
+    fits every frame). Needs ``result.signed``.
+    """
+    if not result.signed:
+        raise InputError("classify_types needs a signed fit (lsq, irls); use classify for orientation-only fits")
+    A = np.asarray(result.A, dtype=np.float64).reshape(-1, 2, 2)
+    n = A.shape[0]
+    cov = None if result.cov is None else np.asarray(result.cov, dtype=np.float64).reshape(n, 4, 4)
+    ok = (np.asarray(result.status).reshape(n) == STATUS_OK) & np.isfinite(A).all(axis=(1, 2))
+    uni = np.zeros(n, bool) if result.uniform is None else np.asarray(result.uniform, bool).reshape(n)
+    typ = _rule(A, cov, ok, uni, _DEFAULT_TOLERANCES)[0]
+    return PortraitTypes(typ, _type_critical_points(A, result.b, typ))
 
 
 def _stable(A, cov, ok, uni, tol, typ) -> np.ndarray:

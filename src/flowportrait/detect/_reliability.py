@@ -27,6 +27,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from .._numeric import fixed
+
 __all__ = ["flow_residual", "CutRule", "RESIDUAL_NAMES", "COARSE_CELL", "NO_RESIDUAL", "CUT_RATIO", "CUT_MIN_GREY"]
 
 #: The three numbers :func:`flow_residual` returns, in order.
@@ -128,12 +130,12 @@ def _coarse_mask(mask: np.ndarray, w: int, h: int) -> np.ndarray:
     import cv2
 
     last, copy, small = _MASK
-    if last is mask and small is not None and small.shape == (h, w) and np.array_equal(copy, mask):
-        return small
+    if last is mask and small is not None and small.shape == (h, w) and (fixed(mask) or np.array_equal(copy, mask)):
+        return small  # (a read-only mask that owns its data cannot have changed)
     small = cv2.resize(np.where(mask, np.float32(np.nan), np.float32(0.0)), (w, h), interpolation=cv2.INTER_AREA)
     small = np.where(np.isfinite(small), np.float32(0.0), np.float32(np.nan))
     small.setflags(write=False)
-    _MASK[:] = [mask, np.array(mask, copy=True), small]
+    _MASK[:] = [mask, None if fixed(mask) else np.array(mask, copy=True), small]
     return small
 
 

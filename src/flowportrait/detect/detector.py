@@ -249,6 +249,7 @@ class Detector:
                 from ..io.video import build_mask
 
                 self._mask = build_mask(shape, self.masks)
+                self._mask.flags.writeable = False  # fixed for the stream: the reductions' caches need no check
             B = self.config.block
             h, w = shape[0] // B, shape[1] // B
             if h < 1 or w < 1:
@@ -483,10 +484,11 @@ class Detector:
     @staticmethod
     def _stacked(groups) -> list:
         """``lsq`` fits of ``groups`` as one stacked fit: ``(windows, result rows, portrait rows)`` each."""
+        from ..classify import classify_types
         from ..fits._lsq import fit_lsq_stacked
 
         res = fit_lsq_stacked(groups)
-        pt = classify(res)
+        pt = classify_types(res)  # the types and critical points: all the detector reads of them
         out, start = [], 0
         for g in groups:
             idx = slice(start, start + g.n_windows)

@@ -8,7 +8,7 @@ from functools import cached_property, lru_cache
 import cv2
 import numpy as np
 
-from .._numeric import norm2
+from .._numeric import fixed, norm2
 from .._validate import check_flow, check_nonneg_float, check_positive_int
 from ..errors import InputError
 
@@ -150,11 +150,11 @@ _MASK_SHARE: list = [None]  # (mask, a copy of it, key, share): the last mask's 
 def _mask_share(mask, mk, bmean, key) -> np.ndarray:
     """Share of unmasked pixels per block, kept for the stream's one mask (checked unchanged)."""
     c = _MASK_SHARE[0]
-    if c is not None and c[0] is mask and c[2] == key and np.array_equal(c[1], mask):
+    if c is not None and c[0] is mask and c[2] == key and (fixed(mask) or np.array_equal(c[1], mask)):
         return c[3]
     share = bmean((~mk).astype(key[-1]))
     share.flags.writeable = False
-    _MASK_SHARE[0] = (mask, mask.copy(), key, share)
+    _MASK_SHARE[0] = (mask, None if fixed(mask) else mask.copy(), key, share)
     return share
 
 

@@ -7,7 +7,7 @@ from functools import lru_cache
 import numpy as np
 from scipy import special
 
-from .._numeric import norm2
+from .._numeric import by_identity, norm2
 from .._validate import check_float_range, check_positive_int
 from ._data import (
     COLLINEAR_RTOL,
@@ -20,7 +20,7 @@ from ._data import (
 )
 from .. import _jit
 from .._jit import njit
-from ._ncells import N_LAG_STATS, _lag_weights_padded, _lag_window, grid_of, grid_positions, inflation
+from ._ncells import N_LAG_STATS, _lag_weights_padded, _lag_window, grid_of, grid_positions, inflation_planes
 from .interface import register
 
 __all__ = ["fit_lsq", "fit_irls", "fit_lsq_stacked"]
@@ -53,6 +53,12 @@ def _monomials(m: int, layout_bytes: bytes):
     return Q, X
 
 
+@by_identity
+def _layout_monomials(L: np.ndarray):
+    """:func:`_monomials` of the layout ``L`` (M, 2) (cached per fixed layout array)."""
+    return _monomials(L.shape[0], np.ascontiguousarray(L, dtype=np.float64).tobytes())
+
+
 class _Moments:
     """Weighted first and second moments of every window, in window-local coordinates.
 
@@ -72,7 +78,7 @@ class _Moments:
         self.uu = uu  # |v|^2 per cell
         n, m = w.shape
         if self.L is not None:
-            Q, self.X = _monomials(self.L.shape[0], self.L.tobytes())
+            Q, self.X = _layout_monomials(self.L)
             self.Mw = w @ Q
             wuv = np.empty((2, n, m))
             np.multiply(w, u, out=wuv[0])
@@ -256,7 +262,7 @@ def _finish_groups(name, groups, sol, alpha, extras, effective_cells=True):
             res = np.empty((2,) + px.shape)  # the components' residuals, as a (n, M, 2) view
             np.subtract(M.u, px, out=res[0])
             np.subtract(M.v, py, out=res[1])
-            infl[sl] = np.where(g & ~exact[sl], inflation(np.moveaxis(res, 0, -1), used, M.L), 1.0)
+            infl[sl] = np.where(g & ~exact[sl], inflation_planes(res, used, M.L), 1.0)
         fit[sl] = _fit_quality(M, data.weights, px, py)
     m_eff = m / infl
     df2_eff = np.maximum(np.floor(2 * m_eff - 6), 1).astype(np.int64)

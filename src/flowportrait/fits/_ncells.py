@@ -45,6 +45,7 @@ import numpy as np
 
 from .. import _jit
 from .._jit import njit
+from .._numeric import by_identity
 
 __all__ = ["grid_of", "inflation", "MIN_EFFECTIVE_CELLS"]
 
@@ -91,8 +92,23 @@ def grid_of(layout: np.ndarray | None):
     """``(R, C, flat_index)`` when the shared layout is a regular grid, else None."""
     if layout is None:
         return None
+    return _grid_of(layout)
+
+
+@by_identity
+def _grid_of(layout):
     L = np.ascontiguousarray(layout, dtype=np.float64)
     return _grid(L.shape[0], L.tobytes())
+
+
+@lru_cache(maxsize=16)
+def _rings(rmax: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(r, 2 pi r)`` of the lag lengths ``r = 1 .. rmax``, (1, rmax) each (read-only)."""
+    r = np.arange(1, rmax + 1, dtype=np.float64)[None, :]
+    two_pi_r = 2.0 * np.pi * r
+    r.flags.writeable = False
+    two_pi_r.flags.writeable = False
+    return r, two_pi_r
 
 
 def _radial_sum(r1: np.ndarray, r2: np.ndarray, rmax: int) -> np.ndarray:
@@ -103,12 +119,14 @@ def _radial_sum(r1: np.ndarray, r2: np.ndarray, rmax: int) -> np.ndarray:
     where ``r1 <= 0``.
     """
     pos = r1 > 0
-    r1 = np.clip(r1, 1e-12, 1.0 - 1e-9)
-    r2 = np.clip(r2, 1e-300, r1)
+    # (np.minimum / np.maximum: np.clip's values without its Python-level dispatch)
+    r1 = np.minimum(np.maximum(r1, 1e-12), 1.0 - 1e-9)
+    r2 = np.minimum(np.maximum(r2, 1e-300), r1)
     l1 = np.log(r1)
-    kappa = np.clip(np.log2(np.log(r2) / l1), 1.0, 2.0)
-    r = np.arange(1, rmax + 1, dtype=np.float64)[None, :]
-    terms = 2.0 * np.pi * r * np.exp(l1[:, None] * r ** kappa[:, None])
+    kappa = np.log2(np.log(r2) / l1)
+    np.minimum(np.maximum(kappa, 1.0, out=kappa), 2.0, out=kappa)
+    r, two_pi_r = _rings(rmax)
+    terms = two_pi_r * np.exp(l1[:, None] * r ** kappa[:, None])
     return np.where(pos, 1.0 + terms.sum(1), 1.0)
 
 
@@ -250,18 +268,27 @@ def lag_statistics(residual: np.ndarray, mask: np.ndarray, grid) -> np.ndarray:
         _lag_kernel(np.ascontiguousarray(residual, dtype=np.float64), np.ascontiguousarray(mask, dtype=np.bool_),
                     grid_positions(flat), _lag_weights_padded(R, C), C, out)
         return out
+    return _lag_statistics_planes(np.moveaxis(residual, -1, 0), mask, grid)
+
+
+def _lag_statistics_planes(planes: np.ndarray, mask: np.ndarray, grid) -> np.ndarray:
+    """:func:`lag_statistics` of residuals given as (k, n, M) planes (each component's residuals), numpy path."""
+    R, C, flat = grid
+    k, n, m = planes.shape
     full = bool(mask.all())
-    E = np.moveaxis(residual, -1, 0)  # (k, n, M): each component's residuals contiguous
-    if not full:
-        E = np.where(mask, E, 0.0)
     order = _order(flat)
-    if order is not None:
-        E = E[:, :, order]
-        mask = mask[:, order]
-    k = E.shape[0]
-    if not full:  # the cell mask rides along as one more component: its lag sums are the pair counts
-        E = np.concatenate([E, mask[None].astype(np.float64)])
-    E = np.ascontiguousarray(E, dtype=np.float64)
+    if full and order is None:
+        E = np.ascontiguousarray(planes, dtype=np.float64)
+    else:
+        # each component's residuals contiguous, 0 off the mask; the cell mask rides along as one more
+        # component: its lag sums are the pair counts
+        if order is not None:
+            planes, mask = planes[:, :, order], mask[:, order]
+        E = np.empty((k + (not full), n, m))
+        E[:k] = planes
+        if not full:
+            np.copyto(E[:k], 0.0, where=~mask)
+            E[k] = mask
     out = np.empty((n, N_LAG_STATS))
     sq = np.einsum("knm,knm->kn", E, E)
     out[:, 0] = sq[:k].sum(0)
@@ -289,17 +316,16 @@ def inflation_from_statistics(S: np.ndarray, R: int, C: int) -> np.ndarray:
     g0, cnt0 = S[:, 0], S[:, 1]
     ok = g0 > 0
     gam0 = np.where(ok, g0 / np.maximum(cnt0, 1.0), 1.0)
-
-    def rho(h):
-        o = 2 + 4 * (h - 1)
-        cc, cr = S[:, o + 1], S[:, o + 3]
-        return (np.divide(S[:, o], cc, out=np.zeros(n), where=cc > 0)
-                + np.divide(S[:, o + 2], cr, out=np.zeros(n), where=cr > 0)) / (2.0 * gam0)
-
+    # the lags 1 and 2 side by side: (n, 2, 4) of (sum along columns, its pairs, sum along rows, its pairs)
+    L = S[:, 2:2 + 8].reshape(n, 2, 4)
+    cc, cr = L[..., 1], L[..., 3]
+    rho = np.divide(L[..., 0], cc, out=np.zeros((n, 2)), where=cc > 0)
+    rho += np.divide(L[..., 2], cr, out=np.zeros((n, 2)), where=cr > 0)
+    rho /= (2.0 * gam0)[:, None]
     # rows and columns pooled: an isotropic correlation
-    f = _radial_sum(rho(1), rho(2), _radial_rmax(R, C))
+    f = _radial_sum(rho[:, 0], rho[:, 1], _radial_rmax(R, C))
     cap = np.maximum(cnt0 / MIN_EFFECTIVE_CELLS, 1.0)
-    return np.where(ok, np.clip(f, 1.0, cap), 1.0)
+    return np.where(ok, np.minimum(np.maximum(f, 1.0), cap), 1.0)
 
 
 def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None) -> np.ndarray:
@@ -319,8 +345,17 @@ def inflation(residual: np.ndarray, mask: np.ndarray, layout: np.ndarray | None)
     (n,) float64
         ``f``, capped so that ``M_eff = m / f >= MIN_EFFECTIVE_CELLS``.
     """
-    n, m = mask.shape
+    return inflation_planes(np.moveaxis(residual, -1, 0), mask, layout)
+
+
+def inflation_planes(planes: np.ndarray, mask: np.ndarray, layout: np.ndarray | None) -> np.ndarray:
+    """:func:`inflation` of residuals given as (k, n, M) planes (each component's residuals)."""
+    n = mask.shape[0]
     g = grid_of(layout)
     if g is None or n == 0:
         return np.ones(n)
-    return inflation_from_statistics(lag_statistics(residual, mask, g), g[0], g[1])
+    if _jit.use():
+        S = lag_statistics(np.moveaxis(planes, 0, -1), mask, g)
+    else:
+        S = _lag_statistics_planes(planes, mask, g)
+    return inflation_from_statistics(S, g[0], g[1])
