@@ -32,7 +32,7 @@ from .._validate import check_positive_float as _check_pos
 from .._validate import check_rng as _rng
 from ..errors import FlowPortraitError
 from ._data import STATUS_OK, FitResult, WindowData
-from ._objective import orientation_result, prepare, to_pixels
+from ._objective import ORIENTATION_NOISE_FLOOR, orientation_result, prepare, to_pixels
 from ._objective import polish_best, translation_start
 from .interface import register
 
@@ -63,82 +63,98 @@ def _kmeans_batched(X, w, U, n_iter):
     n, P, _ = X.shape
     k_max = int(round((np.sqrt(8 * U.shape[0] + 1) - 1) / 2))
     Q = k_max * n
-    X0 = np.ascontiguousarray(X[..., 0])
-    X1 = np.ascontiguousarray(X[..., 1])
-    win = np.tile(np.arange(n), k_max)  # window of each problem
+    # every array per problem (Q, ...), the problems of one k contiguous
+    X0 = np.tile(np.ascontiguousarray(X[..., 0]), (k_max, 1))
+    X1 = np.tile(np.ascontiguousarray(X[..., 1]), (k_max, 1))
+    wq = np.tile(w, (k_max, 1))
     sw = w.sum(1)
-    safe = np.where(sw > 0, sw, 1.0)
     c0 = np.zeros((Q, k_max))
     c1 = np.zeros((Q, k_max))
     # k-means++: the probabilities of the problems with more than j centres
-    prob = np.tile(w / safe[:, None], (k_max, 1))
+    prob = wq / np.tile(np.where(sw > 0, sw, 1.0), k_max)[:, None]
     d2 = np.full((Q, P), np.inf)
-    wq = np.tile(w, (k_max, 1))
+    a = np.empty((Q, P))
+    b = np.empty((Q, P))
     for j in range(k_max):
         lo = j * n
         cdf = np.cumsum(prob[lo:], axis=1)
-        u = np.concatenate([U[k * (k - 1) // 2 + j] for k in range(j + 1, k_max + 1)]) * cdf[:, -1]
+        u = U[[k * (k - 1) // 2 + j for k in range(j + 1, k_max + 1)]].ravel() * cdf[:, -1]
         pick = np.minimum((cdf < u[:, None]).sum(1), P - 1)
-        wi = win[lo:]
-        c0[lo:, j] = X0[wi, pick]
-        c1[lo:, j] = X1[wi, pick]
-        a = X0[wi] - c0[lo:, j, None]
-        b = X1[wi] - c1[lo:, j, None]
-        dd = a * a
-        dd += b * b
-        np.minimum(d2[lo:], dd, out=d2[lo:])
-        pr = wq[lo:] * d2[lo:]
-        tot = pr.sum(1)
-        prob[lo:] = np.where(tot[:, None] > 0, pr, wq[lo:])
-    # Lloyd iterations, each problem until its labels stop changing
-    wX0 = w * X0
-    wX1 = w * X1
-    cc = c0 * c0 + c1 * c1
-    m2X0, m2X1 = -2.0 * X0, -2.0 * X1  # exact: |c|^2 - 2 x.c = |c|^2 + ((-2 x0) c0 + (-2 x1) c1)
-    labels = np.full((Q, P), -1, dtype=np.int64)
-    act = np.arange(Q)
-    for _ in range(n_iter):
-        if act.size == 0:
+        rows = np.arange(lo, Q)
+        c0[lo:, j] = X0[rows, pick]
+        c1[lo:, j] = X1[rows, pick]
+        if j + 1 == k_max:
             break
-        A = act.size
-        wa = win[act]
-        Y0, Y1 = m2X0[wa], m2X1[wa]
+        nxt = lo + n  # the problems of the next centre: w D^2, or w where D = 0 everywhere
+        da, db = a[nxt:], b[nxt:]
+        np.subtract(X0[nxt:], c0[nxt:, j, None], out=da)
+        np.subtract(X1[nxt:], c1[nxt:, j, None], out=db)
+        da *= da
+        db *= db
+        da += db
+        np.minimum(d2[nxt:], da, out=d2[nxt:])
+        pr = np.multiply(wq[nxt:], d2[nxt:], out=prob[nxt:])
+        zero = np.flatnonzero(~(pr.sum(1) > 0))
+        if zero.size:
+            prob[nxt + zero] = wq[nxt + zero]
+    # Lloyd iterations on a working set: the problems whose labels still change
+    # (a problem whose labels did not change has converged: its centroids from
+    # the same labels are the same numbers), with their own copies of the data
+    labels = np.full((Q, P), -1, dtype=np.int64)
+    ws = np.arange(Q)
+    Y0, Y1 = -2.0 * X0, -2.0 * X1  # exact: |c|^2 - 2 x.c = |c|^2 + ((-2 x0) c0 + (-2 x1) c1)
+    W, WX0, WX1 = wq, wq * X0, wq * X1
+    C0, C1, LAB = c0, c1, labels
+    CC = C0 * C0 + C1 * C1
+    starts = np.arange(k_max) * n  # the problems with more than j centres: rows starts[j]:
+    rowoff = (k_max * np.arange(Q))[:, None]
+    dj = np.empty((Q, P))
+    tmp = np.empty((Q, P))
+    bd = np.empty((Q, P))
+    less = np.empty((Q, P), dtype=bool)
+    for _ in range(n_iter):
+        A = ws.size
         best = np.zeros((A, P), dtype=np.int64)
-        bd = np.full((A, P), np.inf)
-        dj = np.empty((A, P))
-        tmp = np.empty((A, P))
-        less = np.empty((A, P), dtype=bool)
+        bd[:A] = np.inf
         for j in range(k_max):
-            s = int(np.searchsorted(act, j * n))  # the active problems with more than j centres
+            s = int(starts[j])
             if s >= A:
                 break
-            q = act[s:]
-            np.multiply(Y0[s:], c0[q, j, None], out=dj[s:])
-            np.multiply(Y1[s:], c1[q, j, None], out=tmp[s:])
-            dj[s:] += tmp[s:]
-            dj[s:] += cc[q, j, None]
-            np.less(dj[s:], bd[s:], out=less[s:])
-            np.putmask(best[s:], less[s:], j)  # the first nearest centre
-            np.minimum(bd[s:], dj[s:], out=bd[s:])
-        flat = (best + (k_max * np.arange(A))[:, None]).ravel()
+            d, t, lt, bj = dj[s:A], tmp[s:A], less[s:A], bd[s:A]
+            np.multiply(Y0[s:], C0[s:, j, None], out=d)
+            np.multiply(Y1[s:], C1[s:, j, None], out=t)
+            d += t
+            d += CC[s:, j, None]
+            np.less(d, bj, out=lt)
+            np.putmask(best[s:], lt, j)  # the first nearest centre
+            np.minimum(bj, d, out=bj)
+        flat = (best + rowoff[:A]).ravel()
         size = A * k_max
-        cnt = np.bincount(flat, w[wa].ravel(), size).reshape(A, k_max)
-        s0 = np.bincount(flat, wX0[wa].ravel(), size).reshape(A, k_max)
-        s1 = np.bincount(flat, wX1[wa].ravel(), size).reshape(A, k_max)
+        cnt = np.bincount(flat, W.ravel(), size).reshape(A, k_max)
+        s0 = np.bincount(flat, WX0.ravel(), size).reshape(A, k_max)
+        s1 = np.bincount(flat, WX1.ravel(), size).reshape(A, k_max)
         pos = cnt > 0
         sc = np.where(pos, cnt, 1.0)
-        c0[act] = np.where(pos, s0 / sc, c0[act])
-        c1[act] = np.where(pos, s1 / sc, c1[act])
-        cc[act] = c0[act] * c0[act] + c1[act] * c1[act]
-        changed = (best != labels[act]).any(1)
-        labels[act] = best
-        act = act[changed]
+        C0 = np.where(pos, s0 / sc, C0)
+        C1 = np.where(pos, s1 / sc, C1)
+        changed = (best != LAB).any(1)
+        c0[ws], c1[ws], labels[ws] = C0, C1, best
+        if not changed.all():
+            if not changed.any():
+                break
+            ws = ws[changed]
+            Y0, Y1, W, WX0, WX1 = Y0[changed], Y1[changed], W[changed], WX0[changed], WX1[changed]
+            C0, C1, best = C0[changed], C1[changed], best[changed]
+            starts = np.searchsorted(ws, np.arange(k_max) * n)
+        CC = C0 * C0 + C1 * C1
+        LAB = best
     rows = np.arange(Q)[:, None]
-    a = X0[win] - c0[rows, labels]
-    b = X1[win] - c1[rows, labels]
-    d = a * a
-    d += b * b
-    J = (wq * d).sum(1)
+    np.subtract(X0, c0[rows, labels], out=a)
+    np.subtract(X1, c1[rows, labels], out=b)
+    a *= a
+    b *= b
+    a += b
+    J = (wq * a).sum(1)
     return labels.reshape(k_max, n, P), J.reshape(k_max, n).T
 
 
@@ -280,20 +296,23 @@ def kmeans_orientations(theta, w, k_max=8, rng=None, n_iter=20, n_bins=64):
     return (lab if bins is None else np.stack([np.take_along_axis(lb, bins, 1) for lb in lab])), J
 
 
-def _kmeans_points(theta, w, k_max, gen, n_iter, n_bins):
+def _kmeans_points(theta, w, k_max, gen, n_iter, n_bins, cs2=None):
     """:func:`kmeans_orientations` before the labels are spread to the cells.
 
     Returns the labels of the k-means points (k_max, n, P) (the bins, or the
     cells when ``bins`` is None), ``bins`` (n, M) the bin of each cell, and
-    the monotone distortion (n, k_max).
+    the monotone distortion (n, k_max). ``cs2``: ``(cos 2 theta, sin 2
+    theta)`` when at hand.
     """
     th = np.asarray(theta, dtype=np.float64)
     w = np.asarray(w, dtype=np.float64)
     n, M = th.shape
     th2 = 2 * th
-    X0, X1 = np.cos(th2), np.sin(th2)
+    X0, X1 = (np.cos(th2), np.sin(th2)) if cs2 is None else cs2
     if n_bins is not None and n_bins < M:
-        bins = np.minimum((np.mod(th2, 2 * np.pi) / (2 * np.pi) * n_bins).astype(np.int64), n_bins - 1)
+        # the doubled angle in [0, 2 pi) (orientations in [0, pi) already are)
+        a = th2 if M == 0 or (th2.min() >= 0 and th2.max() < 2 * np.pi) else np.mod(th2, 2 * np.pi)
+        bins = np.minimum((a / (2 * np.pi) * n_bins).astype(np.int64), n_bins - 1)
         flat = (bins + n_bins * np.arange(n)[:, None]).ravel()
         size = n * n_bins
         wb = np.bincount(flat, w.ravel(), size).reshape(n, n_bins)
@@ -759,10 +778,10 @@ def fit_linear(
     pn, th = prep.pn, prep.theta
     sw = w.sum(1)
     if k_fixed is None:
-        lab_all, bins, J = _kmeans_points(th, w, k_max, gen, 20, n_bins)
+        lab_all, bins, J = _kmeans_points(th, w, k_max, gen, 20, n_bins, prep.cs2)
         kk = elbow(J, sw)
     else:
-        lab_all, bins, J = _kmeans_points(th, w, k_fixed, gen, 20, n_bins)
+        lab_all, bins, J = _kmeans_points(th, w, k_fixed, gen, 20, n_bins, prep.cs2)
         kk = np.full(n, k_fixed, dtype=np.int64)
         J1 = J[:, 0]
         kk[J1 <= 1e-9 * np.maximum(sw, 1e-300)] = 1
@@ -781,7 +800,15 @@ def fit_linear(
     have = good & ~single & ~fallback
     if have.any():
         p0s = np.where(have[:, None], p0n, 0.0)
-        act = np.flatnonzero(have)  # windows whose critical point still moves
+        exact = np.zeros(n, dtype=bool)
+        if refine and not use_vectors:
+            # the limit of the alternation below: the joint solution of the
+            # orientation condition; where it fits exactly no refinement of
+            # the isocline solution can fit better, and the windows skip it
+            joint = _joint(M6, joint)
+            r_joint = _mean_abs_sin(joint[:, None], pn, *prep.cs, w)[:, 0]
+            exact = have & (r_joint <= ORIENTATION_NOISE_FLOOR)
+        act = np.flatnonzero(have & ~exact)  # windows whose critical point still moves
         An = np.zeros((n, 2, 2))
         An[act] = _A_given_p0(M6[act], p0s[act])
         for _ in range(refine):
@@ -798,11 +825,13 @@ def fit_linear(
         bn = -np.einsum("nij,nj->ni", An, p0s)
         params[have] = np.concatenate([An.reshape(n, 4), bn], 1)[have]
         if refine and not use_vectors:
-            # the limit of the alternation: the joint solution of the orientation
-            # condition, kept where its orientation residual is lower
-            joint = _joint(M6, joint)
-            r_pipe, r_joint = _mean_abs_sin(np.stack([params, joint], 1), pn, *prep.cs, w).T
-            take = have & (r_joint < r_pipe)
+            # the joint solution kept where its orientation residual is lower
+            rest = np.flatnonzero(have & ~exact)
+            r_pipe = np.full(n, np.inf)
+            if rest.size:
+                ct, st = prep.cs
+                r_pipe[rest] = _mean_abs_sin(params[rest, None], pn[rest], ct[rest], st[rest], w[rest])[:, 0]
+            take = have & (exact | (r_joint < r_pipe))
             params[take] = joint[take]
             joint_used = take
     if fallback.any():

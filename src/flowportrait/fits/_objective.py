@@ -729,26 +729,32 @@ def _orientation_covariance(prep, P, good, r, gx, gy, rho):
     from ._ncells import inflation
 
     w = prep.w
+    n = w.shape[0]
     m = prep.n_cells.astype(np.float64)
     sw = w.sum(1)
     scale = np.divide(m, sw, out=np.zeros_like(sw), where=sw > 0)
     ws = w * rho * scale[:, None]
-    H, _ = _normal_equations(ws, None, gx, gy, prep.monomials)
     rss = (ws * r * r).sum(1)
-    used = (w > 0) & good[:, None]
     exact = rss <= np.maximum(m, 1) * ORIENTATION_NOISE_FLOOR**2
-    _, layout = _layout(prep.data)
-    infl = np.where(good & ~exact, inflation((r * np.sqrt(rho))[..., None], used, layout), 1.0)
-    sigma2 = np.where(exact, 0.0, rss / np.maximum(m - 5, 1))
-    uu = P[:, :, None] * P[:, None, :]
-    # inverse on the tangent space; a direction the data do not fix (a
-    # near-zero eigenvalue) gets a huge variance, not a pseudo-inverse's zero
-    Hs = np.where((good & np.isfinite(H).all((1, 2)))[:, None, None], H, 0.0)
-    tr = np.trace(Hs, axis1=1, axis2=2) / 6.0
-    Hi = _floored_inverse(Hs + uu * np.where(tr > 0, tr, 1.0)[:, None, None])
-    Hi -= uu / np.where(tr > 0, tr, 1.0)[:, None, None]
-    cov6 = (sigma2 * infl)[:, None, None] * Hi
-    cov = cov6[:, :4, :4] / (prep.s**2)[:, None, None]
+    # an exact fit has a zero covariance and no inflation: only the others are computed
+    cov = np.zeros((n, 4, 4))
+    infl = np.ones(n)
+    idx = np.flatnonzero(good & ~exact)
+    if idx.size:
+        sub = slice(None) if idx.size == n else idx
+        ws, r, gx, gy, rho, P = ws[sub], r[sub], gx[sub], gy[sub], rho[sub], P[sub]
+        H, _ = _normal_equations(ws, None, gx, gy, prep.monomials[sub])
+        _, layout = _layout(prep.data)
+        infl[idx] = inflation((r * np.sqrt(rho))[..., None], w[sub] > 0, layout)
+        sigma2 = rss[idx] / np.maximum(m[idx] - 5, 1)
+        uu = P[:, :, None] * P[:, None, :]
+        # inverse on the tangent space; a direction the data do not fix (a
+        # near-zero eigenvalue) gets a huge variance, not a pseudo-inverse's zero
+        Hs = np.where(np.isfinite(H).all((1, 2))[:, None, None], H, 0.0)
+        tr = np.trace(Hs, axis1=1, axis2=2) / 6.0
+        Hi = _floored_inverse(Hs + uu * np.where(tr > 0, tr, 1.0)[:, None, None])
+        Hi -= uu / np.where(tr > 0, tr, 1.0)[:, None, None]
+        cov[idx] = (sigma2 * infl[idx])[:, None, None] * Hi[:, :4, :4] / (prep.s[idx] ** 2)[:, None, None]
     cov[~good] = np.nan
     return cov, infl
 
