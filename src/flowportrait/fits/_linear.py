@@ -33,7 +33,7 @@ from .._validate import check_rng as _rng
 from ..errors import FlowPortraitError
 from ._data import STATUS_OK, FitResult, WindowData
 from ._objective import ORIENTATION_NOISE_FLOOR, orientation_result, prepare, to_pixels
-from ._objective import polish_best, translation_start
+from ._objective import _ml_eval, polish_best, translation_start
 from .interface import register
 
 __all__ = ["fit_linear", "kmeans_orientations", "elbow", "fit_lines", "lines_point", "solve_A_homogeneous"]
@@ -138,16 +138,21 @@ def _kmeans_batched(X, w, U, n_iter):
         C0 = np.where(pos, s0 / sc, C0)
         C1 = np.where(pos, s1 / sc, C1)
         changed = (best != LAB).any(1)
-        c0[ws], c1[ws], labels[ws] = C0, C1, best
+        LAB = best
         if not changed.all():
+            done = ~changed  # converged: their results leave the working set
+            out = ws[done]
+            c0[out], c1[out], labels[out] = C0[done], C1[done], LAB[done]
             if not changed.any():
+                ws = ws[:0]
                 break
             ws = ws[changed]
             Y0, Y1, W, WX0, WX1 = Y0[changed], Y1[changed], W[changed], WX0[changed], WX1[changed]
-            C0, C1, best = C0[changed], C1[changed], best[changed]
+            C0, C1, LAB = C0[changed], C1[changed], LAB[changed]
             starts = np.searchsorted(ws, np.arange(k_max) * n)
         CC = C0 * C0 + C1 * C1
-        LAB = best
+    if ws.size:  # the problems still changing after n_iter
+        c0[ws], c1[ws], labels[ws] = C0, C1, LAB
     rows = np.arange(Q)[:, None]
     np.subtract(X0, c0[rows, labels], out=a)
     np.subtract(X1, c1[rows, labels], out=b)
@@ -798,6 +803,8 @@ def fit_linear(
     joint_used = np.zeros(n, dtype=bool)
     joint = None
     have = good & ~single & ~fallback
+    polished = bool(refine and polish and not use_vectors)
+    start_state = None  # the residuals of the polish's first start, where at hand
     if have.any():
         p0s = np.where(have[:, None], p0n, 0.0)
         exact = np.zeros(n, dtype=bool)
@@ -806,7 +813,11 @@ def fit_linear(
             # orientation condition; where it fits exactly no refinement of
             # the isocline solution can fit better, and the windows skip it
             joint = _joint(M6, joint)
-            r_joint = _mean_abs_sin(joint[:, None], pn, *prep.cs, w)[:, 0]
+            if polished:  # its residuals are those the polish starts from
+                st_joint = _ml_eval(_unit(joint), prep.pn, *prep.cs, prep.w)
+                r_joint = _mean_abs(st_joint[1], w)
+            else:
+                r_joint = _mean_abs_sin(joint[:, None], pn, *prep.cs, w)[:, 0]
             exact = have & (r_joint <= ORIENTATION_NOISE_FLOOR)
         act = np.flatnonzero(have & ~exact)  # windows whose critical point still moves
         An = np.zeros((n, 2, 2))
@@ -828,18 +839,33 @@ def fit_linear(
             # the joint solution kept where its orientation residual is lower
             rest = np.flatnonzero(have & ~exact)
             r_pipe = np.full(n, np.inf)
+            st_pipe = None
             if rest.size:
                 ct, st = prep.cs
-                r_pipe[rest] = _mean_abs_sin(params[rest, None], pn[rest], ct[rest], st[rest], w[rest])[:, 0]
+                if polished:
+                    st_pipe = _ml_eval(_unit(params[rest]), prep.pn[rest], ct[rest], st[rest], prep.w[rest])
+                    r_pipe[rest] = _mean_abs(st_pipe[1], w[rest])
+                else:
+                    r_pipe[rest] = _mean_abs_sin(params[rest, None], pn[rest], ct[rest], st[rest], w[rest])[:, 0]
             take = have & (exact | (r_joint < r_pipe))
             params[take] = joint[take]
             joint_used = take
+            if polished:
+                # the state of the polish's first start: the joint solution's, the pipeline's where it is kept
+                start_state = st_joint
+                if st_pipe is not None:
+                    keep_pipe = ~take[rest]
+                    for a, v in zip(start_state, st_pipe):
+                        a[rest[keep_pipe]] = v[keep_pipe]
     if fallback.any():
         params[fallback] = _joint(M6, joint)[fallback]
-    if refine and polish and not use_vectors:
+    final_state = None
+    if polished:
         # from the pipeline's result and from the translation along the mean
         # orientation (the start that suits a far critical point)
-        params = polish_best(prep, [params, translation_start(prep)], have | fallback, polish)
+        params, st_final, has_state = polish_best(prep, [params, translation_start(prep)], have | fallback, polish,
+                                                  state=start_state, full=True)
+        final_state = None if st_final is None else (st_final, has_state & ~single)
     if single.any():
         ws, ths = w[single], th[single]
         thc = 0.5 * np.arctan2((ws * np.sin(2 * ths)).sum(1), (ws * np.cos(2 * ths)).sum(1))
@@ -863,7 +889,8 @@ def fit_linear(
     if use_vectors:
         res = _signed_result(prep, params, have, single, fallback, alpha, extras)
     else:
-        res = orientation_result("linear", prep, params, uniform=single & good, alpha=alpha, extras=extras)
+        res = orientation_result("linear", prep, params, uniform=single & good, alpha=alpha, extras=extras,
+                                 state=final_state)
     res.extras["time_s"] = time.perf_counter() - t0
     return res
 
@@ -871,6 +898,20 @@ def fit_linear(
 def _joint(M6, joint=None):
     """The joint solution of the orientation condition (smallest eigenvector of ``M6``), unless already at hand."""
     return np.linalg.eigh(M6)[1][..., 0] if joint is None else joint
+
+
+def _unit(x):
+    """``x`` (n, 6) scaled to unit norm (zero rows kept), as :func:`flowportrait.fits._objective.polish_best` scales its starts."""
+    x = np.array(x, dtype=np.float64, copy=True)
+    nrm = np.linalg.norm(x, axis=1)
+    x /= np.where(nrm > 0, nrm, 1.0)[:, None]
+    return x
+
+
+def _mean_abs(r, w):
+    """(n,) weighted mean ``|r|`` of residuals ``r`` (n, M)."""
+    sw = w.sum(1)
+    return (w * np.abs(r)).sum(1) / np.where(sw > 0, sw, 1.0)
 
 
 def _mean_abs_sin(params, pn, c, s, w):

@@ -333,6 +333,38 @@ def _normalise_scale(params, prep):
     return out * sign[:, None], px * sign[:, None], py * sign[:, None]
 
 
+def _normalise_state(params, prep, st, has, ok):
+    """:func:`_normalise_scale` and the residuals of :func:`orientation_result` with a state ``st`` for the windows ``has``.
+
+    Those windows' parameters are unit-norm, so their predicted field is
+    taken from the state (the field of the sign-normalised result is the
+    same up to rounding, and exactly its negative where the sign flips:
+    ``r`` changes sign, its gradient ``gx, gy`` does not); the other
+    windows are evaluated.
+    """
+    has = has & ok
+    norm = np.linalg.norm(params, axis=1)
+    out = params / np.where(norm > 0, norm, 1.0)[:, None]
+    _, r, gx, gy, rho, v2, vx, vy = st
+    rest = np.flatnonzero(~has)
+    if rest.size:
+        r, gx, gy, rho, v2, vx, vy = (a.copy() for a in (r, gx, gy, rho, v2, vx, vy))
+        c, sn = prep.cs
+        vx[rest], vy[rest] = _field(out[rest], prep.pn[rest])
+        r[rest], gx[rest], gy[rest], v2[rest], _ = _residuals(vx[rest], vy[rest], c[rest], sn[rest])
+        rho[rest] = _rho(v2[rest], prep.w[rest])
+    v = np.asarray(prep.data.vectors, dtype=np.float64)
+    v = np.where(np.isfinite(v), v, 0.0)
+    agree = (prep.w * (vx * v[..., 0] + vy * v[..., 1])).sum(1)
+    big = out[np.arange(out.shape[0]), np.abs(out).argmax(1)]
+    sign = np.where(agree != 0, np.sign(agree), np.where(big < 0, -1.0, 1.0))
+    flip = np.flatnonzero(sign < 0)
+    if flip.size:
+        r = r.copy()
+        r[flip] *= -1.0  # r is odd in the field, its gradient even
+    return out * sign[:, None], r, gx, gy, v2, rho
+
+
 def _field(x, pn):
     """The predicted field ``(vx, vy)`` (n, M) of parameters ``x`` (n, 6) at positions ``pn`` (n, M, 2)."""
     X, Y = pn[..., 0], pn[..., 1]
@@ -426,6 +458,7 @@ def orientation_result(
     uniform: np.ndarray | None = None,
     alpha: float = 0.01,
     extras: dict | None = None,
+    state=None,
 ) -> FitResult:
     """Assemble the :class:`FitResult` of an orientation-only fit.
 
@@ -433,22 +466,29 @@ def orientation_result(
     normalised (:func:`normalise_scale`), converted to pixels, and the fit
     ``C``, residual (weighted mean ``|sin|``) and uniform verdict computed.
     Windows whose status is not ok get NaN ``A``, ``b``, fit and residual.
+    ``state``: ``(state, has)`` from :func:`polish_best` (``full=True``) when
+    ``params`` is its result: the windows ``has`` reuse its predicted field
+    and residuals (those of unit-norm parameters) instead of evaluating them again.
     """
     status = prep.status.copy() if status is None else status
     good = status == STATUS_OK
-    params = np.where(good[:, None] & np.isfinite(params).all(1)[:, None], params, 0.0)
-    params, vx, vy = _normalise_scale(params, prep)
+    finite = np.isfinite(params).all(1)
+    params = np.where(good[:, None] & finite[:, None], params, 0.0)
+    if state is None:
+        params, vx, vy = _normalise_scale(params, prep)
+        # one evaluation of the predicted field for the fit, the covariance and the uniform test
+        r, gx, gy, v2, nrm = _residuals(vx, vy, *prep.cs)
+        rho = _rho(v2, prep.w)
+    else:
+        params, r, gx, gy, v2, rho = _normalise_state(params, prep, state[0], state[1], good & finite)
     An = params[:, :4].reshape(-1, 2, 2)
     bn = params[:, 4:]
     A, b = to_pixels(An, bn, prep.c, prep.s)
-    # one evaluation of the predicted field for the fit, the covariance and the uniform test
-    r, gx, gy, v2, nrm = _residuals(vx, vy, *prep.cs)
     s = np.abs(r)
     s[v2 <= 0] = 0.0  # no predicted orientation at a zero prediction
     sw = prep.w.sum(1)
     resid = np.divide((prep.w * s).sum(1), sw, out=np.full_like(sw, np.nan), where=sw > 0)
     fit = 1.0 - resid
-    rho = _rho(v2, prep.w)
     cov, infl = _orientation_covariance(prep, params, good, r, gx, gy, rho)
     # the affine model's residuals weighted by their precisions (a translation has rho = 1)
     uni_test, F = uniform_test(prep, s * np.sqrt(rho), alpha, infl)
@@ -534,9 +574,15 @@ def _rho(v2, w):
 
 def _ml_objective(x, pn, c, sn, w):
     """``sum w rho r^2``, the residuals ``r``, ``dr/dv`` and ``rho`` (one pass over the predicted field)."""
-    r, gx, gy, v2, _ = _residuals(*_field(x, pn), c, sn)
+    return _ml_eval(x, pn, c, sn, w)[:5]
+
+
+def _ml_eval(x, pn, c, sn, w):
+    """The state of ``x``: :func:`_ml_objective`, then ``|v|^2`` and the predicted field ``vx``, ``vy``, a list of (n, ...) arrays."""
+    vx, vy = _field(x, pn)
+    r, gx, gy, v2, _ = _residuals(vx, vy, c, sn)
     rho = _rho(v2, w)
-    return (w * rho * r * r).sum(1), r, gx, gy, rho
+    return [(w * rho * r * r).sum(1), r, gx, gy, rho, v2, vx, vy]
 
 
 # (row of J, monomial of (x, y, 1)) of the six parameters; monomials (1, x, y, x^2, xy, y^2)
@@ -607,11 +653,15 @@ def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int
     return x
 
 
-def _polish(pn, c, sn, w, Q, n_cells, x, iterations):
-    """:func:`polish` of every window given (unit-norm or zero ``x``); returns ``x`` and its objective."""
+def _polish(pn, c, sn, w, Q, n_cells, x, iterations, state=None):
+    """:func:`polish` of every window given (unit-norm or zero ``x``); returns ``x`` and its state (:func:`_ml_eval`).
+
+    ``state``: the state of ``x`` when at hand (its arrays are updated in place).
+    """
     x = x.copy()
     nrm = np.linalg.norm(x, axis=1)
-    f, r, gx, gy, rho = _ml_objective(x, pn, c, sn, w)
+    st = _ml_eval(x, pn, c, sn, w) if state is None else state
+    f, r, gx, gy, rho = st[:5]
     floor = n_cells * ORIENTATION_NOISE_FLOOR**2
     live = (nrm > 0) & (f > floor)
     lam = np.full(x.shape[0], 1e-3)
@@ -630,15 +680,18 @@ def _polish(pn, c, sn, w, Q, n_cells, x, iterations):
         step -= (step * xi).sum(1)[:, None] * xi
         xn = xi + step
         xn /= np.maximum(np.linalg.norm(xn, axis=1), 1e-300)[:, None]
-        fn, rn, gxn, gyn, rhon = _ml_objective(xn, pn[idx], c[idx], sn[idx], w[idx])
+        new = _ml_eval(xn, pn[idx], c[idx], sn[idx], w[idx])
+        fn = new[0]
         better = np.isfinite(fn) & (fn < f[idx])
         b = idx[better]
         gain = (f[b] - fn[better]) / np.maximum(f[b], 1e-300)
-        x[b], r[b], gx[b], gy[b], f[b], rho[b] = xn[better], rn[better], gxn[better], gyn[better], fn[better], rhon[better]
+        x[b] = xn[better]
+        for a, v in zip(st, new):
+            a[b] = v[better]
         lam[idx] = np.where(better, lam[idx] / 10.0, lam[idx] * 10.0)
         live[b[(gain < 1e-9) | (fn[better] <= floor[b])]] = False
         live &= lam < 1e8
-    return x, f
+    return x, st
 
 
 def translation_start(prep: Prepared) -> np.ndarray:
@@ -656,17 +709,22 @@ def translation_start(prep: Prepared) -> np.ndarray:
     return x
 
 
-def polish_best(prep: Prepared, starts, good: np.ndarray, iterations: int = 8) -> np.ndarray:
+def polish_best(prep: Prepared, starts, good: np.ndarray, iterations: int = 8, state=None, full: bool = False):
     """:func:`polish` from every start in ``starts`` ((n, 6) each); the lowest objective per window.
 
     A window that a start already fits exactly (at the noise floor) is not
-    polished from the later starts.
+    polished from the later starts. ``state``: the state (:func:`_ml_eval`,
+    arrays over every window) of the first start once normalised to unit
+    norm, where the caller has it (its arrays are updated in place). ``full=True`` also returns the state of
+    the result and the windows (n,) bool that have one (for
+    :func:`orientation_result`; None and no windows when none was polished).
     """
     c, sn = prep.cs
+    n = prep.w.shape[0]
     floor = prep.n_cells * ORIENTATION_NOISE_FLOOR**2
-    best, best_f = None, None
+    best, best_f, best_st = None, None, None
     todo = good.copy()
-    for x0 in starts:
+    for t, x0 in enumerate(starts):
         x = np.array(x0, dtype=np.float64, copy=True)
         nrm = np.linalg.norm(x, axis=1)
         x /= np.where(nrm > 0, nrm, 1.0)[:, None]
@@ -675,16 +733,31 @@ def polish_best(prep: Prepared, starts, good: np.ndarray, iterations: int = 8) -
             best, best_f = x, np.full(x.shape[0], np.inf)
         if idx.size == 0:
             continue
-        if idx.size == x.shape[0]:
-            xs, f = _polish(prep.pn, c, sn, prep.w, prep.monomials, prep.n_cells, x, iterations)
+        st0 = None
+        if t == 0 and state is not None:  # the caller's arrays, updated in place
+            st0 = list(state) if idx.size == n else [a[idx] for a in state]
+        if idx.size == n:
+            xs, st = _polish(prep.pn, c, sn, prep.w, prep.monomials, prep.n_cells, x, iterations, st0)
         else:
-            xs, f = _polish(prep.pn[idx], c[idx], sn[idx], prep.w[idx], prep.monomials[idx], prep.n_cells[idx],
-                            x[idx], iterations)
+            xs, st = _polish(prep.pn[idx], c[idx], sn[idx], prep.w[idx], prep.monomials[idx], prep.n_cells[idx],
+                             x[idx], iterations, st0)
+        f = st[0]
         take = f < best_f[idx]
         best[idx[take]] = xs[take]
         best_f[idx[take]] = f[take]
+        if full:
+            if best_st is None and idx.size == n and take.all():
+                best_st = st
+            else:
+                if best_st is None:
+                    best_st = [np.zeros((n,) + a.shape[1:]) for a in st]
+                rows = idx[take]
+                for a, v in zip(best_st, st):
+                    a[rows] = v[take]
         todo = todo & (best_f > floor)
-    return best
+    if not full:
+        return best
+    return best, best_st, np.isfinite(best_f)
 
 
 def orientation_covariance(prep: Prepared, params: np.ndarray, good: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
