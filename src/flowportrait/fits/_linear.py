@@ -100,7 +100,8 @@ def _kmeans_batched(X, w, U, n_iter):
     # Lloyd iterations on a working set: the problems whose labels still change
     # (a problem whose labels did not change has converged: its centroids from
     # the same labels are the same numbers), with their own copies of the data
-    labels = np.full((Q, P), -1, dtype=np.int64)
+    lt_type = np.int8 if k_max < 127 else np.int64
+    labels = np.full((Q, P), -1, dtype=lt_type)
     ws = np.arange(Q)
     Y0, Y1 = -2.0 * X0, -2.0 * X1  # exact: |c|^2 - 2 x.c = |c|^2 + ((-2 x0) c0 + (-2 x1) c1)
     W, WX0, WX1 = wq, wq * X0, wq * X1
@@ -114,9 +115,12 @@ def _kmeans_batched(X, w, U, n_iter):
     less = np.empty((Q, P), dtype=bool)
     for _ in range(n_iter):
         A = ws.size
-        best = np.zeros((A, P), dtype=np.int64)
-        bd[:A] = np.inf
-        for j in range(k_max):
+        best = np.zeros((A, P), dtype=lt_type)
+        # centre 0 (every problem has it) is the nearest so far
+        d = np.multiply(Y0, C0[:, 0, None], out=bd[:A])
+        d += np.multiply(Y1, C1[:, 0, None], out=tmp[:A])
+        d += CC[:, 0, None]
+        for j in range(1, k_max):
             s = int(starts[j])
             if s >= A:
                 break
@@ -160,7 +164,7 @@ def _kmeans_batched(X, w, U, n_iter):
     b *= b
     a += b
     J = (wq * a).sum(1)
-    return labels.reshape(k_max, n, P), J.reshape(k_max, n).T
+    return labels.astype(np.int64).reshape(k_max, n, P), J.reshape(k_max, n).T
 
 
 @_jit.njit(exact=True)

@@ -444,7 +444,10 @@ def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01, in
     # with sum_h rho^2 = 1 + (f - 1) / 2 for a Gaussian correlation (the largest of the
     # exponential-to-Gaussian family of the inflation estimate; 1 + (f - 1) / 4 exponential)
     df2_eff = np.where(df2 >= 1, np.maximum(2.0 * m / (f + 1.0) - 5, 1), 1)
-    fcrit = special.fdtri(4, df2_eff, 1.0 - alpha)  # F_{1 - alpha}(4, df2): scipy.stats.f.isf(alpha, 4, df2)
+    # F_{1 - alpha}(4, df2): scipy.stats.f.isf(alpha, 4, df2), once per distinct df2 (windows of
+    # one size with independent residuals share it)
+    dfs, which = np.unique(df2_eff, return_inverse=True)
+    fcrit = special.fdtri(4, dfs, 1.0 - alpha)[which.reshape(df2_eff.shape)]
     uniform = np.where(df2 >= 1, F / f < fcrit, rss0 <= np.maximum(m, 1) * floor2)
     return uniform & prep.good, F
 
