@@ -15,8 +15,9 @@ fraction of the first.
 
 Inputs (each skipped with a message when it is missing):
 
-- labelled: UMN sequences 1-8 (``onset`` labels); the ``walkway`` and
-  ``counterflow`` composites (``flowportrait synth walkway|counterflow``) over the
+- labelled: UMN sequences 1-8 (``onset`` labels); the ``walkway``,
+  ``counterflow`` and ``walker_uturn`` composites (``flowportrait synth
+  walkway|counterflow|walker_uturn``) over the
   ``avenue-normal`` footage, 6 clips of 150 frames, seed 0, under both
   protocols (per-clip and ``--continuous``); ``synth uturn`` and
   ``synth camera_turn``, seeds 0-2;
@@ -76,6 +77,7 @@ TARGETS = {
     "umn": ">= 0.99 micro, 0 % of normal frames flagged",
     "walkway": ">= 0.92 micro and >= the fastest-window baseline",
     "counterflow": ">= 0.95",
+    "walker_uturn": ">= 0.95",
     "uturn": ">= 0.95 (every seed)",
     "camera_turn": ">= 0.95 (every seed)",
 }
@@ -199,14 +201,14 @@ def collect(data: Path, work: Path, log) -> list[dict]:
         log(f"skip UMN: {umn} not found")
     avenue = data / "avenue-normal"
     if avenue.is_dir() and list(avenue.glob("*.avi")):
-        for scene in ("walkway", "counterflow"):
+        for scene in ("walkway", "counterflow", "walker_uturn"):
             log(f"composite {scene} over {avenue}")
             d = _composite(scene, avenue, work)
             jobs.append({"name": f"`synth {scene}` over avenue-normal (6 clips x 150 frames, seed 0)",
                          "key": scene, "kind": "labelled", "dataset": "csv", "root": str(d),
                          "size": "320x180", "fps": 25, "protocols": ["per-clip", "continuous"]})
     else:
-        log(f"skip walkway/counterflow composites: {avenue} not found")
+        log(f"skip walkway/counterflow/walker_uturn composites: {avenue} not found")
     for scene in ("uturn", "camera_turn"):
         log(f"synth {scene}, seeds {SYNTH_SEEDS}")
         d = _synth_dataset(scene, work)

@@ -65,6 +65,25 @@ def avenue_frames(shared_data):
     return read
 
 
+@pytest.fixture(scope="session")
+def avenue_composite(shared_data, tmp_path_factory):
+    """``make(name, **kw)``: the composite ``name`` over ``avenue-normal`` written to a fresh folder, as
+    ``(dataset, folder)`` (:func:`~flowportrait.synthetic.composites.make_composite` arguments in ``kw``);
+    skips when the footage is absent."""
+    from flowportrait.synthetic.composites import make_composite, write_composite
+
+    def make(name: str, **kw):
+        avenue = shared_data / "avenue-normal"
+        if not list(avenue.glob("*.avi")):
+            pytest.skip(f"{avenue} holds no footage")
+        ds = make_composite(name, avenue, **kw)
+        out = tmp_path_factory.mktemp(name)
+        write_composite(ds, out)
+        return ds, out
+
+    return make
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)

@@ -96,6 +96,42 @@ def test_counterflow_goes_against_the_lane(footage):
     assert ds.clips[0].labels[0] == 1
 
 
+def test_walker_uturn_turns_back_on_a_half_circle(footage):
+    ds = make_composite("walker_uturn", footage, n_clips=2, n_frames=120, seed=3)
+    first, second = ds.clips
+    assert first.info["present_from_start"] and first.labels[0] == 1 and first.info["turn_start"] < 0
+    assert not second.info["present_from_start"] and second.labels[0] == 0
+    assert 0.3 * 120 <= second.info["turn_start"] <= 0.55 * 120
+    for clip in ds.clips:
+        i = clip.info
+        tr = i["track"].astype(float)
+        c, r, d = np.array(i["turn_center"]), i["turn_radius"], i["lane_direction"]
+        assert r == 20.0 and i["speed"] == pytest.approx(DRIFT, rel=0.2)
+        # labels: abnormal exactly on the half circle about the turn centre (geometry of the track)
+        on_circle = np.abs(np.hypot(*(tr - c).T) - r) < 1e-3
+        np.testing.assert_array_equal(clip.labels, on_circle.astype(np.int8))
+        # with the first lane before the arc, with the other lane (the other way) after it
+        step = np.diff(tr, axis=0)
+        ts, te = i["turn_start"], i["turn_end"]
+        pre, post = step[: max(ts, 0)], step[te:]
+        assert np.allclose(pre[:, 1], 0, atol=1e-4) and np.allclose(pre[:, 0], d * i["speed"], rtol=1e-3)
+        assert np.allclose(post[:, 1], 0, atol=1e-4) and np.allclose(post[:, 0], -d * i["speed"], rtol=1e-3)
+        assert np.allclose(tr[te:, 1], 2 * c[1] - i["lane_y"][0], atol=1e-3) and i["lane_y"][1] == pytest.approx(
+            2 * c[1] - i["lane_y"][0])
+        # the sense of the turn: the cross product of position about the centre and velocity (image axes)
+        on = np.flatnonzero(clip.labels[:-1])
+        cross = (tr[on, 0] - c[0]) * step[on, 1] - (tr[on, 1] - c[1]) * step[on, 0]
+        assert np.all(np.sign(cross) == np.sign(i["angular_velocity"]))
+        # Farneback (a 7-px window: the walker is 13-19 px wide) on the written frames, at the walker over
+        # the middle half of its arc: its own turning velocity, not the drift
+        err = []
+        for t in on[len(on) // 4: 3 * len(on) // 4]:
+            f = cv2.calcOpticalFlowFarneback(clip.frames[t], clip.frames[t + 1], None, 0.5, 3, 7, 3, 5, 1.2, 0)
+            x, y = int(round(tr[t, 0])), int(round(tr[t, 1]))
+            err.append(np.hypot(*(np.median(f[y - 3:y + 4, x - 3:x + 4].reshape(-1, 2), axis=0) - step[t])))
+        assert np.median(err) < 0.35 * i["speed"]
+
+
 def test_errors(footage, tmp_path):
     with pytest.raises(InputError, match="--background"):
         make_composite("walkway", None)
@@ -111,7 +147,7 @@ def test_errors(footage, tmp_path):
     r = CliRunner().invoke(cli, ["synth", "walkway", "--out", str(tmp_path / "o")])
     assert r.exit_code == 2 and r.output.startswith("error: ") and len(r.output.strip().splitlines()) == 1
     r = CliRunner().invoke(cli, ["synth", "uturn", "--out", str(tmp_path / "o"), "--background", str(footage)])
-    assert r.exit_code == 2 and "walkway and counterflow only" in r.output
+    assert r.exit_code == 2 and "(walkway, counterflow, walker_uturn) only" in r.output
 
 
 def test_cli_writes_a_dataset_evaluate_reads(footage, tmp_path):

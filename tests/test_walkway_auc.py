@@ -18,19 +18,13 @@ import pytest
 from sklearn.metrics import roc_auc_score
 
 from flowportrait.evaluate import evaluate
-from flowportrait.synthetic.composites import make_composite, write_composite
 
 pytestmark = [pytest.mark.data, pytest.mark.slow]
 
 
 @pytest.fixture(scope="module")
-def walkway(shared_data, tmp_path_factory):
-    avenue = shared_data / "avenue-normal"
-    if not list(avenue.glob("*.avi")):
-        pytest.skip(f"{avenue} holds no footage")
-    ds = make_composite("walkway", avenue, n_clips=6, n_frames=150, seed=0)
-    out = tmp_path_factory.mktemp("walkway")
-    write_composite(ds, out)
+def walkway(avenue_composite):
+    ds, out = avenue_composite("walkway", n_clips=6, n_frames=150, seed=0)
     res = evaluate("csv", out, config="default", plots=False, use_cache=False)
     return ds, res
 

@@ -13,28 +13,29 @@ from .main import cli
 @click.argument("scene")
 @click.option("--out", "out_dir", type=click.Path(path_type=Path), required=True,
               help="Folder to write into (created if needed): video.avi, labels.csv and scene.json; for "
-                   "walkway and counterflow a dataset folder (clipNN.avi, labels.csv, scene.json).")
+                   "the composites (walkway, counterflow, walker_uturn) a dataset folder (clipNN.avi, labels.csv, "
+                   "scene.json).")
 @click.option("--frames", type=int, default=None,
               help="Number of frames (>= 60) [default: 300 for escape, 240 for uturn and camera_turn, "
-                   "150 per clip for walkway and counterflow].")
+                   "150 per clip for the composites].")
 @click.option("--seed", type=int, default=0, show_default=True, help="Random seed (same seed, same video).")
 @click.option("--size", default=None, metavar="WxH",
-              help="Frame size [default: 320x240; walkway/counterflow: the footage resized to 320 px wide].")
+              help="Frame size [default: 320x240; composites: the footage resized to 320 px wide].")
 @click.option("--fps", type=float, default=None,
-              help="Frame rate of the video [default: 30; walkway/counterflow: the footage's].")
+              help="Frame rate of the video [default: 30; composites: the footage's].")
 @click.option("--codec", default="MJPG", show_default=True,
               help="MJPG (plays everywhere, slightly lossy) or FFV1 (lossless).")
 @click.option("--background", type=click.Path(path_type=Path), default=None, metavar="VIDEO_OR_DIR",
-              help="walkway/counterflow only: the real footage to composite onto (a video, a folder of "
+              help="composites only: the real footage to composite onto (a video, a folder of "
                    "videos or a folder of frames), e.g. the CUHK Avenue training videos.")
 @click.option("--clips", type=int, default=None,
-              help="walkway/counterflow only: number of clips [default: 6].")
+              help="composites only: number of clips [default: 6].")
 @click.option("--layout", type=click.Choice(["csv", "ucsd"]), default=None,
-              help="walkway/counterflow only: csv (clipNN.avi + labels.csv, for evaluate csv) or ucsd "
+              help="composites only: csv (clipNN.avi + labels.csv, for evaluate csv) or ucsd "
                    "(Test/TestNNN/*.tif + Test/NAME.m in the official UCSD form, for evaluate ucsd) "
                    "[default: csv].")
 def synth_command(scene, out_dir, frames, seed, size, fps, codec, background, clips, layout):
-    """Write the labelled scene SCENE (escape, uturn, camera_turn, walkway or counterflow).
+    """Write the labelled scene SCENE (escape, uturn, camera_turn, walkway, counterflow or walker_uturn).
 
     Synthetic (textured objects over a sample texture): escape: a crowd of
     walkers that suddenly runs away from one point and leaves the frame (UMN);
@@ -46,7 +47,10 @@ def synth_command(scene, out_dir, frames, seed, size, fps, codec, background, cl
     Composited over real footage (--background, required): walkway: a textured
     patch with wheels (the "bike") crosses at 2-3x the walking speed measured
     in the footage, in view from the first frame in every other clip;
-    counterflow: a lane of walkers in one direction and one walker against it.
+    counterflow: a lane of walkers in one direction and one walker against it;
+    walker_uturn: two lanes of walkers, one each way, and one walker turning
+    back from one lane into the other on a half circle (abnormal while on its
+    arc, as in uturn), on its arc from the first frame in every other clip.
     Written as a dataset folder with a video,frame,label,scene table, so that
     `flowportrait evaluate csv OUT` scores a detector on it.
     """
@@ -80,7 +84,8 @@ def synth_command(scene, out_dir, frames, seed, size, fps, codec, background, cl
         click.echo(f"evaluate with: flowportrait evaluate {layout or 'csv'} {out_dir}")
         return
     if background is not None or clips is not None or layout is not None:
-        raise FlowPortraitError(f"--background, --clips and --layout apply to {' and '.join(COMPOSITES)} only, "
+        raise FlowPortraitError(f"--background, --clips and --layout apply to the composites "
+                                f"({', '.join(COMPOSITES)}) only, "
                                 f"not to {scene!r}")
     sc = make_scene(scene, n_frames=frames, size=wh or (320, 240), seed=seed, fps=30.0 if fps is None else fps)
     paths = write_scene(sc, out_dir, codec=codec)

@@ -1,6 +1,6 @@
 """Labelled datasets composited over real footage: a known anomaly added to real video.
 
-Two scenes, each a set of clips cut from real footage of ordinary pedestrians
+Three scenes, each a set of clips cut from real footage of ordinary pedestrians
 (e.g. the CUHK Avenue training videos), with one object of known motion added:
 
 ``"walkway"`` (a bike among walkers)
@@ -13,8 +13,20 @@ Two scenes, each a set of clips cut from real footage of ordinary pedestrians
     A lane of textured walkers crosses the footage in one direction at walking
     speed; one walker walks the lane the other way, at the same speed. In every
     other clip it is in view from the first frame.
+``"walker_uturn"`` (a walker turning back, the thesis's U-turn on a walkway)
+    Two lanes of textured walkers cross the footage at walking speed, one each
+    way, ``UTURN_LANE_GAP`` = 40 px apart (a tall walker, 35 px, and room).
+    One walker of the first lane turns back into the other lane on a half
+    circle of radius 20 px (half the gap, as the vehicle of ``synth uturn``)
+    at its own walking speed, then walks on with the other lane. The label
+    follows ``synth uturn``: a frame is abnormal while the walker is on its
+    arc (frames ``[turn_start, turn_end)``); before and after it walks with a
+    lane, as everyone does. In every other clip the clip starts with the
+    walker on its arc (a turn in progress, a random 10-50 % of it done); in
+    the others the arc starts at a random frame of 30-55 % of the clip.
 
-Frames are abnormal while at least a quarter of the added object is in view.
+Frames are abnormal while at least a quarter of the added object is in view
+(``walker_uturn``: and while it is on its arc).
 The walking speed ``v`` of a clip is measured on its own background frames:
 the 90th percentile of the Farneback flow magnitude over the pixels that move
 (more than 0.25 px/frame), the median over 8 frame pairs (about 1.2 px/frame
@@ -66,7 +78,7 @@ __all__ = [
 ]
 
 #: Names accepted by :func:`make_composite`.
-COMPOSITES: tuple[str, ...] = ("walkway", "counterflow")
+COMPOSITES: tuple[str, ...] = ("walkway", "counterflow", "walker_uturn")
 
 #: Version of the scenes' recipe, written to ``scene.json``: a change of it changes the frames.
 COMPOSITE_VERSION = 2
@@ -89,10 +101,15 @@ BIKE_SPEED_RATIO = (2.0, 3.0)
 #: Height of the walkway's patch as a fraction of the frame height (a cyclist seen from a
 #: high camera, about as tall as a walker: 27 px at 320x180).
 BIKE_HEIGHT = 0.15
+#: Distance between the two lanes of ``walker_uturn`` in px (walkers are 22-35 px tall); the U-turn's
+#: radius is half of it.
+UTURN_LANE_GAP = 40.0
 
 _LABEL_CONVENTION = {
     "walkway": "1 while at least a quarter of the fast patch (the bike) is in view",
     "counterflow": "1 while at least a quarter of the counter-flow walker is in view",
+    "walker_uturn": "1 while the turning walker is on its half-circle arc, frames [turn_start, turn_end), "
+                    "and at least a quarter of it is in view",
 }
 
 
@@ -279,24 +296,34 @@ def _walkway_clip(bg: np.ndarray, present: bool, rng) -> tuple[np.ndarray, np.nd
     return _finish(frames, rng), labels, info
 
 
+def _lane(rng, src, T, W, y, direction, v_walk, jitter, keep=None) -> tuple[list, list]:
+    """Walkers crossing the frame along row ``y`` (+- ``jitter`` px) at walking speed, never an empty lane.
+
+    ``keep(track, sprite)``, when given, says whether a walker may join (e.g. it never overlaps the
+    added object); the spacing is drawn for every walker alike.
+    """
+    tracks, sprites = [], []
+    t0 = -(W + 40) / (0.8 * v_walk)
+    while t0 < T:
+        sp = _walker_sprite(rng, src)
+        speed = v_walk * rng.uniform(0.85, 1.15)
+        x_start = -sp.shape[1] if direction > 0 else W - 1 + sp.shape[1]
+        t = np.arange(T, dtype=float) - t0
+        track = np.column_stack([x_start + direction * speed * t, np.full(T, y + rng.uniform(-jitter, jitter))])
+        if keep is None or keep(track, sp):
+            tracks.append(track)
+            sprites.append(sp)
+        t0 += (sp.shape[1] + rng.uniform(10, 40)) / speed
+    return tracks, sprites
+
+
 def _counterflow_clip(bg: np.ndarray, present: bool, rng) -> tuple[np.ndarray, np.ndarray, dict]:
     T, H, W = bg.shape
     v_walk = walking_speed(bg)
     src = _gray_sample("camera")
     lane_y = rng.uniform(0.45, 0.75) * H
     lane_dir = float(rng.choice([-1.0, 1.0]))
-    tracks, sprites = [], []
-    # the lane: walkers at walking speed, spaced so that it is never empty
-    t0 = -(W + 40) / (0.8 * v_walk)
-    while t0 < T:
-        sp = _walker_sprite(rng, src)
-        speed = v_walk * rng.uniform(0.85, 1.15)
-        x_start = -sp.shape[1] if lane_dir > 0 else W - 1 + sp.shape[1]
-        t = np.arange(T, dtype=float) - t0
-        y = lane_y + rng.uniform(-6, 6)
-        tracks.append(np.column_stack([x_start + lane_dir * speed * t, np.full(T, y)]))
-        sprites.append(sp)
-        t0 += (sp.shape[1] + rng.uniform(10, 40)) / speed
+    tracks, sprites = _lane(rng, src, T, W, lane_y, lane_dir, v_walk, 6.0)
     counter = _walker_sprite(rng, src)
     h, w = counter.shape[:2]
     c_speed = v_walk * rng.uniform(0.9, 1.1)
@@ -318,6 +345,58 @@ def _counterflow_clip(bg: np.ndarray, present: bool, rng) -> tuple[np.ndarray, n
     return _finish(frames, rng), labels, info
 
 
+def _uturn_clip(bg: np.ndarray, present: bool, rng) -> tuple[np.ndarray, np.ndarray, dict]:
+    T, H, W = bg.shape
+    v_walk = walking_speed(bg)
+    src = _gray_sample("camera")
+    r = UTURN_LANE_GAP / 2
+    yc = rng.uniform(0.45, 0.7) * H
+    side = float(rng.choice([-1.0, 1.0]))  # the first lane below (+1) or above (-1) the second
+    y_a, y_b = yc + side * r, yc - side * r
+    dir_a = float(rng.choice([-1.0, 1.0]))
+    turner = _walker_sprite(rng, src)
+    h, w = turner.shape[:2]
+    speed = v_walk * rng.uniform(0.9, 1.1)
+    n_arc = math.pi * r / speed  # frames on the half circle
+    if present:
+        turn_start = -int(round(rng.uniform(0.1, 0.5) * n_arc))
+    else:
+        turn_start = int(rng.integers(int(0.3 * T), int(0.55 * T) + 1))
+    turn_end = turn_start + int(math.ceil(n_arc))
+    x_apex = rng.uniform(0.3, 0.7) * W  # the arc's far point, in view
+    x_turn = x_apex - dir_a * r
+    t = np.arange(T, dtype=float)
+    theta = np.clip(math.pi * (t - turn_start) / n_arc, 0.0, math.pi)
+    before, after = t < turn_start, t >= turn_start + n_arc
+    x = np.where(before, x_turn - dir_a * speed * (turn_start - t),
+                 np.where(after, x_turn - dir_a * speed * (t - turn_start - n_arc), x_turn + dir_a * r * np.sin(theta)))
+    y = yc + (y_a - yc) * np.cos(theta)
+    track = np.column_stack([x, y])
+
+    def clear(tr, sp):  # a lane walker never overlaps the turning walker
+        gx = np.abs(tr[:, 0] - track[:, 0]) < (sp.shape[1] + w) / 2 + 2
+        gy = np.abs(tr[:, 1] - track[:, 1]) < (sp.shape[0] + h) / 2 - 4
+        return not np.any(gx & gy)
+
+    lanes = [_lane(rng, src, T, W, y_a, dir_a, v_walk, 3.0, clear),
+             _lane(rng, src, T, W, y_b, -dir_a, v_walk, 3.0, clear)]
+    frames = bg.astype(np.float32)
+    for k in range(T):
+        for tracks, sprites in lanes:
+            for tr, sp in zip(tracks, sprites):
+                _composite(frames[k], sp, tr[k, 0], tr[k, 1], 0.0, 1.0)
+        _composite(frames[k], turner, track[k, 0], track[k, 1], 0.0, 1.0)
+    on_arc = (t >= turn_start) & (t < turn_end)
+    labels = (on_arc & (_visible(track, w, h, W, H) >= VISIBLE_FRACTION)).astype(np.int8)
+    info = {"walking_speed": v_walk, "speed": float(speed), "lane_y": [float(y_a), float(y_b)],
+            "lane_direction": dir_a, "lane_walkers": [len(lanes[0][0]), len(lanes[1][0])],
+            "turn_start": turn_start, "turn_end": turn_end, "turn_center": [float(x_turn), float(yc)],
+            "turn_radius": float(r), "angular_velocity": float(-dir_a * side * speed / r),
+            "object_size": [w, h], "present_from_start": bool(present), "onset": max(turn_start, 0),
+            "track": track.astype(np.float32)}
+    return _finish(frames, rng), labels, info
+
+
 def make_composite(
     name: str,
     background,
@@ -332,12 +411,13 @@ def make_composite(
 
     Parameters
     ----------
-    name : {"walkway", "counterflow"}
+    name : {"walkway", "counterflow", "walker_uturn"}
     background : path-like
         A video file, a folder of video files (all are used) or a folder of frames.
     n_clips : int
         Number of clips (>= 1), cut from non-overlapping stretches of the footage;
-        clips 1, 3, 5, ... have the object in view from their first frame.
+        clips 1, 3, 5, ... have the object in view (``walker_uturn``: on its arc) from their
+        first frame.
     n_frames : int, optional
         Frames per clip (>= 60; default 150).
     size : (int, int), optional
@@ -380,7 +460,7 @@ def make_composite(
     sources = _background_sources(background)
     windows, src_fps, size, picked = _read_windows(sources, int(n_clips), int(n_frames), size, rng)
     fps = float(fps) if fps is not None else src_fps
-    maker = {"walkway": _walkway_clip, "counterflow": _counterflow_clip}[name]
+    maker = {"walkway": _walkway_clip, "counterflow": _counterflow_clip, "walker_uturn": _uturn_clip}[name]
     clips = []
     for k, (bg, (src, start)) in enumerate(zip(windows, picked)):
         frames, labels, info = maker(bg, k % 2 == 0, rng)
