@@ -429,9 +429,11 @@ class SceneScorer:
         # speed: max over the windows, then the median over time (a fast object moves between windows);
         # direction and type: the median over time at each window (the evidence must stay in one place)
         self._h_crit.push(np.array([crit[0].max(), 0.0, 0.0]))
-        self._h_win.push(crit[1:])
         e_speed = float(median(self._h_crit.values()[:, 0]))
-        e_dir, e_type, _ = (float(v) for v in median(self._h_win.values(), axis=0).max(1))
+        e_dir = e_type = 0.0  # (0 when neither is computed: their rows hold zeros)
+        if "direction" in self._use or "type" in self._use:
+            self._h_win.push(crit[1:])
+            e_dir, e_type, _ = (float(v) for v in median(self._h_win.values(), axis=0).max(1))
         # the turn is already a steady change over turn_s (a glitch of one frame ends a turn, never starts one)
         e_turn = float(crit[3].max())
 
@@ -618,15 +620,17 @@ class SceneScorer:
                 self._stride *= 2
         if self._record is not None:
             self._seen += 1
-        idx = np.arange(len(typ))
         self._mag.push(x)
         self._fast.push(float(fast.max(initial=0.0)))
         self._walk.push(float(walk))
         old = self._typ.push(typ)
-        self._type_counts[idx, typ] += 1
-        if old is not None:
-            self._type_counts[idx, old.astype(np.int64)] -= 1
-        self._sector.push(sector)
+        if "type" in self._use:  # (the counts and the sectors are read by their criteria only; _fill rebuilds them)
+            idx = np.arange(len(typ))
+            self._type_counts[idx, typ] += 1
+            if old is not None:
+                self._type_counts[idx, old.astype(np.int64)] -= 1
+        if "direction" in self._use:
+            self._sector.push(sector)
         self._div.push(dv)
         self._cp.push(cp)
         self._gfit.push(float(gfit) if np.isfinite(gfit) else np.nan)

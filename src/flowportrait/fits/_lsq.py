@@ -567,7 +567,7 @@ def fit_lsq_stacked(datas, *, alpha: float = 1e-3, effective_cells: bool = True)
     frame together).
     """
     alpha = check_float_range("alpha", alpha, 0.0, 1.0, lo_open=True, hi_open=True)
-    if all(_layout(d)[1] is not None for d in datas) and _jit.use():
+    if _jit.use() and all(_layout(d)[1] is not None for d in datas):
         return _fit_lsq_compiled(datas, alpha, bool(effective_cells))
     parts = [_Moments(d, d.weights) for d in datas]
     m = np.concatenate([(d.weights > 0).sum(1) for d in datas])
