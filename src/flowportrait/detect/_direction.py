@@ -309,19 +309,27 @@ def type_surprise(counts: np.ndarray, typ: np.ndarray, moving: np.ndarray, evide
 
 #: Cells (per side) of the neighbourhood whose dominant motion the turn criterion follows (56 px at block 8).
 TURN_SPOT = 7
-#: A turn is steady when the direction's residual about its straight-line fit in time stays below this (radians);
-#: a window that turned by less than this is not turning (its turn is within that error), and the turn
-#: criterion counts a turn in octaves above it.
+#: The turn criterion counts a turn in octaves above this (radians): a turn within the flow's direction error.
 TURN_STEADY = np.radians(5.0)
+#: A turn is steady when the direction's residual about its straight-line fit in time stays below this (radians);
+#: a window that turned by less than this is not turning. The dominant direction of a neighbourhood wanders by
+#: 2-5 degrees from frame to frame with flow error alone (a vehicle driving straight), so over a window its
+#: residual reaches 5 degrees without any turn.
+TURN_RESIDUAL = np.radians(7.5)
 #: Between two frames the dominant direction of one object turns by less than this (radians); more: another object.
 TURN_STEP = np.pi / 4
 #: Still turning: the last half of the window turned at least this share of the window's mean rate, the same way
 #: (a turn that ends stops counting within a few frames, not a window later).
 TURN_KEEP = 0.5
 #: ... and its turn over the window is at least this many robust standard errors of its steps from no turn
-#: (``TURN_SIGNIFICANCE`` x 1.4826 x the median absolute deviation of the steps x sqrt(frames)): a walker
-#: whose heading wanders at random is not turning, however far it wandered.
+#: (``TURN_SIGNIFICANCE`` x the steps' robust standard deviation x sqrt(frames)): a walker whose heading
+#: wanders at random is not turning, however far it wandered. The steps' deviation is taken from their
+#: changes from frame to frame (1.4826 x their median absolute deviation / sqrt(2)), which neither a steady
+#: rate nor the start of a turn within the window (one change) inflate.
 TURN_SIGNIFICANCE = 3.0
+#: A turn whose tests fail for at most this share of the window (flow error), followed throughout and turning
+#: the same way again, goes on from where it started instead of starting again.
+TURN_GAP = 0.5
 #: A neighbourhood whose cells nearly all move (more than this share) lies inside a larger moving body (a face,
 #: a hand close to the camera): its motion is a part of that body's, not an object's path, and is not followed.
 TURN_FILL = 0.9
@@ -344,16 +352,17 @@ class TurnTracker:
     too (``TURN_FILL``: an object with room around it, not a part of a larger
     body). Over the last ``frames`` frames (a window) of a followed motion, its
     unwrapped direction is *turning* where it is steady (its residual about a
-    straight-line fit in time below ``TURN_STEADY``), turned by more than that
+    straight-line fit in time below ``TURN_RESIDUAL``), turned by more than that
     residual and by ``TURN_SIGNIFICANCE`` robust standard errors of its steps
     (a heading that wanders at random is no turn), and still turns (its last half at least ``TURN_KEEP`` of the
     window's mean rate, the same way). A *turn* is a run of frames turning the
-    same way; its angle is how far the direction turned since the start of the
+    same way (pauses of up to ``TURN_GAP`` of a window, with the motion followed throughout, included); its
+    angle is how far the direction turned since the start of the
     run's first window. An object turning at a steady rate (a vehicle making a
     U-turn, at any rate its flow resolves) adds up to its whole turn (180
     degrees); a walker's gait, two objects in turn or a straight motion start
     none; the angle drops to 0 within a few frames once the turning ends, and a
-    turn that is interrupted starts again. No look-ahead.
+    turn that is interrupted for longer starts again. No look-ahead.
     """
 
     def __init__(self, shape: tuple[int, int], frames: int):
@@ -367,6 +376,8 @@ class TurnTracker:
         self._pushed = 0
         self._base = np.zeros(n)  # the direction at the start of the current turn
         self._way = np.zeros(n)  # the sense of the current turn (+1, -1; 0: none)
+        self._off = np.zeros(n, np.int64)  # frames since the current turn last passed its tests
+        self._gap = int(round(TURN_GAP * self.frames))
         self._half = max(1, int(round(0.5 * self.frames)))
         t = np.arange(self.frames + 1) - self.frames / 2.0
         self._t = t / (t ** 2).sum()
@@ -395,30 +406,34 @@ class TurnTracker:
         F = self.frames
         self._ring[self._pushed % (F + 1)] = self._acc
         self._pushed += 1
+        self._off += 1
+        self._way[self._run == 0] = 0.0  # the motion was lost: its turn is over
         out = np.zeros(self._acc.shape)
         idx = np.flatnonzero(self._run >= F)  # followed for a whole window (none before F + 1 frames)
         if idx.size == 0:
-            self._way[:] = 0.0
             return out.reshape(self.shape)
         order = (self._pushed + np.arange(F + 1)) % (F + 1)  # oldest first
         h = self._ring[order][:, idx]
         net = h[-1] - h[0]  # the turn over the window
         way = np.sign(net)
         recent = (h[-1] - h[-1 - self._half]) * way  # the last half's turn, the window's way positive
-        turning = (np.abs(net) > TURN_STEADY) & (recent * F >= TURN_KEEP * np.abs(net) * self._half)
+        turning = (np.abs(net) > TURN_RESIDUAL) & (recent * F >= TURN_KEEP * np.abs(net) * self._half)
         sel = np.flatnonzero(turning)  # the tests of the whole window only where the cheap ones hold
         if sel.size:
             hs = h[:, sel]
             hc = hs - hs.mean(0)
             slope = self._t @ hc  # radians per frame
-            steady = np.sqrt(((hc - slope * self._tt[:, None]) ** 2).mean(0)) < TURN_STEADY
-            spread = 1.4826 * _median0(np.abs((steps := np.diff(hs, axis=0)) - _median0(steps)))  # robust s.d.
+            steady = np.sqrt(((hc - slope * self._tt[:, None]) ** 2).mean(0)) < TURN_RESIDUAL
+            change = np.diff(hs, n=2, axis=0)  # the steps' changes: a steady rate and one onset leave them small
+            spread = (1.4826 / np.sqrt(2.0)) * _median0(np.abs(change - _median0(change)))  # robust s.d. of a step
             turning[sel] = steady & (np.abs(net[sel]) >= TURN_SIGNIFICANCE * spread * np.sqrt(F))
-        go_on = turning & (way == self._way[idx])  # the turn goes on: its start stays
+        off = self._off[idx]
+        # the turn goes on (its start stays): turning its way again after a pause of at most TURN_GAP
+        go_on = turning & (way == self._way[idx]) & (off <= self._gap + 1)
         base = np.where(go_on, self._base[idx], h[0])
-        self._base[idx] = base
-        self._way[:] = 0.0
-        self._way[idx] = np.where(turning, way, 0.0)
+        self._base[idx] = np.where(turning, base, self._base[idx])
+        self._way[idx] = np.where(turning, way, np.where(off <= self._gap, self._way[idx], 0.0))
+        self._off[idx] = np.where(turning, 0, off)
         out[idx] = np.where(turning, np.abs(h[-1] - base), 0.0)
         return out.reshape(self.shape)
 
