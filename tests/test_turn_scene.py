@@ -13,9 +13,9 @@ from flowportrait.synthetic.scenes import make_scene, write_scene
 @pytest.mark.slow
 def test_default_preset_follows_a_noisy_u_turn_through_its_arc(tmp_path):
     """Seed 7: the vehicle's heading, measured from the flow, wanders by several degrees a frame on its arc.
-    A turn that pauses in its tests goes on, and the onset of the turn does not count as heading noise, so
-    the arc's frames rank above the straight traffic (frame AUC by sklearn; 0.66 when any failed test
-    started the turn again)."""
+    Neither that wander (within the residual of 7.5 degrees) nor the onset of the turn within a window (the
+    steps' noise from their changes) stops the turn being followed, so the arc's frames rank above the
+    straight traffic (frame AUC by sklearn; 0.66 when the turn was lost for 10 frames at its start)."""
     scene = make_scene("uturn", seed=7)
     write_scene(scene, tmp_path / "seed7")
     with open(tmp_path / "labels.csv", "w", newline="") as fh:

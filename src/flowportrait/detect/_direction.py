@@ -327,9 +327,6 @@ TURN_KEEP = 0.5
 #: changes from frame to frame (1.4826 x their median absolute deviation / sqrt(2)), which neither a steady
 #: rate nor the start of a turn within the window (one change) inflate.
 TURN_SIGNIFICANCE = 3.0
-#: A turn whose tests fail for at most this share of the window (flow error), followed throughout and turning
-#: the same way again, goes on from where it started instead of starting again.
-TURN_GAP = 0.5
 #: A neighbourhood whose cells nearly all move (more than this share) lies inside a larger moving body (a face,
 #: a hand close to the camera): its motion is a part of that body's, not an object's path, and is not followed.
 TURN_FILL = 0.9
@@ -356,13 +353,12 @@ class TurnTracker:
     residual and by ``TURN_SIGNIFICANCE`` robust standard errors of its steps
     (a heading that wanders at random is no turn), and still turns (its last half at least ``TURN_KEEP`` of the
     window's mean rate, the same way). A *turn* is a run of frames turning the
-    same way (pauses of up to ``TURN_GAP`` of a window, with the motion followed throughout, included); its
-    angle is how far the direction turned since the start of the
+    same way; its angle is how far the direction turned since the start of the
     run's first window. An object turning at a steady rate (a vehicle making a
     U-turn, at any rate its flow resolves) adds up to its whole turn (180
     degrees); a walker's gait, two objects in turn or a straight motion start
     none; the angle drops to 0 within a few frames once the turning ends, and a
-    turn that is interrupted for longer starts again. No look-ahead.
+    turn that is interrupted starts again. No look-ahead.
     """
 
     def __init__(self, shape: tuple[int, int], frames: int):
@@ -376,8 +372,6 @@ class TurnTracker:
         self._pushed = 0
         self._base = np.zeros(n)  # the direction at the start of the current turn
         self._way = np.zeros(n)  # the sense of the current turn (+1, -1; 0: none)
-        self._off = np.zeros(n, np.int64)  # frames since the current turn last passed its tests
-        self._gap = int(round(TURN_GAP * self.frames))
         self._half = max(1, int(round(0.5 * self.frames)))
         t = np.arange(self.frames + 1) - self.frames / 2.0
         self._t = t / (t ** 2).sum()
@@ -406,11 +400,10 @@ class TurnTracker:
         F = self.frames
         self._ring[self._pushed % (F + 1)] = self._acc
         self._pushed += 1
-        self._off += 1
-        self._way[self._run == 0] = 0.0  # the motion was lost: its turn is over
         out = np.zeros(self._acc.shape)
         idx = np.flatnonzero(self._run >= F)  # followed for a whole window (none before F + 1 frames)
         if idx.size == 0:
+            self._way[:] = 0.0
             return out.reshape(self.shape)
         order = (self._pushed + np.arange(F + 1)) % (F + 1)  # oldest first
         h = self._ring[order][:, idx]
@@ -427,13 +420,11 @@ class TurnTracker:
             change = np.diff(hs, n=2, axis=0)  # the steps' changes: a steady rate and one onset leave them small
             spread = (1.4826 / np.sqrt(2.0)) * _median0(np.abs(change - _median0(change)))  # robust s.d. of a step
             turning[sel] = steady & (np.abs(net[sel]) >= TURN_SIGNIFICANCE * spread * np.sqrt(F))
-        off = self._off[idx]
-        # the turn goes on (its start stays): turning its way again after a pause of at most TURN_GAP
-        go_on = turning & (way == self._way[idx]) & (off <= self._gap + 1)
+        go_on = turning & (way == self._way[idx])  # the turn goes on: its start stays
         base = np.where(go_on, self._base[idx], h[0])
-        self._base[idx] = np.where(turning, base, self._base[idx])
-        self._way[idx] = np.where(turning, way, np.where(off <= self._gap, self._way[idx], 0.0))
-        self._off[idx] = np.where(turning, 0, off)
+        self._base[idx] = base
+        self._way[:] = 0.0
+        self._way[idx] = np.where(turning, way, 0.0)
         out[idx] = np.where(turning, np.abs(h[-1] - base), 0.0)
         return out.reshape(self.shape)
 
