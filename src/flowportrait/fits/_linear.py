@@ -71,28 +71,35 @@ def _kmeans_batched(X, w, U, n_iter):
     c0 = np.zeros((Q, k_max))
     c1 = np.zeros((Q, k_max))
     # k-means++: the probabilities of the problems with more than j centres
-    prob = wq / np.tile(np.where(sw > 0, sw, 1.0), k_max)[:, None]
-    d2 = np.full((Q, P), np.inf)
+    # (centre 0: ~ w, the same for every k of a window)
+    cdf0 = np.cumsum(w / np.where(sw > 0, sw, 1.0)[:, None], axis=1)
+    prob = np.empty((Q, P))
+    d2 = np.empty((Q, P))
     a = np.empty((Q, P))
     b = np.empty((Q, P))
     for j in range(k_max):
         lo = j * n
-        cdf = np.cumsum(prob[lo:], axis=1)
-        u = U[[k * (k - 1) // 2 + j for k in range(j + 1, k_max + 1)]].ravel() * cdf[:, -1]
-        pick = np.minimum((cdf < u[:, None]).sum(1), P - 1)
+        u = U[[k * (k - 1) // 2 + j for k in range(j + 1, k_max + 1)]]  # (k_max - j, n)
+        if j == 0:
+            pick = (cdf0[None] < (u * cdf0[:, -1])[..., None]).sum(2).ravel()
+        else:
+            cdf = np.cumsum(prob[lo:], axis=1)
+            pick = (cdf < (u.ravel() * cdf[:, -1])[:, None]).sum(1)
+        np.minimum(pick, P - 1, out=pick)
         rows = np.arange(lo, Q)
         c0[lo:, j] = X0[rows, pick]
         c1[lo:, j] = X1[rows, pick]
         if j + 1 == k_max:
             break
         nxt = lo + n  # the problems of the next centre: w D^2, or w where D = 0 everywhere
-        da, db = a[nxt:], b[nxt:]
+        da, db = (d2[nxt:], b[nxt:]) if j == 0 else (a[nxt:], b[nxt:])
         np.subtract(X0[nxt:], c0[nxt:, j, None], out=da)
         np.subtract(X1[nxt:], c1[nxt:, j, None], out=db)
         da *= da
         db *= db
         da += db
-        np.minimum(d2[nxt:], da, out=d2[nxt:])
+        if j:
+            np.minimum(d2[nxt:], da, out=d2[nxt:])
         pr = np.multiply(wq[nxt:], d2[nxt:], out=prob[nxt:])
         zero = np.flatnonzero(~(pr.sum(1) > 0))
         if zero.size:
@@ -301,16 +308,17 @@ def kmeans_orientations(theta, w, k_max=8, rng=None, n_iter=20, n_bins=64):
     of every window at once, each ``(k, window)`` until its labels stop changing
     (:func:`_kmeans_batched`).
     """
-    lab, bins, J = _kmeans_points(theta, w, k_max, _rng(rng), n_iter, n_bins)
-    return (lab if bins is None else np.stack([np.take_along_axis(lb, bins, 1) for lb in lab])), J
+    lab, binning, J = _kmeans_points(theta, w, k_max, _rng(rng), n_iter, n_bins)
+    return (lab if binning is None else np.stack([np.take_along_axis(lb, binning[0], 1) for lb in lab])), J
 
 
 def _kmeans_points(theta, w, k_max, gen, n_iter, n_bins, cs2=None):
     """:func:`kmeans_orientations` before the labels are spread to the cells.
 
     Returns the labels of the k-means points (k_max, n, P) (the bins, or the
-    cells when ``bins`` is None), ``bins`` (n, M) the bin of each cell, and
-    the monotone distortion (n, k_max). ``cs2``: ``(cos 2 theta, sin 2
+    cells when the binning is None), the binning ``(bins, flat, wb)``: the bin
+    of each cell (n, M), the same as indices into ``(n, P)`` arrays flattened
+    (n M,) and the bin weights (n, P), and the monotone distortion (n, k_max). ``cs2``: ``(cos 2 theta, sin 2
     theta)`` when at hand.
     """
     th = np.asarray(theta, dtype=np.float64)
@@ -330,8 +338,9 @@ def _kmeans_points(theta, w, k_max, gen, n_iter, n_bins, cs2=None):
         safe = np.where(wb > 0, wb, 1.0)
         Xb = np.stack([sx / safe, sy / safe], -1)
         within = (wb - (sx * sx + sy * sy) / safe).sum(1)
+        binning = bins, flat, wb
     else:
-        bins = None
+        binning = None
         Xb, wb, within = np.stack([X0, X1], -1), w, np.zeros(n)
     # the k-means++ draws in the order a loop over k = 1 .. k_max, centre by centre, takes them
     U = _draws(gen, n, k_max)
@@ -344,7 +353,7 @@ def _kmeans_points(theta, w, k_max, gen, n_iter, n_bins, cs2=None):
     J = Jb + within[:, None]
     # k-means is a local method: J(k) can exceed J(k-1); the curve is made monotone
     J = np.minimum.accumulate(np.maximum(J, 0.0), axis=1)
-    return lab, bins, J
+    return lab, binning, J
 
 
 def elbow(J, sw, rtol=1e-9):
@@ -405,6 +414,38 @@ def _tls(pn, w, labels, K):
     sxx = by_cluster(wx * xc) / safe
     sxy = by_cluster(wx * yc) / safe
     syy = by_cluster(w * yc * yc) / safe
+    return _line_of_moments(cen, sxx, sxy, syy) + (cnt, ncell)
+
+
+def _tls_binned(pn, w, blab, binning, K):
+    """:func:`_tls` where the cells' clusters are those of their bins: ``blab`` (n, P) the bins' clusters.
+
+    The cells' weighted moments are summed by bin (one pass over the cells),
+    then the bins' by cluster; the second moments about each centroid follow
+    from the raw ones (the positions are normalised to ``[-1, 1]``).
+    """
+    bins, flat, wb = binning
+    n, P = wb.shape
+    size = n * P
+
+    def by_bin(v):
+        return np.bincount(flat, v.ravel(), size).reshape(n, P)
+
+    x, y = pn[..., 0], pn[..., 1]
+    wx, wy = w * x, w * y
+    used = w > 0
+    nb = np.bincount(flat, minlength=size) if used.all() else np.bincount(flat, used.ravel(), size)
+    per_bin = (wb, nb.reshape(n, P), by_bin(wx), by_bin(wy), by_bin(wx * x), by_bin(wx * y), by_bin(wy * y))
+    fl = (blab + K * np.arange(n)[:, None]).ravel()
+    cnt, ncell, sx, sy, sxx, sxy, syy = (np.bincount(fl, v.ravel(), n * K).reshape(n, K) for v in per_bin)
+    safe = np.where(cnt > 0, cnt, 1.0)
+    cen = np.stack([sx / safe, sy / safe], -1)  # (n, K, 2)
+    cx, cy = cen[..., 0], cen[..., 1]
+    return _line_of_moments(cen, sxx / safe - cx * cx, sxy / safe - cx * cy, syy / safe - cy * cy) + (cnt, ncell)
+
+
+def _line_of_moments(cen, sxx, sxy, syy):
+    """Normal, ``d``, spread and length of the TLS lines of centroids ``cen`` (n, K, 2) and central moments (n, K)."""
     # closed-form eigen-decomposition of [[sxx, sxy], [sxy, syy]]
     half_tr = (sxx + syy) / 2
     rad = np.sqrt(((sxx - syy) / 2) ** 2 + sxy**2)
@@ -413,7 +454,7 @@ def _tls(pn, w, labels, K):
     phi = 0.5 * np.arctan2(2 * sxy, sxx - syy)
     normal = np.stack([-np.sin(phi), np.cos(phi)], -1)
     d = (normal * cen).sum(-1)
-    return normal, d, np.sqrt(lmin), np.sqrt(lmax), cnt, ncell
+    return normal, d, np.sqrt(lmin), np.sqrt(np.maximum(lmax, 0.0))
 
 
 def _lms_line(pts, gen, n_pairs=60):
@@ -483,11 +524,18 @@ def fit_lines(pn, w, labels, k, *, max_spread=0.35, min_cells=3, lms=False, rng=
     return _fit_lines(pn, w, labels, k, max_spread, min_cells, lms, rng)[:5]
 
 
-def _fit_lines(pn, w, labels, k, max_spread, min_cells, lms, rng):
-    """:func:`fit_lines`, and the weight of each cluster (n, K)."""
+def _fit_lines(pn, w, labels, k, max_spread, min_cells, lms, rng, binned=None):
+    """:func:`fit_lines`, and the weight of each cluster (n, K).
+
+    ``binned``: ``(bin labels (n, P), binning)`` where the cells' clusters are
+    those of their orientation bins (:func:`_kmeans_points`).
+    """
     n, M = w.shape
     K = int(max(1, np.max(k)))
-    normal, d, spread, length, cnt, ncell = _tls(pn, w, labels, K)
+    if binned is None:
+        normal, d, spread, length, cnt, ncell = _tls(pn, w, labels, K)
+    else:
+        normal, d, spread, length, cnt, ncell = _tls_binned(pn, w, *binned, K)
     if lms:
         gen = _rng(rng)
         for i in range(n):
@@ -787,18 +835,20 @@ def fit_linear(
     pn, th = prep.pn, prep.theta
     sw = w.sum(1)
     if k_fixed is None:
-        lab_all, bins, J = _kmeans_points(th, w, k_max, gen, 20, n_bins, prep.cs2)
+        lab_all, binning, J = _kmeans_points(th, w, k_max, gen, 20, n_bins, prep.cs2)
         kk = elbow(J, sw)
     else:
-        lab_all, bins, J = _kmeans_points(th, w, k_fixed, gen, 20, n_bins, prep.cs2)
+        lab_all, binning, J = _kmeans_points(th, w, k_fixed, gen, 20, n_bins, prep.cs2)
         kk = np.full(n, k_fixed, dtype=np.int64)
         J1 = J[:, 0]
         kk[J1 <= 1e-9 * np.maximum(sw, 1e-300)] = 1
     labels = lab_all[kk - 1, np.arange(n)]
-    if bins is not None:
-        labels = np.take_along_axis(labels, bins, 1)
+    binned = None
+    if binning is not None:
+        binned = labels, binning  # the clusters of bins: the lines' sums from the bins' sums
+        labels = np.take_along_axis(labels, binning[0], 1)
     # the cluster weight is the weight of a line in the least-squares refinement
-    normal, d, spread, length, keep, wline = _fit_lines(pn, w, labels, kk, max_spread, 3, lms_lines, gen)
+    normal, d, spread, length, keep, wline = _fit_lines(pn, w, labels, kk, max_spread, 3, lms_lines, gen, binned)
     p0n, _, inl = lines_point(normal, d, keep, wline)
     single = kk == 1
     fallback = good & ~single & ~np.isfinite(p0n).all(1)

@@ -241,22 +241,21 @@ class Prepared:
         self.c = (lo + hi) / 2.0
         half = (hi - lo).max(1) / 2.0
         self.s = np.where(half > 0, half, 1.0)
-        pn = np.empty_like(p)
-        for i in range(2):
-            np.subtract(p[..., i], self.c[:, i, None], out=pn[..., i])
-            pn[..., i] /= self.s[:, None]
+        pn = p - self.c[:, None, :]
+        pn /= self.s[:, None, None]
         self.pn = pn if used.all() else np.where(used[..., None], pn, 0.0)
         # status: too few cells, collinear cells
         status = np.full(n, STATUS_OK, dtype=np.int8)
         status[self.n_cells < MIN_CELLS] = STATUS_TOO_FEW_CELLS
         sw = w.sum(1)
         safe = np.where(sw > 0, sw, 1.0)
-        qx = self.pn[..., 0] - ((w * self.pn[..., 0]).sum(1) / safe)[:, None]
-        qy = self.pn[..., 1] - ((w * self.pn[..., 1]).sum(1) / safe)[:, None]
-        wqx = w * qx
-        Sxx = (wqx * qx).sum(1) / safe
-        Sxy = (wqx * qy).sum(1) / safe
-        Syy = (w * qy * qy).sum(1) / safe
+        # the weighted position covariance from the raw moments (positions normalised to [-1, 1])
+        x, y = self.pn[..., 0], self.pn[..., 1]
+        wx, wy = w * x, w * y
+        mx, my = wx.sum(1) / safe, wy.sum(1) / safe
+        Sxx = (wx * x).sum(1) / safe - mx * mx
+        Sxy = (wx * y).sum(1) / safe - mx * my
+        Syy = (wy * y).sum(1) / safe - my * my
         tr = Sxx + Syy
         det = Sxx * Syy - Sxy**2
         # det / (tr/2)^2 = 4 l1 l2 / (l1 + l2)^2: 0 for collinear, 1 for isotropic
