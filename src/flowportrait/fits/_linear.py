@@ -767,7 +767,9 @@ def fit_linear(
         limit of this alternation, the joint solution of the orientation
         condition for ``(A, b)`` (smallest eigenvector of its 6x6 normal
         matrix), replaces the result where its mean ``|sin|`` residual is
-        lower (``extras["joint"]``).
+        lower (``extras["joint"]``); where it fits exactly (mean ``|sin|``
+        at most ``ORIENTATION_NOISE_FLOOR``) the alternation is skipped and it
+        is the result.
     n_bins : int or None
         Doubled-angle bins pooled before k-means (see
         :func:`kmeans_orientations`); None clusters the cells themselves.
