@@ -18,6 +18,8 @@ Then the issue's own measure: the whole ``flowportrait fit FIELD --method M
 its time minus ``--method lsq``'s, per window (best of ``--command-repeat``;
 wall clock and the child's CPU time); with the compiled kernels installed also
 with ``FLOWPORTRAIT_NO_JIT=1`` (the numpy path). ``--command-repeat 0`` skips it.
+Before it, the same difference without the process start-up: ``fit_field`` of
+the field in this process (CPU time, best of ``--repeat``, at least 5), on each path.
 
 Targets: cmaes <= 5 ms, linear <= 0.1 ms per 16 x 16 window; lsq <= 1 us per
 10 x 10 window.
@@ -131,6 +133,27 @@ def command_times(flow, methods, repeat, n):
                 print(f"    {m:<8} {dw:8.4f} ms wall {dc:8.4f} ms cpu{verdict}")
 
 
+def work_times(flow, methods, repeat, n):
+    """Per window: each method's ``fit_field`` (the ``fit`` command's work, in this process) minus ``lsq``'s, CPU ms."""
+    from flowportrait.pipeline import fit_field
+
+    paths = [("numpy", False)] + ([("compiled", True)] if _jit.available() else [])
+    for label, on in paths:
+        _jit.USE = on
+        best = {m: np.inf for m in ["lsq"] + methods}
+        for m in best:
+            fit_field(flow, method=m, window=16, rng=0)
+        for _ in range(repeat):  # interleaved, as the commands
+            for m in best:
+                t0 = time.process_time()
+                fit_field(flow, method=m, window=16, rng=0)
+                best[m] = min(best[m], time.process_time() - t0)
+        _jit.USE = True
+        print(f"  the command's work in this process (fit_field), {label} path: lsq {best['lsq'] * 1e3:.1f} ms cpu"
+              " (the baseline); per window, minus lsq's: "
+              + ", ".join(f"{m} {(best[m] - best['lsq']) / n * 1e3:.4f} ms" for m in methods))
+
+
 def main():
     args = ARGS
     rng = np.random.default_rng(12)
@@ -165,8 +188,10 @@ def main():
             _jit.USE = True
             note = f"   {t_np / n * 1e3:.4f} ({t_np / t:.1f}x)"
         print(f"  {m:<8} {ms:10.4f} {c / n * 1e3:8.4f} {c / c_lsq:7.1f}x {np.mean(labels == truth):7.1%}  {verdict}{note}")
+    others = [m for m in args.methods.split(",") if m != "lsq"]
+    work_times(flow, others, max(args.repeat, 5), n)
     if args.command_repeat > 0:
-        command_times(flow, [m for m in args.methods.split(",") if m != "lsq"], args.command_repeat, n)
+        command_times(flow, others, args.command_repeat, n)
     # lsq on 10 x 10 windows
     ys, xs = np.mgrid[0:240, 0:320].astype(np.float64)
     A = np.array([[0.01, -0.03], [0.03, 0.01]])
