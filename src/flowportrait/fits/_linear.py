@@ -109,18 +109,30 @@ def _kmeans_batched(X, w, U, n_iter):
     # the same labels are the same numbers), with their own copies of the data
     lt_type = np.int8 if k_max < 127 else np.int64
     labels = np.full((Q, P), -1, dtype=lt_type)
-    ws = np.arange(Q)
-    Y0, Y1 = -2.0 * X0, -2.0 * X1  # exact: |c|^2 - 2 x.c = |c|^2 + ((-2 x0) c0 + (-2 x1) c1)
-    W, WX0, WX1 = wq, wq * X0, wq * X1
-    C0, C1, LAB = c0, c1, labels
+    WX0, WX1 = wq * X0, wq * X1
+    first = n if n_iter >= 1 else 0
+    if first:
+        # k = 1: the first iteration puts every point in the one cluster, whose
+        # centroid (the points' sums in their order, as the iterations sum them)
+        # the second confirms
+        labels[:n] = 0
+        cnt = np.cumsum(w, axis=1)[:, -1]
+        pos = cnt > 0
+        sc = np.where(pos, cnt, 1.0)
+        c0[:n, 0] = np.where(pos, np.cumsum(WX0[:n], axis=1)[:, -1] / sc, c0[:n, 0])
+        c1[:n, 0] = np.where(pos, np.cumsum(WX1[:n], axis=1)[:, -1] / sc, c1[:n, 0])
+    ws = np.arange(first, Q)
+    Y0, Y1 = -2.0 * X0[first:], -2.0 * X1[first:]  # exact: |c|^2 - 2 x.c = |c|^2 + ((-2 x0) c0 + (-2 x1) c1)
+    W, WX0, WX1 = wq[first:], WX0[first:], WX1[first:]
+    C0, C1, LAB = c0[first:], c1[first:], labels[first:]
     CC = C0 * C0 + C1 * C1
-    starts = np.arange(k_max) * n  # the problems with more than j centres: rows starts[j]:
+    starts = np.searchsorted(ws, np.arange(k_max) * n)  # the problems with more than j centres: rows starts[j]:
     rowoff = (k_max * np.arange(Q))[:, None]
     dj = np.empty((Q, P))
     tmp = np.empty((Q, P))
     bd = np.empty((Q, P))
     less = np.empty((Q, P), dtype=bool)
-    for _ in range(n_iter):
+    for _ in range(n_iter if ws.size else 0):
         A = ws.size
         best = np.zeros((A, P), dtype=lt_type)
         # centre 0 (every problem has it) is the nearest so far
