@@ -151,3 +151,44 @@ def test_compiled_path_gives_the_numpy_numbers(monkeypatch, noisy_windows):
         np.testing.assert_allclose(fast.A[ok], slow.A[ok], rtol=1e-7, atol=1e-10)
         np.testing.assert_allclose(fast.cov[ok], slow.cov[ok], rtol=1e-5, atol=1e-12)
         assert classify(fast).names == classify(slow).names
+
+
+def test_binned_isocline_lines_are_those_of_the_cells(noisy_windows):
+    # the lines' moments summed by orientation bin, then by cluster, against the sums over the cells
+    from flowportrait.fits._linear import _kmeans_points, _tls, _tls_binned, elbow
+
+    prep = prepare(noisy_windows)
+    w = prep.w
+    lab, binning, J = _kmeans_points(prep.theta, w, 6, np.random.default_rng(0), 20, 16)
+    k = elbow(J, w.sum(1))
+    blab = lab[k - 1, np.arange(len(k))]
+    K = int(k.max())
+    cells = _tls(prep.pn, w, np.take_along_axis(blab, binning[0], 1), K)
+    bins = _tls_binned(prep.pn, w, blab, binning, K)
+    for got, ref in zip(bins[2:], cells[2:]):  # spread, length, weights, cell counts
+        np.testing.assert_allclose(got, ref, rtol=1e-9, atol=1e-7)
+    # the direction where the cluster has one (a point or a round blob has none)
+    line = (cells[5] >= 3) & (cells[3] - cells[2] > 1e-3)
+    assert line.sum() > len(k)  # several lines to compare
+    sign = np.where((cells[0] * bins[0]).sum(-1) < 0, -1.0, 1.0)  # a line's normal is known up to sign
+    np.testing.assert_allclose((bins[0] * sign[..., None])[line], cells[0][line], atol=1e-9)
+    np.testing.assert_allclose((bins[1] * sign)[line], cells[1][line], atol=1e-9)
+
+
+def test_orientation_result_from_the_polish_state_is_the_recomputed_one(noisy_windows):
+    from flowportrait.fits._linear import algebraic_solution
+    from flowportrait.fits._objective import orientation_result, polish_best, translation_start
+
+    prep = prepare(noisy_windows)
+    starts = [algebraic_solution(prep.pn, prep.theta, prep.w), translation_start(prep)]
+    params, state, has = polish_best(prep, starts, prep.good, 8, full=True)
+    assert has[prep.good].all()
+    assert np.array_equal(params, polish_best(prep, starts, prep.good, 8))
+    a = orientation_result("x", prep, params, state=(state, has))
+    b = orientation_result("x", prep, params)
+    ok = b.ok
+    assert np.array_equal(a.status, b.status) and np.array_equal(a.uniform, b.uniform)
+    np.testing.assert_allclose(a.A[ok], b.A[ok], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(a.fit[ok], b.fit[ok], rtol=1e-12)
+    np.testing.assert_allclose(a.cov[ok], b.cov[ok], rtol=1e-8, atol=1e-14)
+    assert (b.cov[ok] != 0).any()  # noisy windows: covariances to compare
