@@ -309,18 +309,23 @@ def type_surprise(counts: np.ndarray, typ: np.ndarray, moving: np.ndarray, evide
 
 #: Cells (per side) of the neighbourhood whose dominant motion the turn criterion follows (56 px at block 8).
 TURN_SPOT = 7
-#: A turn is steady when the direction's residual about its straight-line fit in time stays below this (radians);
-#: a window that turned by less than this is not turning (its turn is within that error), and the turn
-#: criterion counts a turn in octaves above it.
+#: The turn criterion counts a turn in octaves above this (radians): a turn within the flow's direction error.
 TURN_STEADY = np.radians(5.0)
+#: A turn is steady when the direction's residual about its straight-line fit in time stays below this (radians);
+#: a window that turned by less than this is not turning. The dominant direction of a neighbourhood wanders by
+#: 2-5 degrees from frame to frame with flow error alone (a vehicle driving straight), so over a window its
+#: residual reaches 5 degrees without any turn.
+TURN_RESIDUAL = np.radians(7.5)
 #: Between two frames the dominant direction of one object turns by less than this (radians); more: another object.
 TURN_STEP = np.pi / 4
 #: Still turning: the last half of the window turned at least this share of the window's mean rate, the same way
 #: (a turn that ends stops counting within a few frames, not a window later).
 TURN_KEEP = 0.5
 #: ... and its turn over the window is at least this many robust standard errors of its steps from no turn
-#: (``TURN_SIGNIFICANCE`` x 1.4826 x the median absolute deviation of the steps x sqrt(frames)): a walker
-#: whose heading wanders at random is not turning, however far it wandered.
+#: (``TURN_SIGNIFICANCE`` x the steps' robust standard deviation x sqrt(frames)): a walker whose heading
+#: wanders at random is not turning, however far it wandered. The steps' deviation is taken from their
+#: changes from frame to frame (1.4826 x their median absolute deviation / sqrt(2)), which neither a steady
+#: rate nor the start of a turn within the window (one change) inflate.
 TURN_SIGNIFICANCE = 3.0
 #: A neighbourhood whose cells nearly all move (more than this share) lies inside a larger moving body (a face,
 #: a hand close to the camera): its motion is a part of that body's, not an object's path, and is not followed.
@@ -344,7 +349,7 @@ class TurnTracker:
     too (``TURN_FILL``: an object with room around it, not a part of a larger
     body). Over the last ``frames`` frames (a window) of a followed motion, its
     unwrapped direction is *turning* where it is steady (its residual about a
-    straight-line fit in time below ``TURN_STEADY``), turned by more than that
+    straight-line fit in time below ``TURN_RESIDUAL``), turned by more than that
     residual and by ``TURN_SIGNIFICANCE`` robust standard errors of its steps
     (a heading that wanders at random is no turn), and still turns (its last half at least ``TURN_KEEP`` of the
     window's mean rate, the same way). A *turn* is a run of frames turning the
@@ -405,14 +410,15 @@ class TurnTracker:
         net = h[-1] - h[0]  # the turn over the window
         way = np.sign(net)
         recent = (h[-1] - h[-1 - self._half]) * way  # the last half's turn, the window's way positive
-        turning = (np.abs(net) > TURN_STEADY) & (recent * F >= TURN_KEEP * np.abs(net) * self._half)
+        turning = (np.abs(net) > TURN_RESIDUAL) & (recent * F >= TURN_KEEP * np.abs(net) * self._half)
         sel = np.flatnonzero(turning)  # the tests of the whole window only where the cheap ones hold
         if sel.size:
             hs = h[:, sel]
             hc = hs - hs.mean(0)
             slope = self._t @ hc  # radians per frame
-            steady = np.sqrt(((hc - slope * self._tt[:, None]) ** 2).mean(0)) < TURN_STEADY
-            spread = 1.4826 * _median0(np.abs((steps := np.diff(hs, axis=0)) - _median0(steps)))  # robust s.d.
+            steady = np.sqrt(((hc - slope * self._tt[:, None]) ** 2).mean(0)) < TURN_RESIDUAL
+            change = np.diff(hs, n=2, axis=0)  # the steps' changes: a steady rate and one onset leave them small
+            spread = (1.4826 / np.sqrt(2.0)) * _median0(np.abs(change - _median0(change)))  # robust s.d. of a step
             turning[sel] = steady & (np.abs(net[sel]) >= TURN_SIGNIFICANCE * spread * np.sqrt(F))
         go_on = turning & (way == self._way[idx])  # the turn goes on: its start stays
         base = np.where(go_on, self._base[idx], h[0])
