@@ -42,6 +42,8 @@ from statistics import NormalDist
 import cv2
 import numpy as np
 
+from .._numeric import median
+
 __all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "wilson_upper", "line_surprise", "DirectionReference",
            "type_surprise", "TurnTracker", "turn_evidence"]
 
@@ -418,7 +420,8 @@ class TurnTracker:
             slope = self._t @ hc  # radians per frame
             steady = np.sqrt(((hc - slope * self._tt[:, None]) ** 2).mean(0)) < TURN_RESIDUAL
             change = np.diff(hs, n=2, axis=0)  # the steps' changes: a steady rate and one onset leave them small
-            spread = (1.4826 / np.sqrt(2.0)) * _median0(np.abs(change - _median0(change)))  # robust s.d. of a step
+            # the robust standard deviation of a step
+            spread = (1.4826 / np.sqrt(2.0)) * median(np.abs(change - median(change, axis=0)), axis=0)
             turning[sel] = steady & (np.abs(net[sel]) >= TURN_SIGNIFICANCE * spread * np.sqrt(F))
         go_on = turning & (way == self._way[idx])  # the turn goes on: its start stays
         base = np.where(go_on, self._base[idx], h[0])
@@ -427,14 +430,6 @@ class TurnTracker:
         self._way[idx] = np.where(turning, way, 0.0)
         out[idx] = np.where(turning, np.abs(h[-1] - base), 0.0)
         return out.reshape(self.shape)
-
-
-def _median0(a: np.ndarray) -> np.ndarray:
-    """The median over the first axis (of a few rows: one partition)."""
-    n = a.shape[0]
-    k = [(n - 1) // 2, n // 2]
-    p = np.partition(a, k, axis=0)
-    return 0.5 * (p[k[0]] + p[k[1]])
 
 
 def turn_evidence(angle: np.ndarray, turn_angle: float) -> np.ndarray:

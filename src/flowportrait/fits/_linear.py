@@ -33,7 +33,7 @@ from .._validate import check_rng as _rng
 from ..errors import FlowPortraitError
 from ._data import STATUS_OK, FitResult, WindowData
 from ._objective import ORIENTATION_NOISE_FLOOR, orientation_result, prepare, to_pixels
-from ._objective import _ml_eval, polish_best, translation_start
+from ._objective import _ml_eval, polish_best, translation_start, unit_rows
 from .interface import register
 
 __all__ = ["fit_linear", "kmeans_orientations", "elbow", "fit_lines", "lines_point", "solve_A_homogeneous"]
@@ -882,7 +882,7 @@ def fit_linear(
             # the isocline solution can fit better, and the windows skip it
             joint = _joint(M6, joint)
             if polished:  # its residuals are those the polish starts from
-                st_joint = _ml_eval(_unit(joint), prep.pn, *prep.cs, prep.w)
+                st_joint = _ml_eval(unit_rows(joint), prep.pn, *prep.cs, prep.w)
                 r_joint = _mean_abs(st_joint[1], w)
             else:
                 r_joint = _mean_abs_sin(joint[:, None], pn, *prep.cs, w)[:, 0]
@@ -911,7 +911,7 @@ def fit_linear(
             if rest.size:
                 ct, st = prep.cs
                 if polished:
-                    st_pipe = _ml_eval(_unit(params[rest]), prep.pn[rest], ct[rest], st[rest], prep.w[rest])
+                    st_pipe = _ml_eval(unit_rows(params[rest]), prep.pn[rest], ct[rest], st[rest], prep.w[rest])
                     r_pipe[rest] = _mean_abs(st_pipe[1], w[rest])
                 else:
                     r_pipe[rest] = _mean_abs_sin(params[rest, None], pn[rest], ct[rest], st[rest], w[rest])[:, 0]
@@ -966,14 +966,6 @@ def fit_linear(
 def _joint(M6, joint=None):
     """The joint solution of the orientation condition (smallest eigenvector of ``M6``), unless already at hand."""
     return np.linalg.eigh(M6)[1][..., 0] if joint is None else joint
-
-
-def _unit(x):
-    """``x`` (n, 6) scaled to unit norm (zero rows kept), as :func:`flowportrait.fits._objective.polish_best` scales its starts."""
-    x = np.array(x, dtype=np.float64, copy=True)
-    nrm = np.linalg.norm(x, axis=1)
-    x /= np.where(nrm > 0, nrm, 1.0)[:, None]
-    return x
 
 
 def _mean_abs(r, w):

@@ -317,17 +317,28 @@ def normalise_scale(params: np.ndarray, prep: Prepared) -> np.ndarray:
     return _normalise_scale(params, prep)[0]
 
 
-def _normalise_scale(params, prep):
-    """:func:`normalise_scale`, and the predicted field ``(vx, vy)`` (n, M) of the result at ``prep.pn``."""
-    params = np.asarray(params, dtype=np.float64)
-    norm = np.linalg.norm(params, axis=1)
-    out = params / np.where(norm > 0, norm, 1.0)[:, None]
+def unit_rows(x) -> np.ndarray:
+    """A copy of parameter vectors ``x`` (n, 6) scaled to unit Euclidean norm (zero rows stay zero)."""
+    x = np.array(x, dtype=np.float64, copy=True)
+    nrm = np.linalg.norm(x, axis=1)
+    x /= np.where(nrm > 0, nrm, 1.0)[:, None]
+    return x
+
+
+def _scale_sign(out, px, py, prep) -> np.ndarray:
+    """(n,) the sign of :func:`normalise_scale` for unit-norm ``out`` (n, 6) whose predicted field is ``px, py``."""
     v = np.asarray(prep.data.vectors, dtype=np.float64)
     v = np.where(np.isfinite(v), v, 0.0)
-    px, py = _field(out, prep.pn)
     agree = (prep.w * (px * v[..., 0] + py * v[..., 1])).sum(1)
     big = out[np.arange(out.shape[0]), np.abs(out).argmax(1)]
-    sign = np.where(agree != 0, np.sign(agree), np.where(big < 0, -1.0, 1.0))
+    return np.where(agree != 0, np.sign(agree), np.where(big < 0, -1.0, 1.0))
+
+
+def _normalise_scale(params, prep):
+    """:func:`normalise_scale`, and the predicted field ``(vx, vy)`` (n, M) of the result at ``prep.pn``."""
+    out = unit_rows(params)
+    px, py = _field(out, prep.pn)
+    sign = _scale_sign(out, px, py, prep)
     # a sign flip is exact: the field of -x is -(the field of x)
     return out * sign[:, None], px * sign[:, None], py * sign[:, None]
 
@@ -342,8 +353,7 @@ def _normalise_state(params, prep, st, has, ok):
     windows are evaluated.
     """
     has = has & ok
-    norm = np.linalg.norm(params, axis=1)
-    out = params / np.where(norm > 0, norm, 1.0)[:, None]
+    out = unit_rows(params)
     _, r, gx, gy, rho, v2, vx, vy = st
     rest = np.flatnonzero(~has)
     if rest.size:
@@ -352,11 +362,7 @@ def _normalise_state(params, prep, st, has, ok):
         vx[rest], vy[rest] = _field(out[rest], prep.pn[rest])
         r[rest], gx[rest], gy[rest], v2[rest], _ = _residuals(vx[rest], vy[rest], c[rest], sn[rest])
         rho[rest] = _rho(v2[rest], prep.w[rest])
-    v = np.asarray(prep.data.vectors, dtype=np.float64)
-    v = np.where(np.isfinite(v), v, 0.0)
-    agree = (prep.w * (vx * v[..., 0] + vy * v[..., 1])).sum(1)
-    big = out[np.arange(out.shape[0]), np.abs(out).argmax(1)]
-    sign = np.where(agree != 0, np.sign(agree), np.where(big < 0, -1.0, 1.0))
+    sign = _scale_sign(out, vx, vy, prep)
     flip = np.flatnonzero(sign < 0)
     if flip.size:
         r = r.copy()
@@ -644,9 +650,7 @@ def polish(prep: Prepared, params: np.ndarray, good: np.ndarray, iterations: int
     no longer falls. Returns unit-norm parameters; windows not ``good`` are
     returned unchanged.
     """
-    x = np.array(params, dtype=np.float64, copy=True)
-    nrm = np.linalg.norm(x, axis=1)
-    x /= np.where(nrm > 0, nrm, 1.0)[:, None]
+    x = unit_rows(params)
     idx = np.flatnonzero(good)
     if idx.size:
         c, sn = prep.cs
@@ -727,9 +731,7 @@ def polish_best(prep: Prepared, starts, good: np.ndarray, iterations: int = 8, s
     best, best_f, best_st = None, None, None
     todo = good.copy()
     for t, x0 in enumerate(starts):
-        x = np.array(x0, dtype=np.float64, copy=True)
-        nrm = np.linalg.norm(x, axis=1)
-        x /= np.where(nrm > 0, nrm, 1.0)[:, None]
+        x = unit_rows(x0)
         idx = np.flatnonzero(todo)  # only these are polished and compared
         if best is None:
             best, best_f = x, np.full(x.shape[0], np.inf)
