@@ -57,60 +57,67 @@ def _kmeans_batched(X, w, U, n_iter):
     those of a plain k-means run on that window alone (centre ``j`` drawn with
     probability ``~ w`` then ``~ w D^2``; squared distances ``|c|^2 - 2 x . c``,
     the first nearest centre; centroids by weighted means), so the numbers do
-    not depend on the batch. Returns labels (k_max, n, P) and the distortion
-    ``sum w |x - c|^2`` (n, k_max).
+    not depend on the batch. Returns labels (k_max, n, P) (int8 for ``k_max <
+    127``) and the distortion ``sum w |x - c|^2`` (n, k_max).
     """
     n, P, _ = X.shape
     k_max = int(round((np.sqrt(8 * U.shape[0] + 1) - 1) / 2))
     Q = k_max * n
-    # every array per problem (Q, ...), the problems of one k contiguous
-    X0 = np.tile(np.ascontiguousarray(X[..., 0]), (k_max, 1))
-    X1 = np.tile(np.ascontiguousarray(X[..., 1]), (k_max, 1))
-    wq = np.tile(w, (k_max, 1))
+    x0, x1 = np.ascontiguousarray(X[..., 0]), np.ascontiguousarray(X[..., 1])
     sw = w.sum(1)
     c0 = np.zeros((Q, k_max))
     c1 = np.zeros((Q, k_max))
+
+    def blocks(arr, lo):
+        """Rows ``lo..`` of a per-problem array as (blocks, n, ...): problem row ``q`` is window ``q % n``."""
+        return arr.reshape((-1, n) + arr.shape[1:])[lo // n:]
+
     # k-means++: the probabilities of the problems with more than j centres
-    # (centre 0: ~ w, the same for every k of a window)
+    # (centre 0: ~ w, the same for every k of a window; where w D^2 is zero
+    # everywhere, ~ w again). The per-problem buffers hold the problems k >= 2
+    # (rows n..); the windows' data enter by broadcasting, block by block
     cdf0 = np.cumsum(w / np.where(sw > 0, sw, 1.0)[:, None], axis=1)
-    prob = np.empty((Q, P))
-    d2 = np.empty((Q, P))
+    prob = np.empty((Q - n, P))
+    d2 = np.empty((Q - n, P))
     a = np.empty((Q, P))
     b = np.empty((Q, P))
+    win = P * np.arange(n)  # each window's first point in the flattened (n, P) arrays
     for j in range(k_max):
         lo = j * n
         u = U[[k * (k - 1) // 2 + j for k in range(j + 1, k_max + 1)]]  # (k_max - j, n)
         if j == 0:
-            pick = (cdf0[None] < (u * cdf0[:, -1])[..., None]).sum(2).ravel()
+            pick = (cdf0[None] < (u * cdf0[:, -1])[..., None]).sum(2)
         else:
-            cdf = np.cumsum(prob[lo:], axis=1)
-            pick = (cdf < (u.ravel() * cdf[:, -1])[:, None]).sum(1)
+            cdf = np.cumsum(prob[lo - n:], axis=1)
+            zero = np.flatnonzero(~(cdf[:, -1] > 0))  # the sum of w D^2 >= 0 is 0 where every term is
+            if zero.size:
+                cdf[zero] = np.cumsum(w[zero % n], axis=1)
+            pick = (cdf < (u.ravel() * cdf[:, -1])[:, None]).sum(1).reshape(k_max - j, n)
         np.minimum(pick, P - 1, out=pick)
-        rows = np.arange(lo, Q)
-        c0[lo:, j] = X0[rows, pick]
-        c1[lo:, j] = X1[rows, pick]
+        pick += win
+        c0[lo:, j] = x0.ravel()[pick.ravel()]
+        c1[lo:, j] = x1.ravel()[pick.ravel()]
         if j + 1 == k_max:
             break
-        nxt = lo + n  # the problems of the next centre: w D^2, or w where D = 0 everywhere
-        da, db = (d2[nxt:], b[nxt:]) if j == 0 else (a[nxt:], b[nxt:])
-        np.subtract(X0[nxt:], c0[nxt:, j, None], out=da)
-        np.subtract(X1[nxt:], c1[nxt:, j, None], out=db)
+        nxt = lo + n  # the problems of the next centre
+        dd = blocks(d2, nxt - n)
+        da = dd if j == 0 else blocks(a[n:], nxt - n)
+        db = blocks(b[n:], nxt - n)
+        np.subtract(x0, blocks(c0, nxt)[..., j, None], out=da)
+        np.subtract(x1, blocks(c1, nxt)[..., j, None], out=db)
         da *= da
         db *= db
         da += db
         if j:
-            np.minimum(d2[nxt:], da, out=d2[nxt:])
-        pr = np.multiply(wq[nxt:], d2[nxt:], out=prob[nxt:])
-        zero = np.flatnonzero(~(pr.sum(1) > 0))
-        if zero.size:
-            prob[nxt + zero] = wq[nxt + zero]
+            np.minimum(dd, da, out=dd)
+        np.multiply(w, dd, out=blocks(prob, nxt - n))
     # Lloyd iterations on a working set: the problems whose labels still change
     # (a problem whose labels did not change has converged: its centroids from
     # the same labels are the same numbers), with their own copies of the data
     lt_type = np.int8 if k_max < 127 else np.int64
     labels = np.full((Q, P), -1, dtype=lt_type)
-    WX0, WX1 = wq * X0, wq * X1
     first = n if n_iter >= 1 else 0
+    wx0, wx1 = w * x0, w * x1
     if first:
         # k = 1: the first iteration puts every point in the one cluster, whose
         # centroid (the points' sums in their order, as the iterations sum them)
@@ -119,21 +126,26 @@ def _kmeans_batched(X, w, U, n_iter):
         cnt = np.cumsum(w, axis=1)[:, -1]
         pos = cnt > 0
         sc = np.where(pos, cnt, 1.0)
-        c0[:n, 0] = np.where(pos, np.cumsum(WX0[:n], axis=1)[:, -1] / sc, c0[:n, 0])
-        c1[:n, 0] = np.where(pos, np.cumsum(WX1[:n], axis=1)[:, -1] / sc, c1[:n, 0])
+        c0[:n, 0] = np.where(pos, np.cumsum(wx0, axis=1)[:, -1] / sc, c0[:n, 0])
+        c1[:n, 0] = np.where(pos, np.cumsum(wx1, axis=1)[:, -1] / sc, c1[:n, 0])
     ws = np.arange(first, Q)
-    Y0, Y1 = -2.0 * X0[first:], -2.0 * X1[first:]  # exact: |c|^2 - 2 x.c = |c|^2 + ((-2 x0) c0 + (-2 x1) c1)
-    W, WX0, WX1 = wq[first:], WX0[first:], WX1[first:]
-    C0, C1, LAB = c0[first:], c1[first:], labels[first:]
-    CC = C0 * C0 + C1 * C1
-    starts = np.searchsorted(ws, np.arange(k_max) * n)  # the problems with more than j centres: rows starts[j]:
     rowoff = (k_max * np.arange(Q))[:, None]
-    dj = np.empty((Q, P))
-    tmp = np.empty((Q, P))
-    bd = np.empty((Q, P))
-    less = np.empty((Q, P), dtype=bool)
+    flat = np.empty((Q, P), dtype=np.intp)
+    if ws.size and n_iter >= 1:
+        # the working set's data, one slab per quantity, compacted in place:
+        # -2 x0, -2 x1 (exact: |c|^2 - 2 x.c = |c|^2 + ((-2 x0) c0 + (-2 x1) c1)), w, w x0, w x1
+        D = np.empty((5, Q - first, P))
+        for r, v in enumerate((x0 * -2.0, x1 * -2.0, w, wx0, wx1)):
+            blocks(D[r], 0)[:] = v
+        C0, C1, LAB = c0[first:], c1[first:], labels[first:]
+        CC = C0 * C0 + C1 * C1
+        starts = np.searchsorted(ws, np.arange(k_max) * n)  # the problems with more than j centres: rows starts[j]:
+        dj, tmp, bd = prob, d2, a  # the init's buffers
+        less = np.empty((Q, P), dtype=bool)
+        lt8 = np.empty((Q, P), dtype=lt_type)
     for _ in range(n_iter if ws.size else 0):
         A = ws.size
+        Y0, Y1 = D[0, :A], D[1, :A]
         best = np.zeros((A, P), dtype=lt_type)
         # centre 0 (every problem has it) is the nearest so far
         d = np.multiply(Y0, C0[:, 0, None], out=bd[:A])
@@ -149,41 +161,51 @@ def _kmeans_batched(X, w, U, n_iter):
             d += t
             d += CC[s:, j, None]
             np.less(d, bj, out=lt)
-            np.putmask(best[s:], lt, j)  # the first nearest centre
+            # the first nearest centre: the last j that is nearer than every earlier one
+            np.maximum(best[s:], np.multiply(lt.view(np.int8), j, out=lt8[s:A]), out=best[s:])
             np.minimum(bj, d, out=bj)
-        flat = (best + rowoff[:A]).ravel()
-        size = A * k_max
-        cnt = np.bincount(flat, W.ravel(), size).reshape(A, k_max)
-        s0 = np.bincount(flat, WX0.ravel(), size).reshape(A, k_max)
-        s1 = np.bincount(flat, WX1.ravel(), size).reshape(A, k_max)
-        pos = cnt > 0
-        sc = np.where(pos, cnt, 1.0)
-        C0 = np.where(pos, s0 / sc, C0)
-        C1 = np.where(pos, s1 / sc, C1)
         changed = (best != LAB).any(1)
-        LAB = best
         if not changed.all():
-            done = ~changed  # converged: their results leave the working set
+            # converged: the same labels give the same centroids, so their
+            # current ones are the result and they leave the working set
+            done = ~changed
             out = ws[done]
-            c0[out], c1[out], labels[out] = C0[done], C1[done], LAB[done]
+            c0[out], c1[out], labels[out] = C0[done], C1[done], best[done]
             if not changed.any():
                 ws = ws[:0]
                 break
             ws = ws[changed]
-            Y0, Y1, W, WX0, WX1 = Y0[changed], Y1[changed], W[changed], WX0[changed], WX1[changed]
-            C0, C1, LAB = C0[changed], C1[changed], LAB[changed]
+            for r in range(5):
+                D[r, :ws.size] = D[r, :A][changed]
+            A = ws.size
+            C0, C1, best = C0[changed], C1[changed], best[changed]
             starts = np.searchsorted(ws, np.arange(k_max) * n)
+        LAB = best
+        fl = np.add(best, rowoff[:A], out=flat[:A]).ravel()
+        size = A * k_max
+        cnt = np.bincount(fl, D[2, :A].ravel(), size).reshape(A, k_max)
+        s0 = np.bincount(fl, D[3, :A].ravel(), size).reshape(A, k_max)
+        s1 = np.bincount(fl, D[4, :A].ravel(), size).reshape(A, k_max)
+        pos = cnt > 0
+        sc = np.where(pos, cnt, 1.0)
+        C0 = np.where(pos, s0 / sc, C0)
+        C1 = np.where(pos, s1 / sc, C1)
         CC = C0 * C0 + C1 * C1
-    if ws.size:  # the problems still changing after n_iter
+    if ws.size and n_iter >= 1:  # the problems still changing after n_iter
         c0[ws], c1[ws], labels[ws] = C0, C1, LAB
-    rows = np.arange(Q)[:, None]
-    np.subtract(X0, c0[rows, labels], out=a)
-    np.subtract(X1, c1[rows, labels], out=b)
-    a *= a
-    b *= b
-    a += b
-    J = (wq * a).sum(1)
-    return labels.astype(np.int64).reshape(k_max, n, P), J.reshape(k_max, n).T
+    # the distortion of every problem's points about the centres of their labels
+    # (without iterations the labels are -1: the last centre, as index -1 takes it)
+    fl = np.add(labels if first else labels % k_max, rowoff, out=flat).ravel()
+    np.take(c0.ravel(), fl, out=a.reshape(-1))
+    np.take(c1.ravel(), fl, out=b.reshape(-1))
+    ga, gb = blocks(a, 0), blocks(b, 0)
+    np.subtract(x0, ga, out=ga)
+    np.subtract(x1, gb, out=gb)
+    ga *= ga
+    gb *= gb
+    ga += gb
+    J = np.multiply(w, ga, out=ga).reshape(Q, P).sum(1)
+    return labels.reshape(k_max, n, P), J.reshape(k_max, n).T
 
 
 @_jit.njit(exact=True)
@@ -321,6 +343,7 @@ def kmeans_orientations(theta, w, k_max=8, rng=None, n_iter=20, n_bins=64):
     (:func:`_kmeans_batched`).
     """
     lab, binning, J = _kmeans_points(theta, w, k_max, _rng(rng), n_iter, n_bins)
+    lab = lab.astype(np.int64, copy=False)
     return (lab if binning is None else np.stack([np.take_along_axis(lb, binning[0], 1) for lb in lab])), J
 
 
@@ -341,8 +364,12 @@ def _kmeans_points(theta, w, k_max, gen, n_iter, n_bins, cs2=None):
     if n_bins is not None and n_bins < M:
         # the doubled angle in [0, 2 pi) (orientations in [0, pi) already are)
         a = th2 if M == 0 or (th2.min() >= 0 and th2.max() < 2 * np.pi) else np.mod(th2, 2 * np.pi)
-        bins = np.minimum((a / (2 * np.pi) * n_bins).astype(np.int64), n_bins - 1)
-        flat = (bins + n_bins * np.arange(n)[:, None]).ravel()
+        t = a / (2 * np.pi)
+        t *= n_bins
+        bins = t.astype(np.int64)
+        np.minimum(bins, n_bins - 1, out=bins)
+        flat = bins + n_bins * np.arange(n)[:, None]
+        flat = flat.ravel()
         size = n * n_bins
         wb = np.bincount(flat, w.ravel(), size).reshape(n, n_bins)
         sx = np.bincount(flat, (w * X0).ravel(), size).reshape(n, n_bins)
@@ -443,11 +470,16 @@ def _tls_binned(pn, w, blab, binning, K):
     def by_bin(v):
         return np.bincount(flat, v.ravel(), size).reshape(n, P)
 
+    every = w.size == 0 or w.min() > 0
+    nb = np.bincount(flat, minlength=size) if every else np.bincount(flat, (w > 0).ravel(), size)
     x, y = pn[..., 0], pn[..., 1]
-    wx, wy = w * x, w * y
-    used = w > 0
-    nb = np.bincount(flat, minlength=size) if used.all() else np.bincount(flat, used.ravel(), size)
-    per_bin = (wb, nb.reshape(n, P), by_bin(wx), by_bin(wy), by_bin(wx * x), by_bin(wx * y), by_bin(wy * y))
+    wx = w * x  # one cell product at a time
+    bx, bxx, bxy = by_bin(wx), by_bin(wx * x), by_bin(wx * y)
+    del wx
+    wy = w * y
+    by, byy = by_bin(wy), by_bin(wy * y)
+    del wy
+    per_bin = (wb, nb.reshape(n, P), bx, by, bxx, bxy, byy)
     fl = (blab + K * np.arange(n)[:, None]).ravel()
     cnt, ncell, sx, sy, sxx, sxy, syy = (np.bincount(fl, v.ravel(), n * K).reshape(n, K) for v in per_bin)
     safe = np.where(cnt > 0, cnt, 1.0)
@@ -630,7 +662,11 @@ def lines_point(normal, d, keep, weight=None, *, inlier_factor=2.5):
     cand = np.concatenate([cand, ls[:, None]], 1)
     cand_ok = np.concatenate([pair_ok, ls_ok[:, None]], 1)
     cand = np.where(cand_ok[..., None], cand, 0.0)
-    r2 = (np.einsum("npi,nki->npk", cand, normal) - d[:, None, :]) ** 2  # (n, P+1, K)
+    # (n, P+1, K): the squared distances of the candidates to the lines, n . p - d
+    r2 = cand[..., 0, None] * normal[:, None, :, 0]
+    r2 += cand[..., 1, None] * normal[:, None, :, 1]
+    r2 -= d[:, None, :]
+    r2 *= r2
     med = _masked_median(r2, np.broadcast_to(keep[:, None, :], r2.shape))
     med = np.where(cand_ok, med, np.inf)
     best = med.argmin(1)
@@ -845,7 +881,8 @@ def fit_linear(
     prep = prepare(data)
     n, M = prep.w.shape
     good = prep.good
-    w = np.where(good[:, None], prep.w, 0.0)
+    every = bool(good.all())
+    w = prep.w if every else np.where(good[:, None], prep.w, 0.0)
     pn, th = prep.pn, prep.theta
     sw = w.sum(1)
     if k_fixed is None:
@@ -856,11 +893,11 @@ def fit_linear(
         kk = np.full(n, k_fixed, dtype=np.int64)
         J1 = J[:, 0]
         kk[J1 <= 1e-9 * np.maximum(sw, 1e-300)] = 1
-    labels = lab_all[kk - 1, np.arange(n)]
+    labels = lab_all[kk - 1, np.arange(n)].astype(np.int64, copy=False)
     binned = None
     if binning is not None:
         binned = labels, binning  # the clusters of bins: the lines' sums from the bins' sums
-        labels = np.take_along_axis(labels, binning[0], 1)
+        labels = labels.ravel()[binning[1]].reshape(n, M)  # each cell's bin's cluster
     # the cluster weight is the weight of a line in the least-squares refinement
     normal, d, spread, length, keep, wline = _fit_lines(pn, w, labels, kk, max_spread, 3, lms_lines, gen, binned)
     p0n, _, inl = lines_point(normal, d, keep, wline)
@@ -945,7 +982,7 @@ def fit_linear(
     p0_px = p0n * s_[:, None] + c_
     extras = dict(
         k=kk,
-        labels=np.where(w > 0, labels, -1),
+        labels=labels if (w.size == 0 or w.min() > 0) else np.where(w > 0, labels, -1),
         distortion=J,
         lines=np.concatenate([normal, d_px[..., None]], -1),
         lines_kept=keep,

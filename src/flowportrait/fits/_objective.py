@@ -99,6 +99,8 @@ def _clean(data: WindowData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     p = np.asarray(data.positions, dtype=np.float64)
     th = np.asarray(data.orientation, dtype=np.float64)
     w = np.asarray(data.weights, dtype=np.float64)
+    if w.size and w.min() > 0 and w.max() < np.inf and np.isfinite(th.sum()) and np.isfinite(p.sum()):
+        return p, th, w  # every cell usable (a finite sum has no NaN or infinite term)
     ok = np.isfinite(p[..., 0])
     ok &= np.isfinite(p[..., 1])
     ok &= np.isfinite(th)
@@ -215,14 +217,15 @@ class Prepared:
         if not isinstance(data, WindowData):
             raise FlowPortraitError(f"`data` must be a WindowData, got {type(data).__name__}")
         raw_w = np.asarray(data.weights, dtype=np.float64)
-        if np.any(raw_w[np.isfinite(raw_w)] < 0):
+        if not (raw_w.size == 0 or raw_w.min() >= 0) and np.any(raw_w[np.isfinite(raw_w)] < 0):
             raise FlowPortraitError("`data.weights` must be non-negative, got negative values")
         p, th, w = _clean(data)
         self.data = data
         self.p, self.theta, self.w = p, th, w
         n, m = w.shape
-        used = w > 0
-        self.n_cells = used.sum(1).astype(np.int64)
+        every = w.size == 0 or w.min() > 0
+        used = None if every else w > 0
+        self.n_cells = np.full(n, m, dtype=np.int64) if every else used.sum(1).astype(np.int64)
         # normalisation by the extent of the window's finite cells
         L, o = data.layout, data.offsets
         if L is not None and o is not None and np.isfinite(L).all() and np.isfinite(o).all():
@@ -243,7 +246,7 @@ class Prepared:
         self.s = np.where(half > 0, half, 1.0)
         pn = p - self.c[:, None, :]
         pn /= self.s[:, None, None]
-        self.pn = pn if used.all() else np.where(used[..., None], pn, 0.0)
+        self.pn = pn if every else np.where(used[..., None], pn, 0.0)
         # status: too few cells, collinear cells
         status = np.full(n, STATUS_OK, dtype=np.int8)
         status[self.n_cells < MIN_CELLS] = STATUS_TOO_FEW_CELLS
@@ -274,7 +277,17 @@ class Prepared:
     def cs2(self) -> tuple[np.ndarray, np.ndarray]:
         """``(cos 2 theta, sin 2 theta)``, each (n, M)."""
         c, s = self.cs
-        return c * c - s * s, 2.0 * c * s
+        c2 = c * c
+        c2 -= s * s
+        s2 = 2.0 * c
+        s2 *= s
+        return c2, s2
+
+    @cached_property
+    def doubled_sums(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(sum w cos 2 theta, sum w sin 2 theta)``, each (n,)."""
+        c2, s2 = self.cs2
+        return (self.w * c2).sum(1), (self.w * s2).sum(1)
 
     @cached_property
     def monomials(self) -> np.ndarray:
@@ -328,8 +341,12 @@ def unit_rows(x) -> np.ndarray:
 def _scale_sign(out, px, py, prep) -> np.ndarray:
     """(n,) the sign of :func:`normalise_scale` for unit-norm ``out`` (n, 6) whose predicted field is ``px, py``."""
     v = np.asarray(prep.data.vectors, dtype=np.float64)
-    v = np.where(np.isfinite(v), v, 0.0)
-    agree = (prep.w * (px * v[..., 0] + py * v[..., 1])).sum(1)
+    if not np.isfinite(v.sum()):  # (a finite sum has no NaN or infinite term)
+        v = np.where(np.isfinite(v), v, 0.0)
+    agree = px * v[..., 0]
+    agree += py * v[..., 1]
+    agree *= prep.w
+    agree = agree.sum(1)
     big = out[np.arange(out.shape[0]), np.abs(out).argmax(1)]
     return np.where(agree != 0, np.sign(agree), np.where(big < 0, -1.0, 1.0))
 
@@ -433,9 +450,7 @@ def uniform_test(prep: Prepared, sin_affine: np.ndarray, alpha: float = 0.01, in
     m = prep.n_cells.astype(np.float64)
     sw = w.sum(1)
     scale = np.divide(m, sw, out=np.zeros_like(sw), where=sw > 0)
-    c2, s2 = prep.cs2
-    C2 = (w * c2).sum(1)
-    S2 = (w * s2).sum(1)
+    C2, S2 = prep.doubled_sums
     # sin^2(theta - theta_c) = (1 - cos 2(theta - theta_c)) / 2, cos 2 theta_c = C2 / R, sin 2 theta_c = S2 / R
     R = np.hypot(C2, S2)
     rss0 = np.maximum(0.5 * (sw - R), 0.0) * scale
@@ -707,10 +722,9 @@ def translation_start(prep: Prepared) -> np.ndarray:
     translation and the first Gauss-Newton step from it solves the
     first-order problem ``theta - theta_c ~ n_c . A p`` directly.
     """
-    w = prep.w
-    c2, s2 = prep.cs2
-    thc = 0.5 * np.arctan2((w * s2).sum(1), (w * c2).sum(1))
-    x = np.zeros((w.shape[0], 6))
+    C2, S2 = prep.doubled_sums
+    thc = 0.5 * np.arctan2(S2, C2)
+    x = np.zeros((C2.shape[0], 6))
     x[:, 4], x[:, 5] = np.cos(thc), np.sin(thc)
     return x
 
