@@ -173,8 +173,11 @@ def _synth_dataset(scene: str, work: Path) -> Path:
 
     d = work / f"synth_{scene}"
     table = d / "labels.csv"
-    if table.is_file():
-        return d
+    meta = d / f"seed{SYNTH_SEEDS[0]}" / "scene.json"
+    if table.is_file() and meta.is_file():  # (labels written under another convention are made again)
+        now = make_scene(scene, n_frames=60, size=(128, 96)).info["label_convention"]
+        if json.loads(meta.read_text())["info"].get("label_convention") == now:
+            return d
     rows = []
     for seed in SYNTH_SEEDS:
         sc = make_scene(scene, seed=seed)

@@ -58,7 +58,7 @@ def test_synth_uturn_files_and_labels(tmp_path):
     np.testing.assert_array_equal(lab[:, 0], np.arange(60))
     doc = json.loads(meta.read_text())
     s, e = doc["info"]["turn_start"], doc["info"]["turn_end"]
-    expect = ((np.arange(60) >= s) & (np.arange(60) < e)).astype(int)
+    expect = ((np.arange(60) >= s + 1) & (np.arange(60) < e + 1)).astype(int)  # frames whose motion is on the arc
     np.testing.assert_array_equal(lab[:, 1], expect)
     assert doc["n_frames"] == 60 and doc["size"] == [160, 120]
     assert f"{int(expect.sum())} abnormal" in r.output

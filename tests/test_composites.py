@@ -107,9 +107,10 @@ def test_walker_uturn_turns_back_on_a_half_circle(footage):
         tr = i["track"].astype(float)
         c, r, d = np.array(i["turn_center"]), i["turn_radius"], i["lane_direction"]
         assert r == 20.0 and i["speed"] == pytest.approx(DRIFT, rel=0.2)
-        # labels: abnormal exactly on the half circle about the turn centre (geometry of the track)
+        # labels: abnormal exactly where the step from the frame before starts on the half circle about the turn
+        # centre (geometry of the track; frame i's flow is the motion from frame i - 1)
         on_circle = np.abs(np.hypot(*(tr - c).T) - r) < 1e-3
-        np.testing.assert_array_equal(clip.labels, on_circle.astype(np.int8))
+        np.testing.assert_array_equal(clip.labels, np.r_[on_circle[:1], on_circle[:-1]].astype(np.int8))
         # with the first lane before the arc, with the other lane (the other way) after it
         step = np.diff(tr, axis=0)
         ts, te = i["turn_start"], i["turn_end"]
@@ -119,7 +120,7 @@ def test_walker_uturn_turns_back_on_a_half_circle(footage):
         assert np.allclose(tr[te:, 1], 2 * c[1] - i["lane_y"][0], atol=1e-3) and i["lane_y"][1] == pytest.approx(
             2 * c[1] - i["lane_y"][0])
         # the sense of the turn: the cross product of position about the centre and velocity (image axes)
-        on = np.flatnonzero(clip.labels[:-1])
+        on = np.flatnonzero(clip.labels[1:])  # the frames before the labelled ones: their step lies on the arc
         cross = (tr[on, 0] - c[0]) * step[on, 1] - (tr[on, 1] - c[1]) * step[on, 0]
         assert np.all(np.sign(cross) == np.sign(i["angular_velocity"]))
         # Farneback (a 7-px window: the walker is 13-19 px wide) on the written frames, at the walker over

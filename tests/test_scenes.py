@@ -144,7 +144,8 @@ def test_escape_walkers_speeds(escape):
 def test_uturn_labels_window(uturn):
     i = uturn.info
     lab = np.flatnonzero(uturn.labels)
-    assert lab[0] == i["turn_start"] and lab[-1] == i["turn_end"] - 1
+    # labelled by motion: the frames whose step from the frame before lies on the arc
+    assert lab[0] == i["turn_start"] + 1 and lab[-1] == i["turn_end"]
     assert i["turn_end"] - i["turn_start"] == pytest.approx(np.pi / abs(i["angular_velocity"]), abs=1)
     # the turning vehicle's track: on the arc during the window, U-shaped
     tr = i["uturn_track"]

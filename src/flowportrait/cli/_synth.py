@@ -49,7 +49,7 @@ def synth_command(scene, out_dir, frames, seed, size, fps, codec, background, cl
     in the footage, in view from the first frame in every other clip;
     counterflow: a lane of walkers in one direction and one walker against it;
     walker_uturn: two lanes of walkers, one each way, and one walker turning
-    back from one lane into the other on a half circle (abnormal while on its
+    back from one lane into the other on a half circle (abnormal while it moves on its
     arc, as in uturn), on its arc from the first frame in every other clip.
     Written as a dataset folder with a video,frame,label,scene table, so that
     `flowportrait evaluate csv OUT` scores a detector on it.

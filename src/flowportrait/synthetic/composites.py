@@ -19,8 +19,9 @@ Three scenes, each a set of clips cut from real footage of ordinary pedestrians
     One walker of the first lane turns back into the other lane on a half
     circle of radius 20 px (half the gap, as the vehicle of ``synth uturn``)
     at its own walking speed, then walks on with the other lane. The label
-    follows ``synth uturn``: a frame is abnormal while the walker is on its
-    arc (frames ``[turn_start, turn_end)``); before and after it walks with a
+    follows ``synth uturn``: a frame is abnormal while the walker moves on its
+    arc (its motion from the frame before lies on the arc, frames
+    ``[turn_start + 1, turn_end + 1)``); before and after it walks with a
     lane, as everyone does. In every other clip the clip starts with the
     walker on its arc (a turn in progress, a random 10-50 % of it done); in
     the others the arc starts at a random frame of 30-55 % of the clip.
@@ -80,8 +81,8 @@ __all__ = [
 #: Names accepted by :func:`make_composite`.
 COMPOSITES: tuple[str, ...] = ("walkway", "counterflow", "walker_uturn")
 
-#: Version of the scenes' recipe, written to ``scene.json``: a change of it changes the frames.
-COMPOSITE_VERSION = 2
+#: Version of the scenes' recipe, written to ``scene.json``: a change of it changes the frames or the labels.
+COMPOSITE_VERSION = 3
 
 #: Default clips per dataset and frames per clip.
 DEFAULT_CLIPS = 6
@@ -108,8 +109,8 @@ UTURN_LANE_GAP = 40.0
 _LABEL_CONVENTION = {
     "walkway": "1 while at least a quarter of the fast patch (the bike) is in view",
     "counterflow": "1 while at least a quarter of the counter-flow walker is in view",
-    "walker_uturn": "1 while the turning walker is on its half-circle arc, frames [turn_start, turn_end), "
-                    "and at least a quarter of it is in view",
+    "walker_uturn": "1 while the turning walker moves on its half-circle arc (its motion from the frame before "
+                    "lies on the arc), frames [turn_start + 1, turn_end + 1), and at least a quarter of it is in view",
 }
 
 
@@ -386,7 +387,7 @@ def _uturn_clip(bg: np.ndarray, present: bool, rng) -> tuple[np.ndarray, np.ndar
             for tr, sp in zip(tracks, sprites):
                 _composite(frames[k], sp, tr[k, 0], tr[k, 1], 0.0, 1.0)
         _composite(frames[k], turner, track[k, 0], track[k, 1], 0.0, 1.0)
-    on_arc = (t >= turn_start) & (t < turn_end)
+    on_arc = (t >= turn_start + 1) & (t < turn_end + 1)  # by motion: the step from frame t - 1 lies on the arc
     labels = (on_arc & (_visible(track, w, h, W, H) >= VISIBLE_FRACTION)).astype(np.int8)
     info = {"walking_speed": v_walk, "speed": float(speed), "lane_y": [float(y_a), float(y_b)],
             "lane_direction": dir_a, "lane_walkers": [len(lanes[0][0]), len(lanes[1][0])],

@@ -9,7 +9,9 @@ Three scenes mirror the three situations of the thesis:
     onset, 1 from the onset to the last frame (the emptied scene included).
 ``"uturn"`` (QMUL junction)
     Vehicles drive straight across a junction in four lanes; one vehicle makes
-    a U-turn in the middle. Frames are abnormal while it is on its turning arc.
+    a U-turn in the middle. Frames are abnormal while it moves on its turning
+    arc: frame ``i`` when its motion from frame ``i - 1`` lies on the arc (the
+    motion the flow of frame ``i`` shows).
     Its motion there is a rigid rotation about the arc centre, i.e. a *center*
     portrait ``v = omega * J (p - c)``.
 ``"camera_turn"`` (KITTI)
@@ -158,7 +160,9 @@ def make_scene(
           from which no walker is in view), ``n_walkers``, ``disperse_from``
           (x, y) the point the crowd runs away from, ``tracks`` (T, N, 2)
           walker centres.
-        * uturn: ``turn_start``, ``turn_end`` (abnormal frames ``[start, end)``),
+        * uturn: ``turn_start``, ``turn_end`` (the frames at which the vehicle
+          enters and leaves its arc; abnormal frames ``[start + 1, end + 1)``,
+          the frames whose motion from the frame before lies on the arc),
           ``turn_center`` (x, y), ``turn_radius``, ``turn_region``
           (x0, y0, x1, y1) the box swept by the turning vehicle,
           ``angular_velocity`` (rad/frame; negative = counter-clockwise on
@@ -294,7 +298,8 @@ def write_scene(
 
 _LABEL_CONVENTION = {
     "escape": "onset: 0 before the onset frame, 1 from the onset to the end",
-    "uturn": "1 while the turning vehicle is on its arc, frames [turn_start, turn_end)",
+    "uturn": "1 while the turning vehicle moves on its arc: frame i is abnormal when its motion from frame i - 1 "
+             "lies on the arc, frames [turn_start + 1, turn_end + 1)",
     "camera_turn": "1 while the focus of expansion is shifted, frames [turn_start, turn_end)",
 }
 
@@ -714,7 +719,8 @@ def _uturn(T: int, size: tuple[int, int], rng: np.random.Generator):
             if np.isfinite(x):
                 _composite(f, sprite, x, y, float(headings[i][t]), gains[t, i])
     labels = np.zeros(T, dtype=np.int8)
-    labels[max(turn_start, 0) : min(turn_end, T)] = 1
+    # by motion: frame i is abnormal when its step from frame i - 1 lies on the arc (its flow shows the arc)
+    labels[max(turn_start + 1, 0) : min(turn_end + 1, T)] = 1
     info = {
         "turn_start": turn_start,
         "turn_end": turn_end,
