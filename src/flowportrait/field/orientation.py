@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from functools import cached_property, lru_cache
 
@@ -144,6 +145,7 @@ def _positions(shape, block) -> np.ndarray:
     return _positions_cached(tuple(int(s) for s in shape), int(block))
 
 
+_OLD = [False]
 _MASK_SHARE: list = [None]  # (mask, a copy of it, key, share): the last mask's valid share per block
 
 
@@ -158,10 +160,127 @@ def _mask_share(mask, mk, bmean, key) -> np.ndarray:
     return share
 
 
+def _area_means(planes: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Block means of ``k`` stacked float32 planes ``(k, h B, w B)``: ``(k, h, w)`` float64.
+
+    OpenCV's INTER_AREA resize by an integer factor is the ``B x B`` mean (and
+    far faster than numpy reductions over short axes); a block never spans two
+    planes stacked on top of each other, so one resize of the stack gives every
+    plane's means (each block's sum is the same as the plane's own resize).
+    """
+    k, hb, wb = planes.shape
+    small = cv2.resize(planes.reshape(k * hb, wb), (w, k * h), interpolation=cv2.INTER_AREA)
+    return small.reshape(k, h, w).astype(np.float64)
+
+
+_SCRATCH = threading.local()  # per thread: the float32 work planes of the last frame size
+
+
+def _scratch(hb: int, wb: int):
+    """Float32 planes ``(4, hb, wb)`` and ``(hb, wb)`` reused from frame to frame (per thread).
+
+    Fresh pages of the size of a frame cost the kernel a page fault each on
+    their first write, every frame; reused ones are also still in cache.
+    """
+    got = getattr(_SCRATCH, "planes", None)
+    if got is None or got[1].shape != (hb, wb):
+        got = (np.empty((4, hb, wb), np.float32), np.empty((hb, wb), np.float32))
+        _SCRATCH.planes = got
+    return got
+
+
+@lru_cache(maxsize=32)
+def _stacked_nearest(h: int, w: int, block: int) -> bool:
+    """Whether OpenCV's nearest upsampling by ``block`` of one ``(h, w)`` plane and of two stacked ones
+    is the exact replication of each cell into its block (checked once per geometry on an index image)."""
+    idx = np.arange(2 * h * w, dtype=np.float32).reshape(2 * h, w)
+    want = np.repeat(np.repeat(idx, block, 0), block, 1)
+    one = cv2.resize(idx[:h], (w * block, h * block), interpolation=cv2.INTER_NEAREST)
+    two = cv2.resize(idx, (w * block, 2 * h * block), interpolation=cv2.INTER_NEAREST)
+    return bool(np.array_equal(one, want[: h * block]) and np.array_equal(two, want))
+
+
+def _block_stats_f32(flow, block, h, w, mask):
+    """:func:`_block_stats_numpy` of a flow reduced in float32: the same numbers, in fewer passes.
+
+    Five reused planes (as many as the plain path allocates every frame): both
+    components copied in by one de-interleave, the moments ``u^2 - v^2``,
+    ``u v``, ``u``, ``v`` reduced by one resize of their stack, the orientation's
+    ``cos`` and ``sin`` upsampled together.
+    """
+    hb, wb = h * block, w * block
+    dt = np.float32
+    P, S = _scratch(hb, wb)  # P: u^2 - v^2, u v, u, v; S: scratch
+    uv = P[2:]
+    u, v = P[2], P[3]
+    src = flow[:hb, :wb]
+    if src.dtype == np.float32 and src.strides[1:] == (8, 4):
+        cv2.split(src, [u, v])  # OpenCV's de-interleave, into the planes
+    else:
+        np.copyto(uv, np.moveaxis(src, -1, 0), casting="unsafe")
+
+    def moments():
+        np.multiply(u, u, out=S)
+        np.multiply(v, v, out=P[0])
+        np.add(S, P[0], out=P[1])
+        mean_g = _area_means(np.sqrt(P[1], out=P[1])[None], h, w)[0]  # mean G
+        np.subtract(S, P[0], out=P[0])
+        np.multiply(u, v, out=P[1])
+        m = _area_means(P, h, w)
+        # mean G^2 cos 2theta, mean G^2 sin 2theta, the mean vector
+        return m[0], 2.0 * m[1], m[2], m[3], mean_g
+
+    mk = None
+    if mask is not None:
+        mk = mask[:hb, :wb]
+        np.copyto(uv, 0.0, where=mk)
+    bad = mk
+    with np.errstate(over="ignore", invalid="ignore"):
+        c2, s2, mu, mv, mean_g = moments()
+        # as in _block_stats_numpy: the pixels to drop are looked for only when a block's sums are not finite
+        finite = np.isfinite(c2 + mu + mv).all()
+    if not finite:
+        nonfinite = ~np.isfinite(u + v)
+        if nonfinite.any():
+            bad = nonfinite if mk is None else (nonfinite | mk)
+            np.copyto(uv, 0.0, where=nonfinite)
+            c2, s2, mu, mv, mean_g = moments()
+    theta = 0.5 * np.arctan2(s2, c2)
+    ct, st = np.cos(theta), np.sin(theta)
+    if _stacked_nearest(h, w, block):  # cos and sin upsampled together, both products in one pass
+        cs = np.empty((2, h, w), dt)
+        cs[0], cs[1] = ct, st
+        up = P[:2]
+        cv2.resize(cs.reshape(2 * h, w), (wb, 2 * hb), dst=up.reshape(2 * hb, wb), interpolation=cv2.INTER_NEAREST)
+        np.multiply(uv, up, out=up)
+        proj = np.add(P[0], P[1], out=S)
+    else:
+        size = (wb, hb)
+        proj = np.multiply(u, cv2.resize(ct.astype(dt), size, interpolation=cv2.INTER_NEAREST), out=S)
+        proj += np.multiply(v, cv2.resize(st.astype(dt), size, interpolation=cv2.INTER_NEAREST), out=P[0])
+    mean_abs = _area_means(np.abs(proj, out=proj)[None], h, w)[0]  # mean |G cos(theta - theta_hat)|
+    signed = ct * mu
+    signed += st * mv                          # mean G cos(theta - theta_hat)
+    if bad is None:  # every pixel valid: rho is the mean itself
+        valid = np.ones((h, w), bool)
+        rho = mean_abs
+    else:
+        def bmean(a):
+            return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA).astype(np.float64)
+
+        frac = (_mask_share(mask, mk, bmean, (h, w, block, dt)) if bad is mk  # the mask alone: the same every frame
+                else bmean((~bad).astype(dt)))
+        valid = frac > 0
+        rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
+    return theta, mean_abs, mean_g, signed, valid, rho
+
+
 def _block_stats_numpy(flow, block, h, w, mask):
     """Per block: ``theta_hat``, mean ``|G cos(theta - theta_hat)|``, mean ``G``, mean ``G cos(theta - theta_hat)``,
     valid, ``rho`` (numpy and OpenCV; see :func:`dominant_orientation`)."""
     dt = np.float64 if flow.dtype == np.float64 else np.float32
+    if dt == np.float32 and not _OLD[0]:
+        return _block_stats_f32(flow, block, h, w, mask)
     u = np.array(flow[: h * block, : w * block, 0], dtype=dt, order="C")
     v = np.array(flow[: h * block, : w * block, 1], dtype=dt, order="C")
     f32 = dt == np.float32
