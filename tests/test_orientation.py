@@ -198,6 +198,33 @@ def test_float32_masked_flow_matches_literal_reference(where):
         assert f.valid[0, 0] is np.False_ and f.valid[0, 1] is np.False_ and f.valid[0, 2]
 
 
+def test_float32_paths_agree_bit_for_bit_and_match_the_reference(monkeypatch):
+    """The cos/sin upsampled as one stack or plane by plane give the same field, and the reused
+    work planes of one frame size carry nothing into the next frame (sizes and masks alternating)."""
+    from flowportrait.field import orientation
+
+    rng = np.random.default_rng(5)
+    cases = []
+    for shape, B in (((48, 40), 8), ((35, 29), 5), ((48, 40), 8), ((16, 24), 4)):
+        flow = (rng.normal(size=shape + (2,)) + np.array([0.3, 0.6])).astype(np.float32)
+        flow[rng.random(shape) < 0.03] = np.nan
+        mask = rng.random(shape) < 0.2 if B != 4 else None
+        cases.append((flow, B, mask))
+    stacked = [dominant_orientation(f, block=B, noise_threshold=0.2, mask=m) for f, B, m in cases]
+    monkeypatch.setattr(orientation, "_stacked_nearest", lambda h, w, block: False)
+    planes = [dominant_orientation(f, block=B, noise_threshold=0.2, mask=m) for f, B, m in cases]
+    for (flow, B, mask), a, b in zip(cases, stacked, planes):
+        for name in ("theta", "direction", "magnitude", "coherence", "weights", "valid"):
+            assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+        literal = flow.astype(np.float64)
+        if mask is not None:
+            literal[mask] = np.nan
+        ref = _reference(literal, B, 0.2)
+        assert _angle_diff_mod(a.theta, ref["theta"], np.pi).max() < 1e-5
+        np.testing.assert_allclose(a.magnitude, ref["rho"], atol=1e-5)
+        np.testing.assert_allclose(a.coherence, ref["coh"], atol=1e-5)
+
+
 def test_mask_changed_in_place_is_seen():
     flow = np.ones((16, 16, 2), np.float32)
     mask = np.zeros((16, 16), bool)

@@ -86,15 +86,26 @@ def flow_residual(prev: np.ndarray, nxt: np.ndarray, flow: np.ndarray, block: in
     P = _coarse(prev, w, h)
     N = _coarse(nxt, w, h)
     F = cv2.resize(np.asarray(flow, np.float32), (w, h), interpolation=cv2.INTER_AREA)
-    if mask is not None:  # NaN where a masked pixel enters the coarse flow (as a NaN flow there would)
-        F += _coarse_mask(mask, w, h)[..., None]
-    F *= np.array([w / W, h / H], np.float32)
     ok = None
-    if not np.isfinite(float(F.sum())):  # masked pixels: left out
-        ok = np.isfinite(F[..., 0]) & np.isfinite(F[..., 1])
-        if not ok.any():
-            return NO_RESIDUAL.copy()
-        F[~ok] = 0.0
+    if mask is not None and np.isfinite(float(F.sum())):
+        # a finite flow: the coarse pixels left out are the mask's own, the same every frame
+        nanmask = _coarse_mask(mask, w, h)
+        F *= np.array([w / W, h / H], np.float32)
+        keep = _coarse_keep(nanmask)
+        if keep is not None:
+            if not keep.any():
+                return NO_RESIDUAL.copy()
+            np.copyto(F, np.float32(0.0), where=~keep[..., None])
+            ok = keep
+    else:
+        if mask is not None:  # NaN where a masked pixel enters the coarse flow (as a NaN flow there would)
+            F += _coarse_mask(mask, w, h)[..., None]
+        F *= np.array([w / W, h / H], np.float32)
+        if not np.isfinite(float(F.sum())):  # masked pixels: left out
+            ok = np.isfinite(F[..., 0]) & np.isfinite(F[..., 1])
+            if not ok.any():
+                return NO_RESIDUAL.copy()
+            F[~ok] = 0.0
     gx, gy = _grid(w, h)
     warped = cv2.remap(N, gx + F[..., 0], gy + F[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     r0 = cv2.absdiff(P, N)
@@ -137,6 +148,22 @@ def _coarse_mask(mask: np.ndarray, w: int, h: int) -> np.ndarray:
     small.setflags(write=False)
     _MASK[:] = [mask, None if fixed(mask) else np.array(mask, copy=True), small]
     return small
+
+
+_KEEP: list = [None, None]  # (the last coarse mask pattern, its kept pixels or None)
+
+
+def _coarse_keep(nanmask: np.ndarray):
+    """The coarse pixels a mask pattern of :func:`_coarse_mask` keeps (bool, read-only), None when it keeps all.
+
+    None exactly where adding the pattern to a finite coarse flow leaves it
+    finite (the check then reads every pixel); cached for the last pattern.
+    """
+    if _KEEP[0] is not nanmask:
+        keep = np.isfinite(nanmask)
+        keep.setflags(write=False)
+        _KEEP[:] = [nanmask, None if keep.all() else keep]
+    return _KEEP[1]
 
 
 @lru_cache(maxsize=8)

@@ -145,7 +145,6 @@ def _positions(shape, block) -> np.ndarray:
     return _positions_cached(tuple(int(s) for s in shape), int(block))
 
 
-_OLD = [False]
 _MASK_SHARE: list = [None]  # (mask, a copy of it, key, share): the last mask's valid share per block
 
 
@@ -201,12 +200,14 @@ def _stacked_nearest(h: int, w: int, block: int) -> bool:
 
 
 def _block_stats_f32(flow, block, h, w, mask):
-    """:func:`_block_stats_numpy` of a flow reduced in float32: the same numbers, in fewer passes.
+    """:func:`_block_stats_numpy` of every flow but a float64 one, reduced in float32.
 
-    Five reused planes (as many as the plain path allocates every frame): both
-    components copied in by one de-interleave, the moments ``u^2 - v^2``,
-    ``u v``, ``u``, ``v`` reduced by one resize of their stack, the orientation's
-    ``cos`` and ``sin`` upsampled together.
+    Block means by OpenCV's INTER_AREA resize by an integer factor: the
+    ``B x B`` mean, far faster than numpy reductions over short axes (it
+    scales by a float32 ``1/B^2``, so float64 input takes numpy's exact sums).
+    Five reused planes: both components copied in by one de-interleave, the
+    moments ``u^2 - v^2``, ``u v``, ``u``, ``v`` reduced by one resize of their
+    stack, the orientation's ``cos`` and ``sin`` upsampled together.
     """
     hb, wb = h * block, w * block
     dt = np.float32
@@ -278,19 +279,15 @@ def _block_stats_f32(flow, block, h, w, mask):
 def _block_stats_numpy(flow, block, h, w, mask):
     """Per block: ``theta_hat``, mean ``|G cos(theta - theta_hat)|``, mean ``G``, mean ``G cos(theta - theta_hat)``,
     valid, ``rho`` (numpy and OpenCV; see :func:`dominant_orientation`)."""
-    dt = np.float64 if flow.dtype == np.float64 else np.float32
-    if dt == np.float32 and not _OLD[0]:
+    if flow.dtype != np.float64:  # reduced in float32
         return _block_stats_f32(flow, block, h, w, mask)
+    dt = np.float64
     u = np.array(flow[: h * block, : w * block, 0], dtype=dt, order="C")
     v = np.array(flow[: h * block, : w * block, 1], dtype=dt, order="C")
-    f32 = dt == np.float32
 
     def bmean(a):
-        # Block means. float32: OpenCV's INTER_AREA resize by an integer factor is
-        # the B x B mean (and far faster than numpy reductions over short axes);
-        # it scales by a float32 1/B^2, so float64 input takes numpy's exact sums.
-        if f32:
-            return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA).astype(np.float64)
+        # Block means by numpy's sums (OpenCV's resize, which _block_stats_f32 uses,
+        # scales by a float32 1/B^2).
         return a.reshape(h, block, w, block).sum(axis=(1, 3)) / (block * block)
 
     # two scratch images: one pass each for u^2, v^2, u^2 - v^2, u v; nothing else allocated per pixel
