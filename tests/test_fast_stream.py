@@ -95,6 +95,28 @@ def test_median_and_quantile_of_long_histories_are_numpys_bit_for_bit():
         np.testing.assert_array_equal(quantile(a, q, axis=axis), np.quantile(a, q, axis=axis))
 
 
+def test_solve_is_numpys_bit_for_bit_and_raises_as_it_does():
+    from flowportrait._numeric import solve
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        n = int(rng.integers(1, 5))
+        G = rng.standard_normal((n, n))
+        B = rng.standard_normal((n, 2))
+        assert solve(G, B).tobytes() == np.linalg.solve(G, B).tobytes()
+        S = rng.standard_normal((6, 3, 3))
+        t = rng.standard_normal((6, 3, 1))
+        assert solve(S, t).tobytes() == np.linalg.solve(S, t).tobytes()
+        T = rng.standard_normal((3, 6)).T[:3]  # not contiguous
+        R = rng.standard_normal((4, 2))[::-1][:3]
+        assert solve(T, R).tobytes() == np.linalg.solve(T, R).tobytes()
+    with pytest.raises(np.linalg.LinAlgError):
+        solve(np.zeros((3, 3)), np.ones((3, 2)))
+    with np.errstate(all="ignore"):
+        bad = np.array([[np.nan, 0.0], [0.0, 1.0]])
+        np.testing.assert_array_equal(solve(bad, np.ones((2, 1))), np.linalg.solve(bad, np.ones((2, 1))))
+
+
 def test_compiled_field_is_the_numpy_field_to_round_off(pair, monkeypatch):
     from flowportrait.field import orientation
 

@@ -225,6 +225,31 @@ def test_float32_paths_agree_bit_for_bit_and_match_the_reference(monkeypatch):
         np.testing.assert_allclose(a.coherence, ref["coh"], atol=1e-5)
 
 
+def test_a_fixed_mask_of_rectangles_masks_as_the_same_mask_writeable():
+    """A read-only mask (a stream's: its rectangles are cached) gives the field of the same mask as a
+    plain array, and of the NaN-masked flow; also when it is not a few rectangles."""
+    rng = np.random.default_rng(6)
+    flow = (rng.normal(size=(67, 83, 2)) + np.array([0.4, -0.2])).astype(np.float32)
+    rects = np.zeros((67, 83), bool)
+    rects[:13, :37] = True
+    rects[5:30, 20:50] = True   # overlapping the first
+    rects[60:, 70:] = True      # partly in the dropped remainder
+    speckle = rng.random((67, 83)) < 0.1
+    for m in (rects, speckle):
+        fixed = m.copy()
+        fixed.flags.writeable = False
+        for _ in range(2):  # the second call reuses the cached rectangles
+            a = dominant_orientation(flow, block=8, noise_threshold=0.1, mask=fixed)
+            b = dominant_orientation(flow, block=8, noise_threshold=0.1, mask=m.copy())
+            for name in ("theta", "direction", "magnitude", "coherence", "weights", "valid"):
+                assert getattr(a, name).tobytes() == getattr(b, name).tobytes(), name
+        literal = flow.astype(np.float64)
+        literal[m] = np.nan
+        ref = _reference(literal, 8, 0.1)
+        np.testing.assert_allclose(a.magnitude, ref["rho"], atol=1e-5)
+        np.testing.assert_array_equal(a.weights, ref["weight"])
+
+
 def test_mask_changed_in_place_is_seen():
     flow = np.ones((16, 16, 2), np.float32)
     mask = np.zeros((16, 16), bool)

@@ -6,7 +6,12 @@ import functools
 
 import numpy as np
 
-__all__ = ["norm2", "median", "quantile", "by_identity", "fixed"]
+__all__ = ["norm2", "median", "quantile", "by_identity", "fixed", "solve"]
+
+try:  # the gufunc behind np.linalg.solve
+    from numpy.linalg import _umath_linalg as _linalg_gufuncs
+except ImportError:  # pragma: no cover - another numpy layout: np.linalg.solve itself
+    _linalg_gufuncs = None
 
 
 def fixed(a) -> bool:
@@ -137,3 +142,23 @@ def _quantile_positions(n: int, q: float):
         hi = lo + 1
         gamma = vi - lo
     return lo, hi, gamma
+
+
+def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(a, b)`` bit for bit, for float64 ``a`` (..., n, n) and matrix right-hand sides ``b`` (..., n, k).
+
+    The LAPACK gufunc that ``np.linalg.solve`` calls, called directly: the
+    checks and wrapping around it cost several times the solve of a 3 x 3
+    system. Where the solution is not finite (a singular or non-finite system)
+    ``np.linalg.solve`` itself answers, with its error or its values; so does
+    any other input.
+    """
+    if (_linalg_gufuncs is None or not isinstance(a, np.ndarray) or not isinstance(b, np.ndarray)
+            or a.dtype != np.float64 or b.dtype != np.float64 or a.ndim < 2 or b.ndim < 2
+            or a.shape[-1] != a.shape[-2] or b.shape[-2] != a.shape[-1]):
+        return np.linalg.solve(a, b)
+    with np.errstate(all="ignore"):
+        x = _linalg_gufuncs.solve(a, b, signature="dd->d")
+    if not np.isfinite(x).all():
+        return np.linalg.solve(a, b)
+    return x

@@ -8,6 +8,7 @@ from functools import lru_cache
 import numpy as np
 from scipy import special
 
+from .._numeric import solve
 from .._validate import check_float_range, check_stack
 from ..errors import InputError
 from ..fits._data import STATUS_OK, FitResult, critical_points
@@ -212,7 +213,7 @@ def _rule(A: np.ndarray, cov, ok: np.ndarray, uni: np.ndarray, tol: "Tolerances"
         J = _TRACELESS
         St = np.einsum("ij,njk,lk->nil", J, np.where(np.isfinite(cov), cov, 0.0), J) + _TINY_EYE3
         with np.errstate(all="ignore"):
-            chi2 = np.einsum("ni,ni->n", t, np.linalg.solve(St, t[..., None])[..., 0])
+            chi2 = np.einsum("ni,ni->n", t, solve(St, t[..., None])[..., 0])
         zf = z if np.ndim(z) == 0 else float(z[0])
         crit = _chi2_crit(float(zf)) if one_z and n else np.vectorize(_chi2_crit, otypes=[np.float64])(z)
         t_stat = np.isfinite(chi2) & (chi2 <= crit)

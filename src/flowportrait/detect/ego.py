@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._numeric import median
+from .._numeric import median, solve
 from ..field import OrientationField
 
 __all__ = ["EgoMotion", "EgoCompensator", "estimate_ego_motion", "compensate", "MIN_MOVING", "MIN_INLIERS"]
@@ -87,7 +87,7 @@ def _weighted_affine(X: np.ndarray, U: np.ndarray, w: np.ndarray | None) -> np.n
     XwT = Xw.T
     G = XwT @ X
     G[_DIAG] += 1e-9 * max(1.0, float(G[0, 0] + G[1, 1] + G[2, 2]))
-    return np.linalg.solve(G, XwT @ U)
+    return solve(G, XwT @ U)
 
 
 def _lengths(D: np.ndarray) -> np.ndarray:

@@ -148,6 +148,37 @@ def _positions(shape, block) -> np.ndarray:
 _MASK_SHARE: list = [None]  # (mask, a copy of it, key, share): the last mask's valid share per block
 
 
+_MASK_BOXES: list = [None]  # (mask, (hb, wb), boxes): the last fixed mask's rectangles
+
+
+def _mask_boxes(mask, hb: int, wb: int):
+    """Rectangles ``(r0, r1, c0, c1)`` that together are exactly ``mask[:hb, :wb]``, for a fixed mask (cached);
+    None for a mask that may change or that takes more than 16 rectangles (the ROI masks are a few)."""
+    if not fixed(mask):
+        return None
+    c = _MASK_BOXES[0]
+    if c is not None and c[0] is mask and c[1] == (hb, wb):
+        return c[2]
+    mk = mask[:hb, :wb]
+    edges = np.diff(np.pad(mk, ((0, 0), (1, 1))).astype(np.int8), axis=1)  # +1 where a run starts, -1 past its end
+    boxes, open_runs = [], {}  # runs of True per row, rows with the same runs merged
+    for r in range(hb + 1):
+        runs = set()
+        if r < hb:
+            starts, ends = np.flatnonzero(edges[r] == 1), np.flatnonzero(edges[r] == -1)
+            runs = set(zip(starts.tolist(), ends.tolist()))
+        for run in list(open_runs):
+            if run not in runs:
+                boxes.append((open_runs.pop(run), r) + run)
+        for run in runs:
+            open_runs.setdefault(run, r)
+        if len(boxes) + len(open_runs) > 16:
+            boxes = None
+            break
+    _MASK_BOXES[0] = (mask, (hb, wb), boxes)
+    return boxes
+
+
 def _mask_share(mask, mk, bmean, key) -> np.ndarray:
     """Share of unmasked pixels per block, kept for the stream's one mask (checked unchanged)."""
     c = _MASK_SHARE[0]
@@ -234,7 +265,12 @@ def _block_stats_f32(flow, block, h, w, mask):
     mk = None
     if mask is not None:
         mk = mask[:hb, :wb]
-        np.copyto(uv, 0.0, where=mk)
+        boxes = _mask_boxes(mask, hb, wb)
+        if boxes is None:
+            np.copyto(uv, 0.0, where=mk)
+        else:  # the same zeros, written where they go
+            for r0, r1, c0, c1 in boxes:
+                uv[:, r0:r1, c0:c1] = 0.0
     bad = mk
     with np.errstate(over="ignore", invalid="ignore"):
         c2, s2, mu, mv, mean_g = moments()

@@ -135,15 +135,16 @@ def _solve_moments(M, m: np.ndarray):
     tr = Sxx + Syy
     s2 = np.where(tr > 0, tr / 2.0, 1.0)
     det_n = (Sxx * Syy - Sxy * Sxy) / (s2 * s2)
-    status = np.full(len(sw), STATUS_OK, dtype=np.int8)
-    status[m < MIN_CELLS] = STATUS_TOO_FEW_CELLS
     # det of the normalised spread = product of its eigenvalues, whose sum is 2.
-    status[(status == STATUS_OK) & ~(det_n > COLLINEAR_RTOL)] = STATUS_SINGULAR
+    status = np.where(m < MIN_CELLS, STATUS_TOO_FEW_CELLS,
+                      np.where(det_n > COLLINEAR_RTOL, STATUS_OK, STATUS_SINGULAR)).astype(np.int8)
     good = status == STATUS_OK
     dsafe = np.where(good, det_n * s2 * s2, 1.0)
     # Sqq^-1 in pixel units and the cross moments Cvq = E[v q^T] - vbar c^T.
     Sinv = np.empty((len(sw), 2, 2))
-    Sinv[:, 0, 0], Sinv[:, 0, 1], Sinv[:, 1, 0], Sinv[:, 1, 1] = Syy / dsafe, -Sxy / dsafe, -Sxy / dsafe, Sxx / dsafe
+    Sinv[:, 0, 0], Sinv[:, 1, 1] = Syy / dsafe, Sxx / dsafe
+    np.divide(-Sxy, dsafe, out=Sinv[:, 0, 1])
+    Sinv[:, 1, 0] = Sinv[:, 0, 1]
     Cvq = np.empty((len(sw), 2, 2))
     Cvq[:, 0, 0] = M.Mu[:, 1] / safe - vbar[:, 0] * c[:, 0]
     Cvq[:, 0, 1] = M.Mu[:, 2] / safe - vbar[:, 0] * c[:, 1]
@@ -155,7 +156,7 @@ def _solve_moments(M, m: np.ndarray):
     e = vbar - np.einsum("nij,nj->ni", G, c)
     A = G
     b = e - np.einsum("nij,nj->ni", G, M.o)
-    b[~good] = np.where(sw[~good, None] > 0, vbar[~good], 0.0)
+    np.copyto(b, np.where(sw[:, None] > 0, vbar, 0.0), where=~good[:, None])
     # Residual sums without per-cell predictions: RSS_t = sum w |v - vbar|^2,
     # RSS_a = RSS_t - sw tr(G S G^T).
     rss_t = np.maximum(M.vv - sw * (vbar**2).sum(1), 0.0)
