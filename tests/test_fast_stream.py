@@ -95,6 +95,24 @@ def test_median_and_quantile_of_long_histories_are_numpys_bit_for_bit():
         np.testing.assert_array_equal(quantile(a, q, axis=axis), np.quantile(a, q, axis=axis))
 
 
+def test_mean_is_numpys_bit_for_bit():
+    from flowportrait._numeric import mean
+
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        shape = tuple(int(k) for k in rng.integers(1, 30, int(rng.integers(1, 4))))
+        for dt in ("f4", "f8", "bool", "i8", "u1"):
+            a = rng.random(shape) < 0.4 if dt == "bool" else (rng.standard_normal(shape) * 1e3).astype(dt)
+            if a.shape[-1] > 1 and rng.random() < 0.3:
+                a = a[..., ::2]  # not contiguous
+            for axis in (None, *range(a.ndim)):
+                want, got = np.mean(a, axis=axis), mean(a, axis=axis)
+                assert type(got) is type(want) and np.asarray(got).dtype == np.asarray(want).dtype
+                assert np.asarray(got).tobytes() == np.asarray(want).tobytes()
+    with pytest.warns(RuntimeWarning):
+        assert np.isnan(mean(np.zeros(0)))
+
+
 def test_solve_is_numpys_bit_for_bit_and_raises_as_it_does():
     from flowportrait._numeric import solve
 

@@ -6,7 +6,7 @@ import functools
 
 import numpy as np
 
-__all__ = ["norm2", "median", "quantile", "by_identity", "fixed", "solve"]
+__all__ = ["norm2", "median", "quantile", "by_identity", "fixed", "solve", "mean"]
 
 try:  # the gufunc behind np.linalg.solve
     from numpy.linalg import _umath_linalg as _linalg_gufuncs
@@ -162,3 +162,24 @@ def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if not np.isfinite(x).all():
         return np.linalg.solve(a, b)
     return x
+
+
+def mean(a, axis=None):
+    """``np.mean(a, axis)`` bit for bit, for bool, integer, float32 and float64 arrays and an int or no axis.
+
+    numpy's own steps (the sum, in float64 for bool and integer input, divided
+    by the count as a numpy integer) without its per-call bookkeeping, a few
+    times the cost of the sum on the small arrays of one frame. Other input,
+    and an empty slice (numpy's warning and NaN), go to ``np.mean``.
+    """
+    a = np.asarray(a)
+    kind = a.dtype.kind
+    if not (kind in "biu" or a.dtype in (np.float32, np.float64)) or not (axis is None or isinstance(axis, int)):
+        return np.mean(a, axis=axis)
+    n = a.size if axis is None else a.shape[axis]
+    if n == 0:
+        return np.mean(a, axis=axis)
+    s = np.add.reduce(a, axis=axis, dtype=np.float64 if kind in "biu" else None)
+    if isinstance(s, np.ndarray):
+        return np.true_divide(s, np.intp(n), out=s, casting="unsafe", subok=False)
+    return s.dtype.type(s / np.intp(n))

@@ -27,7 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from .._numeric import fixed
+from .._numeric import fixed, mean
 
 __all__ = ["flow_residual", "CutRule", "RESIDUAL_NAMES", "COARSE_CELL", "NO_RESIDUAL", "CUT_RATIO", "CUT_MIN_GREY"]
 
@@ -106,17 +106,17 @@ def flow_residual(prev: np.ndarray, nxt: np.ndarray, flow: np.ndarray, block: in
             if not ok.any():
                 return NO_RESIDUAL.copy()
             F[~ok] = 0.0
-    gx, gy = _grid(w, h)
-    warped = cv2.remap(N, gx + F[..., 0], gy + F[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # one (x, y) map of two channels: OpenCV rounds it to its fixed-point grid as it does two maps
+    warped = cv2.remap(N, np.add(_grid(w, h), F, out=F), None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     r0 = cv2.absdiff(P, N)
     r1 = cv2.absdiff(P, warped)
     if ok is not None:
         r0, r1 = r0[ok], r1[ok]
-    u = float(r1.mean())
+    u = float(mean(r1))
     changed = r0 > CHANGED_K * max(u, 1.0)
     c0 = float(r0[changed].sum())
     share = float(r1[changed].sum()) / c0 if c0 > 0 else 0.0
-    return np.array([float(r0.mean()), u, share], dtype=np.float64)
+    return np.array([float(mean(r0)), u, share], dtype=np.float64)
 
 
 _LAST: list = [None, None]  # (the last frame reduced, its coarse copy): each frame is reduced once
@@ -168,10 +168,11 @@ def _coarse_keep(nanmask: np.ndarray):
 
 @lru_cache(maxsize=8)
 def _grid(w: int, h: int):
+    """(h, w, 2) float32 pixel coordinates ``(x, y)`` (read-only)."""
     gx, gy = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
-    gx.setflags(write=False)
-    gy.setflags(write=False)
-    return gx, gy
+    g = np.stack([gx, gy], axis=-1)
+    g.setflags(write=False)
+    return g
 
 
 class CutRule:

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from .._numeric import mean
 from ..classify import PORTRAIT_TYPES, classify
 from ..classify._types import STILL
 from ..errors import InputError
@@ -513,7 +514,8 @@ class Detector:
         if compensated:  # the camera's motion removed: the residual's own whole-frame fit
             _, rres, rpt = fits[2]
             residual_A = rres.A[0] if int(rpt.type[0]) != STILL else np.zeros((2, 2))
-        mag = data.magnitude * (data.weights > 0)
+        moving = data.weights > 0
+        mag = data.magnitude * moving
         A = res.A
         H, W = fld.input_shape
         return FrameFeatures(
@@ -521,8 +523,8 @@ class Detector:
             type=pt.type,
             critical_point=pt.critical_point,
             fit=res.fit,
-            magnitude=mag.mean(1),
-            active=(data.weights > 0).mean(1),
+            magnitude=mean(mag, 1),
+            active=mean(moving, 1),
             status=res.status,
             A=A,
             b=res.b,
@@ -532,7 +534,7 @@ class Detector:
             global_type=int(gpt.type[0]),
             global_critical_point=gpt.critical_point[0],
             global_fit=float(gres.fit[0]),
-            global_magnitude=float((whole.magnitude * (whole.weights > 0)).mean()),
+            global_magnitude=float(mean(whole.magnitude * (whole.weights > 0))),
             global_A=gres.A[0],
             global_b=gres.b[0],
             frame_size=(W, H),

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._numeric import median, solve
+from .._numeric import mean, median, solve
 from ..field import OrientationField
 
 __all__ = ["EgoMotion", "EgoCompensator", "estimate_ego_motion", "compensate", "MIN_MOVING", "MIN_INLIERS"]
@@ -119,7 +119,7 @@ def estimate_ego_motion(fld: OrientationField, *, min_moving: float = MIN_MOVING
     pos = fld.positions()[moving]
     U = fld.vectors[moving]
     # centre and scale the coordinates so the normal equations are well conditioned
-    c = pos.mean(0)
+    c = mean(pos, 0)
     d = pos - c
     s = max(float(np.abs(d).max()), 1.0)
     X = np.empty((len(pos), 3))
@@ -142,7 +142,7 @@ def estimate_ego_motion(fld: OrientationField, *, min_moving: float = MIN_MOVING
     A = (P[:2].T / s)  # (2, 2): v = A (p - c) + P[2]
     b = P[2] - A @ c
     return EgoMotion(A=A, b=b, applied=inliers >= min_inliers, moving=share, inliers=inliers,
-                     speed=float(speed.mean()))
+                     speed=float(mean(speed)))
 
 
 def compensate(fld: OrientationField, ego: EgoMotion) -> OrientationField:
