@@ -150,7 +150,7 @@ def _coarse_mask(mask: np.ndarray, w: int, h: int) -> np.ndarray:
     return small
 
 
-_KEEP: list = [None, None]  # (the last coarse mask pattern, its kept pixels or None)
+_KEEP: list = [None]  # (the last coarse mask pattern, its kept pixels or None), one tuple: safe across threads
 
 
 def _coarse_keep(nanmask: np.ndarray):
@@ -159,11 +159,12 @@ def _coarse_keep(nanmask: np.ndarray):
     None exactly where adding the pattern to a finite coarse flow leaves it
     finite (the check then reads every pixel); cached for the last pattern.
     """
-    if _KEEP[0] is not nanmask:
+    c = _KEEP[0]
+    if c is None or c[0] is not nanmask:
         keep = np.isfinite(nanmask)
         keep.setflags(write=False)
-        _KEEP[:] = [nanmask, None if keep.all() else keep]
-    return _KEEP[1]
+        c = _KEEP[0] = (nanmask, None if keep.all() else keep)
+    return c[1]
 
 
 @lru_cache(maxsize=8)
