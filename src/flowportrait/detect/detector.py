@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .._numeric import mean
+from .._numeric import fixed, mean
 from ..classify import PORTRAIT_TYPES, classify
 from ..classify._types import STILL
 from ..errors import InputError
@@ -102,6 +102,24 @@ class _Rows:
             return {k: a[self._idx] if isinstance(a, np.ndarray) and a.ndim and a.shape[0] == self._n else a
                     for k, a in v.items()}
         return v
+
+
+_RECTS: dict = {}  # id(x) -> (x, rects): the window rectangles of the cached window layouts
+
+
+def _window_rects(data) -> np.ndarray:
+    """(n, 4) ``x, y, width, height`` of the windows; read-only and cached for a cached (fixed) layout."""
+    x = data.x
+    if not fixed(x):
+        return np.stack([data.x, data.y, data.width, data.height], -1)
+    hit = _RECTS.get(id(x))
+    if hit is None or hit[0] is not x:
+        if len(_RECTS) >= 64:
+            _RECTS.clear()
+        rects = np.stack([data.x, data.y, data.width, data.height], -1)
+        rects.flags.writeable = False
+        hit = _RECTS[id(x)] = (x, rects)
+    return hit[1]
 
 
 def _fit_options(method: str) -> dict:
@@ -516,6 +534,7 @@ class Detector:
             residual_A = rres.A[0] if int(rpt.type[0]) != STILL else np.zeros((2, 2))
         moving = data.weights > 0
         mag = data.magnitude * moving
+        fitted = pt.type != STILL
         A = res.A
         H, W = fld.input_shape
         return FrameFeatures(
@@ -528,9 +547,9 @@ class Detector:
             status=res.status,
             A=A,
             b=res.b,
-            divergence=np.where(pt.type != STILL, A[:, 0, 0] + A[:, 1, 1], 0.0),
-            curl=np.where(pt.type != STILL, A[:, 1, 0] - A[:, 0, 1], 0.0),
-            window_rects=np.stack([data.x, data.y, data.width, data.height], -1),
+            divergence=np.where(fitted, A[:, 0, 0] + A[:, 1, 1], 0.0),
+            curl=np.where(fitted, A[:, 1, 0] - A[:, 0, 1], 0.0),
+            window_rects=_window_rects(data),
             global_type=int(gpt.type[0]),
             global_critical_point=gpt.critical_point[0],
             global_fit=float(gres.fit[0]),
