@@ -919,7 +919,7 @@ def fit_linear(
             # the isocline solution can fit better, and the windows skip it
             joint = _joint(M6, joint)
             if polished:  # its residuals are those the polish starts from
-                st_joint = _ml_eval(unit_rows(joint), prep.pn, *prep.cs, prep.w)
+                st_joint = _ml_eval(unit_rows(joint), prep.pn, *prep.cs, prep.w, prep.n_cells)
                 r_joint = _mean_abs(st_joint[1], w)
             else:
                 r_joint = _mean_abs_sin(joint[:, None], pn, *prep.cs, w)[:, 0]

@@ -244,7 +244,9 @@ class Prepared:
         self.c = (lo + hi) / 2.0
         half = (hi - lo).max(1) / 2.0
         self.s = np.where(half > 0, half, 1.0)
-        pn = p - self.c[:, None, :]
+        pn = np.empty_like(p)
+        for i in range(2):  # by component: the centre a scalar along each window's cells
+            np.subtract(p[..., i], self.c[:, i, None], out=pn[..., i])
         pn /= self.s[:, None, None]
         self.pn = pn if every else np.where(used[..., None], pn, 0.0)
         # status: too few cells, collinear cells
@@ -549,12 +551,23 @@ def _sin_grad(params, pn, c, sn):
 
 def _residuals(vx, vy, c, sn):
     """``r = sin(theta - theta_pred)``, ``dr/dv`` (``gx, gy``), ``|v|^2`` and ``max(|v|, 1e-150)`` of a predicted field."""
+    r, v2, nrm = _sin_residuals(vx, vy, c, sn)
+    return (r,) + _sin_gradient(r, vx, vy, nrm, c, sn) + (v2, nrm)
+
+
+def _sin_residuals(vx, vy, c, sn):
+    """:func:`_residuals` without the gradient: ``r``, ``|v|^2`` and ``max(|v|, 1e-150)``."""
     v2 = vx * vx
     v2 += vy * vy
     nrm = np.sqrt(np.maximum(v2, 1e-300))
     r = vx * sn
     r -= vy * c
     r /= nrm
+    return r, v2, nrm
+
+
+def _sin_gradient(r, vx, vy, nrm, c, sn):
+    """``dr/dv`` (``gx, gy``) of :func:`_residuals` from its residuals ``r`` and norms."""
     gx = r * vx
     gx /= nrm
     np.subtract(sn, gx, out=gx)
@@ -564,7 +577,7 @@ def _residuals(vx, vy, c, sn):
     np.add(c, gy, out=gy)
     np.negative(gy, out=gy)
     gy /= nrm
-    return r, gx, gy, v2, nrm
+    return gx, gy
 
 
 def noise_weights(params, pn, w):
@@ -600,12 +613,36 @@ def _ml_objective(x, pn, c, sn, w):
     return _ml_eval(x, pn, c, sn, w)[:5]
 
 
-def _ml_eval(x, pn, c, sn, w):
-    """The state of ``x``: :func:`_ml_objective`, then ``|v|^2`` and the predicted field ``vx``, ``vy``, a list of (n, ...) arrays."""
+def _ml_eval(x, pn, c, sn, w, n_cells=None):
+    """The state of ``x``: :func:`_ml_objective`, then ``|v|^2`` and the predicted field ``vx``, ``vy``, a list of (n, ...) arrays.
+
+    ``n_cells`` (n,): where given, the gradient ``gx, gy`` is computed only in
+    the rows that the polish or the covariance can read it from, those whose
+    objective is not at the noise floor of either (with a margin of 2), and
+    is NaN in the others.
+    """
     vx, vy = _field(x, pn)
-    r, gx, gy, v2, _ = _residuals(vx, vy, c, sn)
+    if n_cells is None:
+        r, gx, gy, v2, _ = _residuals(vx, vy, c, sn)
+        rho = _rho(v2, w)
+        return [(w * rho * r * r).sum(1), r, gx, gy, rho, v2, vx, vy]
+    r, v2, nrm = _sin_residuals(vx, vy, c, sn)
     rho = _rho(v2, w)
-    return [(w * rho * r * r).sum(1), r, gx, gy, rho, v2, vx, vy]
+    f = (w * rho * r * r).sum(1)
+    # the floors of _polish (live: f > n floor^2) and _orientation_covariance
+    # (exact: (m / sum w) f <= max(m, 1) floor^2), halved; NaN needs the gradient
+    m = n_cells.astype(np.float64)
+    sw = w.sum(1)
+    scale = np.divide(m, sw, out=np.zeros_like(sw), where=sw > 0)
+    floor2 = ORIENTATION_NOISE_FLOOR**2
+    rows = np.flatnonzero(~((f <= 0.5 * m * floor2) & (scale * f <= 0.5 * np.maximum(m, 1) * floor2)))
+    if rows.size == f.size:
+        gx, gy = _sin_gradient(r, vx, vy, nrm, c, sn)
+    else:
+        gx, gy = np.full_like(r, np.nan), np.full_like(r, np.nan)
+        if rows.size:
+            gx[rows], gy[rows] = _sin_gradient(r[rows], vx[rows], vy[rows], nrm[rows], c[rows], sn[rows])
+    return [f, r, gx, gy, rho, v2, vx, vy]
 
 
 # (row of J, monomial of (x, y, 1)) of the six parameters; monomials (1, x, y, x^2, xy, y^2)
