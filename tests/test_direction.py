@@ -157,7 +157,7 @@ def test_wilson_upper_bound():
     assert wilson_upper(0, 0, 0.95) == 1.0
 
 
-def test_line_surprise_counts_the_coherent_spots_on_the_line_of_motion():
+def test_line_surprise_counts_the_motion_along_the_line_of_motion():
     """A band of cells moving right, one cell in it moving left: by hand, the left-mover's line (its row, pooled
     over the three rows) holds 13 places fully moving right and the two edge places two-thirds (zero padding),
     outside its own cells (2 steps either way); none moves left."""
@@ -166,15 +166,24 @@ def test_line_surprise_counts_the_coherent_spots_on_the_line_of_motion():
     got = line_surprise(sec, 0.05, 0.95)
     N = 13 + 2 * 6 / 9
     assert got[1, 10] == pytest.approx(np.log(_wilson(0.0, N)) / np.log(0.05))
-    assert got[1, 3] < 0.2  # the right-movers: their line holds their own direction (half of it: sectors share)
+    assert got[1, 3] < 0.05  # the right-movers: their line holds their own direction
     sec[:] = -1
     sec[1, 10] = 4
     assert line_surprise(sec, 0.05, 0.95)[1, 10] == 0.0  # alone on its line: no evidence, no surprise
     sec[1, :5] = 0  # ... and five right-movers: 0 of 5 bounds the frequency at 0.35
     assert line_surprise(sec, 0.05, 0.95)[1, 10] < 0.5
-    vertical = np.zeros((20, 3), np.int8)
-    vertical[10, 1] = 2  # down, in a column moving right: its line (the column) holds right-movers only
+    vertical = np.full((20, 3), 2, np.int8)
+    vertical[10, 1] = 6  # up, in a column moving down: the same count on its line (the column)
     assert line_surprise(vertical, 0.05, 0.95)[10, 1] == pytest.approx(got[1, 10])
+    vertical[:] = 0
+    vertical[10, 1] = 2  # down, in a column moving right: crossing motion says nothing of its line's way
+    assert line_surprise(vertical, 0.05, 0.95)[10, 1] == 0.0
+    field = np.zeros((20, 20), np.int8)  # everything moving right ...
+    field[10, 10] = 4  # ... one cell left: its line, the row, holds as many places as the diagonals through it
+    against = line_surprise(field, 0.05, 0.95)[10, 10]
+    field[10, 10] = 3  # 45 degrees off the left: the right-movers on its line (the rising diagonal) weigh cos 45
+    off = line_surprise(field, 0.05, 0.95)[10, 10]
+    assert 0.0 < off < against
 
 
 def test_type_surprise_needs_evidence_and_counts_moving_frames_only():

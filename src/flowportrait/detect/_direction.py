@@ -1,12 +1,13 @@
 """Direction criterion of the scene scorer: coherent motion in a direction rare for its line and its place.
 
-The unit is a *spot*, the 3x3-cell neighbourhood of each cell (24x24 pixels at
-``block = 8``, about one person or one vehicle). A spot's motion is the
-magnitude-weighted circular mean of its moving cells' directions, with its
-coherence ``R`` (the mean resultant length, 1 when every cell moves the same
-way). Only coherent spots (``R >= direction_coherence``) moving at a real
-speed take part, so that the swinging limbs of a walker and flow noise never
-count: a spot's direction is the direction of an object, not of its parts.
+The unit is a *spot*, the ``SPOT`` x ``SPOT`` cells from each cell down and
+right (16x16 pixels at ``block = 8``: the largest square inside one walker at
+the working size). A spot's motion is the magnitude-weighted mean of its
+moving cells' motion, with its coherence ``R`` (the mean resultant length, 1
+when every cell moves the same way). Only coherent spots (``R >=
+direction_coherence``) moving at a real speed take part, so that the swinging
+limbs of a walker and flow noise never count: a spot's direction is the
+direction of an object, not of its parts.
 
 A direction is *rare* where the evidence says its frequency is below
 ``rare_frequency`` with confidence: the criterion of a spot is ``-log u`` in
@@ -18,19 +19,22 @@ of observations never makes a direction rare (0 of 5 bounds the frequency at
 references, the larger surprise counts:
 
 *its line, now* (spatial contrast, :func:`line_surprise`)
-    The coherent spots of this frame on the spot's line of motion (the cells
-    along its direction, both ways, across the whole view, three cells wide),
-    outside its own spot: a walker against a lane of walkers moves against
+    The coherent motion of this frame along the spot's line of motion (the
+    cells along its direction, both ways, across the whole view, three cells
+    wide), outside its own spot, each place weighed by how much of its motion
+    lies along the line (motion across the line says nothing about which way
+    the line goes): a walker against a lane of walkers moves against
     everything on its line, from the first frame it is in view; a walker on a
     two-way walkway shares its line with walkers both ways, or with none.
-*its place, before* (:class:`DirectionReference`)
+*its place, before* (:class:`DirectionReference`; the scene scorer counts it
+    with a learned reference only: ten seconds of a stream hold too few
+    passages per place for any direction to be rare there)
     The coherent directions its spot took in the last ``reference_s``, counted
     ``direction_lag_s`` late (an object never makes its own direction normal
     while it passes), in passages, pooled over the 3x3 neighbouring spots, with
     the whole scene's frequencies as a prior worth ``direction_prior`` passages.
-
-Neighbouring sectors share half of each count (45 degrees off a path is the
-same path with flow error).
+    Neighbouring sectors share half of each count (45 degrees off a path is
+    the same path with flow error).
 """
 
 from __future__ import annotations
@@ -44,8 +48,8 @@ import numpy as np
 
 from .._numeric import median
 
-__all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "wilson_upper", "line_surprise", "DirectionReference",
-           "type_surprise", "TurnTracker", "turn_evidence"]
+__all__ = ["N_SECTORS", "PRIOR", "SPOT", "box3", "spot_sums", "spot_motion", "wilson_upper", "line_surprise",
+           "DirectionReference", "type_surprise", "TurnTracker", "turn_evidence"]
 
 #: Direction sectors of the spot histograms.
 N_SECTORS = 8
@@ -71,6 +75,11 @@ def _share(c: np.ndarray) -> np.ndarray:
     return c @ _SHARE
 
 
+@lru_cache(maxsize=8)
+def _z(confidence: float) -> float:
+    return NormalDist().inv_cdf(confidence)
+
+
 def wilson_upper(n, N, confidence: float):
     """Upper Wilson score bound of a frequency seen ``n`` times in ``N`` observations (1 where ``N`` is 0).
 
@@ -78,7 +87,7 @@ def wilson_upper(n, N, confidence: float):
     (``z`` the standard normal quantile of ``confidence``; 0 of 50 at 95 %:
     0.051).
     """
-    z = NormalDist().inv_cdf(float(confidence))
+    z = _z(float(confidence))
     n = np.asarray(n, float)
     N = np.asarray(N, float)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -94,9 +103,9 @@ OWN_SPOT = 2
 
 @lru_cache(maxsize=16)
 def _line_index(shape: tuple[int, int]):
-    """Per orientation (horizontal, falling diagonal, vertical, rising diagonal: sectors k and k + 4), each
-    cell's line number, and the cells within ``OWN_SPOT`` steps of it along that line (flat indices of the
-    field padded by one cell, whose border is 0: outside the field)."""
+    """Per axis (horizontal, falling diagonal, vertical, rising diagonal: sectors k and k + 4), each cell's
+    line number, the number of lines, and the cells within ``OWN_SPOT`` steps of it along that line (flat
+    indices of the field padded by one cell, whose border is 0: outside the field)."""
     H, W = shape
     y, x = np.mgrid[0:H, 0:W]
     out = []
@@ -107,9 +116,12 @@ def _line_index(shape: tuple[int, int]):
             ok = (yy >= 0) & (yy < H) & (xx >= 0) & (xx < W)
             near.append(np.where(ok, (yy + 1) * (W + 2) + xx + 1, 0).ravel())
         line = line.ravel()
-        n_lines = int(line.max()) + 1
-        out.append((line, n_lines, (line[:, None] * N_SECTORS + np.arange(N_SECTORS)).ravel(), np.stack(near)))
+        out.append((line, int(line.max()) + 1, np.stack(near)))
     return out
+
+
+#: cos of the angle between sector k's direction and axis o's positive sense (sector o), (N_SECTORS, 4).
+_ALONG = np.cos(2 * np.pi * (np.arange(N_SECTORS)[:, None] - np.arange(N_SECTORS // 2)[None, :]) / N_SECTORS)
 
 
 def _box3_padded(a: np.ndarray) -> np.ndarray:
@@ -118,14 +130,17 @@ def _box3_padded(a: np.ndarray) -> np.ndarray:
 
 
 def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) -> np.ndarray:
-    """Each coherent spot's surprise at its direction among the coherent spots on its line of motion, now.
+    """Each coherent spot's surprise at its direction among the motion along its line, now.
 
     The line is the field's cells along the spot's direction (both ways, the
     whole view) pooled three cells wide, less the spot's own cells (within
-    ``OWN_SPOT`` steps); the evidence is the number of coherent spot-sized
-    places on it (each cell's 3x3 neighbourhood's share of coherent cells) and
-    the frequency is that of the spot's direction among them. 1 at
-    ``rare_frequency``, 0 where the spot does not move coherently.
+    ``OWN_SPOT`` steps). The evidence is the coherent motion *along* the line,
+    in places (each cell's 3x3 neighbourhood's share of coherent cells), each
+    weighed by how much of its direction lies along the line (``|cos|`` of the
+    angle between them: 1 with or against it, 0 across it: an object that
+    crosses the line says nothing about which way it goes); the spot's
+    direction's share of it is the part moving its way (``max(cos, 0)``).
+    1 at ``rare_frequency``, 0 where the spot does not move coherently.
 
     Parameters
     ----------
@@ -141,27 +156,47 @@ def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) 
     if not len(flat):
         return out.reshape(H, W)
     s = sector.ravel()[flat].astype(np.int64)
-    onehot = np.zeros((H * W, N_SECTORS))
-    onehot[flat, s] = 1.0
-    c = _box3_padded(onehot.reshape(H, W, N_SECTORS)) / 9.0  # (H + 2, W + 2, 8), zero border
-    inner = c[1:-1, 1:-1].ravel()
-    cp = c.reshape(-1, N_SECTORS)
-    on_line = np.zeros((len(flat), N_SECTORS))
-    for o, (line, n_lines, line8, near) in enumerate(_line_index((H, W))):
-        pick = np.flatnonzero((s % 4) == o)
+    K = N_SECTORS // 2
+    along = np.zeros((H * W, 2 * K))  # per axis: the motion along it (|cos|), and its signed part (cos)
+    along[flat, K:] = _ALONG[s]
+    along[flat, :K] = np.abs(along[flat, K:])
+    c = _box3_padded(along.reshape(H, W, 2 * K)) / 9.0  # (H + 2, W + 2, 8), zero border
+    inner = c[1:-1, 1:-1].reshape(H * W, 2 * K)
+    cp = c.reshape(-1, 2 * K)
+    N = np.zeros(len(flat))
+    n = np.zeros(len(flat))
+    for o, (line, n_lines, near) in enumerate(_line_index((H, W))):
+        pick = np.flatnonzero((s % K) == o)
         if not len(pick):
             continue
         cells = flat[pick]
-        total = np.bincount(line8, weights=inner, minlength=n_lines * N_SECTORS).reshape(n_lines, N_SECTORS)
-        on_line[pick] = total[line[cells]] - cp[near[:, cells]].sum(0)  # the line less the spot's own cells
-    on_line = _share(np.maximum(on_line, 0.0))
-    N = on_line.sum(-1)
-    n = on_line[np.arange(len(flat)), s]
+        own = cp[near[:, cells]].sum(0)  # (k, 8): the spot's own cells
+        li = line[cells]
+        a = np.bincount(line, weights=inner[:, o], minlength=n_lines)[li] - own[:, o]
+        b = np.bincount(line, weights=inner[:, K + o], minlength=n_lines)[li] - own[:, K + o]
+        b = np.where(s[pick] < K, b, -b)  # signed in the spot's own sense
+        N[pick] = np.maximum(a, 0.0)
+        n[pick] = np.clip(0.5 * (a + b), 0.0, N[pick])  # max(cos, 0) = (|cos| + cos) / 2
     out[flat] = np.log(wilson_upper(n, N, confidence)) / np.log(rare_frequency)
     return out.reshape(H, W)
 
 
-def spot_motion(m: np.ndarray, direction: np.ndarray, min_speed: float, coherence: float):
+#: Cells per side of a spot (16 px at ``block = 8``): the largest square inside one walker at the working size
+#: (13-18 px wide and 26-37 px tall at 320x180). A 3x3-cell spot (24 px) is wider than a walker and mixes it with
+#: its neighbours in a lane, 10-40 px apart, whose motion against it cancels its own.
+SPOT = 2
+
+
+def spot_sums(v: np.ndarray) -> np.ndarray:
+    """Sums of ``v`` (k, h, w) over each cell's spot: the ``SPOT`` x ``SPOT`` cells from it down and right."""
+    v = np.asarray(v, float)
+    p = np.zeros(v.shape[:1] + (v.shape[1] + SPOT - 1, v.shape[2] + SPOT - 1))
+    p[:, :v.shape[1], :v.shape[2]] = v
+    h, w = v.shape[1:]
+    return sum(p[:, i:i + h, j:j + w] for i in range(SPOT) for j in range(SPOT))
+
+
+def spot_motion(m: np.ndarray, direction: np.ndarray, min_speed: float, coherence: float, motion=None):
     """Each spot's coherent motion: its sector (-1 where it is not coherently moving) and its speed.
 
     Parameters
@@ -174,6 +209,8 @@ def spot_motion(m: np.ndarray, direction: np.ndarray, min_speed: float, coherenc
         A spot moves when the mean motion of its cells is at least this (px / frame).
     coherence : float
         ... and its mean resultant length is at least this.
+    motion : (3, h, w) float, optional
+        ``m cos(direction), m sin(direction), m`` when already at hand.
 
     Returns
     -------
@@ -181,12 +218,15 @@ def spot_motion(m: np.ndarray, direction: np.ndarray, min_speed: float, coherenc
     speed : (h, w) float
         The spot's mean motion (px / frame), 0 where ``sector`` is -1.
     """
-    z = box3(np.stack([m * np.cos(direction), m * np.sin(direction), m], -1))
-    vx, vy, mass = z[..., 0], z[..., 1], z[..., 2]
+    if motion is None:
+        motion = np.stack([m * np.cos(direction), m * np.sin(direction), m])
+    vx, vy, mass = spot_sums(motion)
     res = np.hypot(vx, vy)
-    ok = (res / 9.0 >= min_speed) & (res >= coherence * np.maximum(mass, 1e-12)) & (mass > 0)
-    sec = np.round(np.arctan2(vy, vx) / (2 * np.pi / N_SECTORS)) % N_SECTORS
-    return np.where(ok, sec, -1).astype(np.int8), np.where(ok, res / 9.0, 0.0)
+    cells = SPOT * SPOT
+    ok = (res >= min_speed * cells) & (res >= coherence * mass) & (mass > 0)
+    sec = np.full(res.shape, -1, np.int8)
+    sec[ok] = np.round(np.arctan2(vy[ok], vx[ok]) / (2 * np.pi / N_SECTORS)) % N_SECTORS
+    return sec, np.where(ok, res / cells, 0.0)
 
 
 class DirectionReference:

@@ -134,23 +134,25 @@ class DetectorConfig:
         window when its frequency there is below this (its surprise ``-log p``
         counts 1 at this frequency).
     direction_coherence : float
-        Direction criterion: a 3x3-cell spot takes part when the mean resultant
+        Direction criterion: a 2x2-cell spot takes part when the mean resultant
         length of its cells' motion is at least this (one object moving one
-        way, not a walker's limbs or flow noise).
+        way, not a walker's limbs or flow noise); the turn criterion's
+        neighbourhoods too.
     direction_prior : float
-        Direction criterion: the whole scene's direction frequencies weigh as
-        much as this many passages of objects through a spot; where a spot has
-        seen fewer, a direction is as rare as it is in the scene.
+        Direction criterion, with a learned reference (``--reference``): the
+        whole scene's direction frequencies weigh as much as this many passages
+        of objects through a spot; where a spot has seen fewer, a direction is
+        as rare as it is in the scene.
     direction_confidence : float
         Direction criterion: a direction is rare where the upper bound of its
         frequency at this one-sided confidence (Wilson score) is below
-        ``rare_frequency``, among the coherent spots on its line of motion in
-        this frame or the passages its place saw (a handful of observations
-        never makes a direction rare).
+        ``rare_frequency``, among the coherent motion along its line of motion
+        in this frame or (learned reference) the passages its place saw (a
+        handful of observations never makes a direction rare).
     direction_lag_s : float
-        Direction criterion: a frame enters the direction reference this many
-        seconds late, so that an object never makes its own direction normal
-        while it passes.
+        Direction criterion, with a learned reference: a frame enters the
+        direction reference this many seconds late, so that an object never
+        makes its own direction normal while it passes.
     type_evidence_s : float
         Type criterion: a window must have moved this many seconds in the
         reference before any portrait type is rare for it (its frequency is
@@ -213,7 +215,7 @@ class DetectorConfig:
     use_cp_shift: bool = False
     cp_min_fit: float = 0.8
     ego_motion: bool = True
-    criteria: str = "magnitude,speed,turn,divergence,cp_shift"
+    criteria: str = "magnitude,speed,direction,turn,divergence,cp_shift"
     speed_ratio: float = 2.5
     rare_frequency: float = 0.05
     direction_coherence: float = 0.8

@@ -21,15 +21,18 @@ criterion is 1 at its threshold:
     reference's lower quartile of that, confirmed by this frame's own: a bike among
     walkers, wherever it is, however few cells it covers. Scored from the
     first frame (an empty reference: the frame's own levels).
-``direction`` (not in the default score: see docs/detector.md)
-    A coherently moving 3x3-cell spot (one object, not a walker's limbs) moves
+``direction``
+    A coherently moving 2x2-cell spot (one object, not a walker's limbs) moves
     in a direction rare for its line of motion in this frame (the coherent
-    spots along its direction across the view: a walker against a lane of
-    walkers, from the first frame it is in view) or for its place (its spot's
-    lagged history): ``-log u`` in units of ``-log rare_frequency``, ``u`` the
-    upper confidence bound (``direction_confidence``) of the direction's
-    frequency there, so that a handful of observations never makes a
-    direction rare (:mod:`flowportrait.detect._direction`).
+    motion along its direction across the view: a walker against a lane of
+    walkers, from the first frame it is in view), or, with a learned
+    reference, for its place (its spot's lagged history): ``-log u`` in units
+    of ``-log rare_frequency``, ``u`` the upper confidence bound
+    (``direction_confidence``) of the direction's frequency there, so that a
+    handful of observations never makes a direction rare
+    (:mod:`flowportrait.detect._direction`). It ranks, up to
+    ``DIRECTION_RANK`` (0.99): one frame's line never holds the evidence to
+    decide, so it never raises the alarm alone.
 ``type`` (not in the default score)
     A window with motion in at least a fifth of its cells takes a portrait type
     whose frequency among the frames it moved in is below ``rare_frequency``
@@ -93,7 +96,7 @@ from .criteria import (
 from ._reliability import CutRule
 from ._speed import second_fastest
 from ._direction import (
-    N_SECTORS, DirectionReference, TurnTracker, line_surprise, spot_motion, turn_evidence, type_surprise,
+    N_SECTORS, SPOT, DirectionReference, TurnTracker, line_surprise, spot_motion, turn_evidence, type_surprise,
 )
 from ._direction import box3 as _box3
 from .ego import INLIER_TOLERANCE
@@ -124,6 +127,10 @@ CUT_RATIO = 4.0
 LEARN_MAX_ROWS = 3000
 #: Frame-level criteria are the median of the last this many frames (a one-frame glitch never scores).
 GLITCH_FRAMES = 3
+#: The direction criterion ranks up to this, just below 1: one frame's line never holds the evidence to decide
+#: (at 95 % confidence a direction is rare at 5 % only among some 50 objects on one line; a lane in view holds
+#: 5-10 walkers), so it orders frames and never raises the alarm alone.
+DIRECTION_RANK = 0.99
 #: Spots moving at least this fraction of the typical speed take part in the direction criterion.
 DIRECTION_MIN_SPEED = 0.5
 #: The alarm's magnitude, speed and divergence evidence counts only where the motion that carries it goes
@@ -229,7 +236,7 @@ class SceneScorer:
         self._speed = RingBuffer(R)
         self._sector = RingBuffer(R, shape)
         self._type_counts = np.zeros((n, _N_TYPES))
-        self._dirref = DirectionReference(shape, R, self._dir_lag, 3 * self.config.block)
+        self._dirref = DirectionReference(shape, R, self._dir_lag, SPOT * self.config.block)
         self._no_sector = np.full(shape, -1.0)
         self._h_mag = RingBuffer(k, (n,))
         self._h_crit = RingBuffer(GLITCH_FRAMES, (3,))
@@ -373,8 +380,9 @@ class SceneScorer:
             v_t = _typical_speed(m, mov)
             V = float(median(self._speed.values())) if len(self._speed) else v_t
             v_min = max(cfg.noise_threshold, DIRECTION_MIN_SPEED * V)
-            if "direction" in self._use:
-                sector, spot_v = spot_motion(m, np.asarray(dir_c, float), v_min, cfg.direction_coherence)
+            if "direction" in self._use:  # (the cell motion vectors as _push_motion entered them)
+                sector, spot_v = spot_motion(m, dir_c, v_min, cfg.direction_coherence,
+                                             motion=self._vring[(self._vpos - 1) % len(self._vring)])
             if "turn" in self._use:  # followed every frame: an object's turn needs no reference
                 turned = self._turn.update(m, np.asarray(dir_c, float), v_min, cfg.direction_coherence)
 
@@ -413,13 +421,14 @@ class SceneScorer:
             e_div = divergence_criterion(dv_s, self._div.values(), S, features, cfg,
                                          noise=INLIER_TOLERANCE * ego.speed if ego_on else 0.0)
             e_cp = cp_criterion(cp, self._cp.values(), features, cfg)
-            if "direction" in self._use:  # coherent spots moving in a direction rare for their line or place
-                surprise = np.maximum(
-                    line_surprise(sector, cfg.rare_frequency, cfg.direction_confidence),
-                    self._dirref.surprise(sector, cfg.direction_prior, cfg.rare_frequency, cfg.direction_confidence))
-                crit[1] = surprise.ravel()[cells].max(1)
             if "type" in self._use:  # portrait type rare for the window, among the frames it moved in
                 crit[2] = type_surprise(self._type_counts, typ, typ_moving, self._type_evidence, cfg.rare_frequency)
+        if "direction" in self._use:  # a direction rare for its line, from the first frame, or (learnt) for its place
+            surprise = line_surprise(sector, cfg.rare_frequency, cfg.direction_confidence)
+            if self._learned is not None:
+                surprise = np.maximum(surprise, self._dirref.surprise(sector, cfg.direction_prior, cfg.rare_frequency,
+                                                                      cfg.direction_confidence))
+            crit[1] = np.minimum(surprise.ravel()[cells].max(1), DIRECTION_RANK)
         if turned is not None and have_ref:  # the steady turn of a neighbourhood's dominant motion, 1 at turn_angle
             crit[3] = turn_evidence(turned.ravel()[cells].max(1), np.radians(cfg.turn_angle))
         # the fastest spot against the other things in view: evidence of this frame, never absorbed (the alarm's)
@@ -518,7 +527,7 @@ class SceneScorer:
         alarm = 0 if warming else self._alarm.update(
             E, E_new, strong=escape, ramp=normal_motion, confirm=self._confirm,
             release=self._release, hold=self._R, relearnt=relearnt, E_alarm=E_alarm, nowhere=nowhere)
-        if "direction" in self._use:  # every frame, lagged: what moved there before (see _direction)
+        if "direction" in self._use and self._learned is not None:  # every frame, lagged (see _direction)
             self._dirref.push(sector, spot_v)
         if warming or (not self._state and anomaly == 0 and E <= 1.0):
             self._push(x, fast, walk, typ, sector, dv_s, cp, g, v_t, features.global_fit, spot_v)
