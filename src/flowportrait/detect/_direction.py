@@ -103,30 +103,33 @@ OWN_SPOT = 2
 
 @lru_cache(maxsize=16)
 def _line_index(shape: tuple[int, int]):
-    """Per axis (horizontal, falling diagonal, vertical, rising diagonal: sectors k and k + 4), each cell's
-    line number, the number of lines, and the cells within ``OWN_SPOT`` steps of it along that line (flat
-    indices of the field padded by one cell, whose border is 0: outside the field)."""
+    """The lines of a field of ``shape``, for the four axes (horizontal, falling diagonal, vertical, rising
+    diagonal: sectors k and k + 4) at once.
+
+    Returns ``(line, n_lines, near)``: ``line`` (4, h * w), each cell's line on each axis, numbered across the
+    axes (``n_lines`` in all); ``near`` (4, h * w, 2 * OWN_SPOT + 1), the cells within ``OWN_SPOT`` steps of it
+    along that line, as flat indices of the field padded by one cell (0, the padding's corner, where outside).
+    """
     H, W = shape
     y, x = np.mgrid[0:H, 0:W]
-    out = []
+    lines, nears, offset = [], [], 0
     for dx, dy, line in ((1, 0, y), (1, 1, x - y + H - 1), (0, 1, x), (-1, 1, x + y)):
         near = []
         for j in range(-OWN_SPOT, OWN_SPOT + 1):
             yy, xx = y + j * dy, x + j * dx
             ok = (yy >= 0) & (yy < H) & (xx >= 0) & (xx < W)
             near.append(np.where(ok, (yy + 1) * (W + 2) + xx + 1, 0).ravel())
-        line = line.ravel()
-        out.append((line, int(line.max()) + 1, np.stack(near)))
-    return out
+        lines.append(line.ravel() + offset)
+        offset += int(line.max()) + 1
+        nears.append(np.stack(near, -1))
+    return np.stack(lines), offset, np.stack(nears)
 
 
-#: cos of the angle between sector k's direction and axis o's positive sense (sector o), (N_SECTORS, 4).
+#: Per sector (rows), the motion along each axis o (columns 0-3: ``|cos|`` of the angle between the sector's
+#: direction and the axis) and its signed part (columns 4-7: ``cos``, positive in sector o's sense), over 9 (the
+#: 3x3 pooling of :func:`line_surprise`).
 _ALONG = np.cos(2 * np.pi * (np.arange(N_SECTORS)[:, None] - np.arange(N_SECTORS // 2)[None, :]) / N_SECTORS)
-
-
-def _box3_padded(a: np.ndarray) -> np.ndarray:
-    """:func:`box3` of ``a`` (h, w, k), returned with a border of zeros (h + 2, w + 2, k)."""
-    return np.pad(box3(np.asarray(a, dtype=float)), ((1, 1), (1, 1), (0, 0)))
+_ALONG = np.hstack([np.abs(_ALONG), _ALONG]) / 9.0
 
 
 def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) -> np.ndarray:
@@ -157,26 +160,22 @@ def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) 
         return out.reshape(H, W)
     s = sector.ravel()[flat].astype(np.int64)
     K = N_SECTORS // 2
-    along = np.zeros((H * W, 2 * K))  # per axis: the motion along it (|cos|), and its signed part (cos)
-    along[flat, K:] = _ALONG[s]
-    along[flat, :K] = np.abs(along[flat, K:])
-    c = _box3_padded(along.reshape(H, W, 2 * K)) / 9.0  # (H + 2, W + 2, 8), zero border
-    inner = c[1:-1, 1:-1].reshape(H * W, 2 * K)
-    cp = c.reshape(-1, 2 * K)
-    N = np.zeros(len(flat))
-    n = np.zeros(len(flat))
-    for o, (line, n_lines, near) in enumerate(_line_index((H, W))):
-        pick = np.flatnonzero((s % K) == o)
-        if not len(pick):
-            continue
-        cells = flat[pick]
-        own = cp[near[:, cells]].sum(0)  # (k, 8): the spot's own cells
-        li = line[cells]
-        a = np.bincount(line, weights=inner[:, o], minlength=n_lines)[li] - own[:, o]
-        b = np.bincount(line, weights=inner[:, K + o], minlength=n_lines)[li] - own[:, K + o]
-        b = np.where(s[pick] < K, b, -b)  # signed in the spot's own sense
-        N[pick] = np.maximum(a, 0.0)
-        n[pick] = np.clip(0.5 * (a + b), 0.0, N[pick])  # max(cos, 0) = (|cos| + cos) / 2
+    p = np.zeros((H + 2, W + 2, 2 * K))  # per axis: the motion along it, and its signed part; a zero border
+    r, c = np.divmod(flat, W)
+    p[r + 1, c + 1] = _ALONG[s]
+    p = cv2.boxFilter(p, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    p[0, 0] = 0.0  # the padding's corner stands for every cell outside the field
+    line, n_lines, near = _line_index((H, W))
+    inner = p[1:-1, 1:-1].reshape(H * W, 2 * K)
+    ab = [np.bincount(line.ravel(), weights=inner[:, k * K:(k + 1) * K].T.ravel(), minlength=n_lines) for k in (0, 1)]
+    o = s % K
+    li = line[o, flat]
+    own = near[o, flat] * (2 * K) + o[:, None]  # (n, 2 OWN_SPOT + 1): the spot's own cells, its axis
+    p = p.ravel()
+    a = ab[0][li] - p[own].sum(1)
+    b = (ab[1][li] - p[own + K].sum(1)) * np.where(s < K, 1.0, -1.0)  # signed in the spot's own sense
+    N = np.maximum(a, 0.0)
+    n = np.clip(0.5 * (a + b), 0.0, N)  # max(cos, 0) = (|cos| + cos) / 2
     out[flat] = np.log(wilson_upper(n, N, confidence)) / np.log(rare_frequency)
     return out.reshape(H, W)
 
