@@ -27,10 +27,11 @@ NO_DIRECTION = {"criteria": "magnitude,speed,turn,divergence,cp_shift"}
 @pytest.fixture(scope="module")
 def counterflow(avenue_composite):
     ds, out = avenue_composite("counterflow", n_clips=6, n_frames=150, seed=0)
-    cache = out / "cache"  # the flow once, for both runs
-    runs = {name: evaluate("csv", out, config="default", overrides=ov, plots=False, cache_dir=cache)
-            for name, ov in (("default", None), ("no_direction", NO_DIRECTION))}
-    return ds, runs
+
+    def run(overrides=None):  # the flow is computed once, into the cache, for both runs
+        return evaluate("csv", out, config="default", overrides=overrides, plots=False, cache_dir=out / "cache")
+
+    return ds, {"default": run(), "no_direction": run(NO_DIRECTION)}
 
 
 def _auc(res):

@@ -170,8 +170,14 @@ def test_line_surprise_counts_the_motion_along_the_line_of_motion():
     sec[:] = -1
     sec[1, 10] = 4
     assert line_surprise(sec, 0.05, 0.95)[1, 10] == 0.0  # alone on its line: no evidence, no surprise
-    sec[1, :5] = 0  # ... and five right-movers: 0 of 5 bounds the frequency at 0.35
-    assert line_surprise(sec, 0.05, 0.95)[1, 10] < 0.5
+    sec[1, :5] = 0  # ... and five right-movers: 0 of 5 / 3 places bounds the share at 0.62, no lane
+    assert line_surprise(sec, 0.05, 0.95)[1, 10] == 0.0
+    wide = np.full((3, 30), -1, np.int8)
+    wide[1, 20] = 4
+    wide[:, :8] = 0  # 8 columns moving right, far from it: 8 - 1/3 places, 0 of them bounds the share at 0.26
+    assert line_surprise(wide, 0.05, 0.95)[1, 20] == 0.0  # not below a quarter (LINE_SHARE): no lane yet
+    wide[:, :9] = 0  # 9 - 1/3 places: 0.24, a lane against it
+    assert line_surprise(wide, 0.05, 0.95)[1, 20] == pytest.approx(np.log(_wilson(0.0, 9 - 1 / 3)) / np.log(0.05))
     vertical = np.full((20, 3), 2, np.int8)
     vertical[10, 1] = 6  # up, in a column moving down: the same count on its line (the column)
     assert line_surprise(vertical, 0.05, 0.95)[10, 1] == pytest.approx(got[1, 10])

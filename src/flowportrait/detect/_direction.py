@@ -97,8 +97,13 @@ def wilson_upper(n, N, confidence: float):
     return np.where(N > 1e-9, np.clip(u, 1e-12, 1.0), 1.0)
 
 
-#: Cells within this many steps of a spot's centre along its line are its own spot (pooled 3x3 of a 3x3 spot).
+#: Cells within this many steps of a spot's cell along its line are its own spot.
 OWN_SPOT = 2
+#: A spot's line is evidence against its direction only where it bounds the share of its motion going the spot's
+#: way below this: in two-way traffic or a crowd of mixed directions half of the motion along a line goes either
+#: way, and a few places on a line (a crowd: the lines of most walkers hold 2-5) bound it no lower than that; a
+#: lane against the spot bounds it below a quarter from 9 places on (0 of 9 at 95 %: 0.23).
+LINE_SHARE = 0.25
 
 
 @lru_cache(maxsize=16)
@@ -176,7 +181,8 @@ def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) 
     b = (ab[1][li] - p[own + K].sum(1)) * np.where(s < K, 1.0, -1.0)  # signed in the spot's own sense
     N = np.maximum(a, 0.0)
     n = np.clip(0.5 * (a + b), 0.0, N)  # max(cos, 0) = (|cos| + cos) / 2
-    out[flat] = np.log(wilson_upper(n, N, confidence)) / np.log(rare_frequency)
+    u = wilson_upper(n, N, confidence)
+    out[flat] = np.where(u <= LINE_SHARE, np.log(u) / np.log(rare_frequency), 0.0)
     return out.reshape(H, W)
 
 
