@@ -1,12 +1,13 @@
 """Direction criterion of the scene scorer: coherent motion in a direction rare for its line and its place.
 
-The unit is a *spot*, the 3x3-cell neighbourhood of each cell (24x24 pixels at
-``block = 8``, about one person or one vehicle). A spot's motion is the
-magnitude-weighted circular mean of its moving cells' directions, with its
-coherence ``R`` (the mean resultant length, 1 when every cell moves the same
-way). Only coherent spots (``R >= direction_coherence``) moving at a real
-speed take part, so that the swinging limbs of a walker and flow noise never
-count: a spot's direction is the direction of an object, not of its parts.
+The unit is a *spot*, the ``SPOT`` x ``SPOT`` cells from each cell down and
+right (16x16 pixels at ``block = 8``: the largest square inside one walker at
+the working size). A spot's motion is the magnitude-weighted mean of its
+moving cells' motion, with its coherence ``R`` (the mean resultant length, 1
+when every cell moves the same way). Only coherent spots (``R >=
+direction_coherence``) moving at a real speed take part, so that the swinging
+limbs of a walker and flow noise never count: a spot's direction is the
+direction of an object, not of its parts.
 
 A direction is *rare* where the evidence says its frequency is below
 ``rare_frequency`` with confidence: the criterion of a spot is ``-log u`` in
@@ -18,19 +19,22 @@ of observations never makes a direction rare (0 of 5 bounds the frequency at
 references, the larger surprise counts:
 
 *its line, now* (spatial contrast, :func:`line_surprise`)
-    The coherent spots of this frame on the spot's line of motion (the cells
-    along its direction, both ways, across the whole view, three cells wide),
-    outside its own spot: a walker against a lane of walkers moves against
+    The coherent motion of this frame along the spot's line of motion (the
+    cells along its direction, both ways, across the whole view, three cells
+    wide), outside its own spot, each place weighed by how much of its motion
+    lies along the line (motion across the line says nothing about which way
+    the line goes): a walker against a lane of walkers moves against
     everything on its line, from the first frame it is in view; a walker on a
     two-way walkway shares its line with walkers both ways, or with none.
-*its place, before* (:class:`DirectionReference`)
+*its place, before* (:class:`DirectionReference`; the scene scorer counts it
+    with a learned reference only: ten seconds of a stream hold too few
+    passages per place for any direction to be rare there)
     The coherent directions its spot took in the last ``reference_s``, counted
     ``direction_lag_s`` late (an object never makes its own direction normal
     while it passes), in passages, pooled over the 3x3 neighbouring spots, with
     the whole scene's frequencies as a prior worth ``direction_prior`` passages.
-
-Neighbouring sectors share half of each count (45 degrees off a path is the
-same path with flow error).
+    Neighbouring sectors share half of each count (45 degrees off a path is
+    the same path with flow error).
 """
 
 from __future__ import annotations
@@ -44,8 +48,8 @@ import numpy as np
 
 from .._numeric import median
 
-__all__ = ["N_SECTORS", "PRIOR", "box3", "spot_motion", "wilson_upper", "line_surprise", "DirectionReference",
-           "type_surprise", "TurnTracker", "turn_evidence"]
+__all__ = ["N_SECTORS", "PRIOR", "SPOT", "box3", "spot_sums", "spot_motion", "wilson_upper", "line_surprise",
+           "DirectionReference", "type_surprise", "TurnTracker", "turn_evidence"]
 
 #: Direction sectors of the spot histograms.
 N_SECTORS = 8
@@ -71,6 +75,11 @@ def _share(c: np.ndarray) -> np.ndarray:
     return c @ _SHARE
 
 
+@lru_cache(maxsize=8)
+def _z(confidence: float) -> float:
+    return NormalDist().inv_cdf(confidence)
+
+
 def wilson_upper(n, N, confidence: float):
     """Upper Wilson score bound of a frequency seen ``n`` times in ``N`` observations (1 where ``N`` is 0).
 
@@ -78,7 +87,7 @@ def wilson_upper(n, N, confidence: float):
     (``z`` the standard normal quantile of ``confidence``; 0 of 50 at 95 %:
     0.051).
     """
-    z = NormalDist().inv_cdf(float(confidence))
+    z = _z(float(confidence))
     n = np.asarray(n, float)
     N = np.asarray(N, float)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -88,44 +97,58 @@ def wilson_upper(n, N, confidence: float):
     return np.where(N > 1e-9, np.clip(u, 1e-12, 1.0), 1.0)
 
 
-#: Cells within this many steps of a spot's centre along its line are its own spot (pooled 3x3 of a 3x3 spot).
+#: Cells within this many steps of a spot's cell along its line are its own spot.
 OWN_SPOT = 2
+#: A spot's line is evidence against its direction only where it bounds the share of its motion going the spot's
+#: way below this: in two-way traffic or a crowd of mixed directions half of the motion along a line goes either
+#: way, and a few places on a line (a crowd: the lines of most walkers hold 2-5) bound it no lower than that; a
+#: lane against the spot bounds it below a quarter from 9 places on (0 of 9 at 95 %: 0.23).
+LINE_SHARE = 0.25
 
 
 @lru_cache(maxsize=16)
 def _line_index(shape: tuple[int, int]):
-    """Per orientation (horizontal, falling diagonal, vertical, rising diagonal: sectors k and k + 4), each
-    cell's line number, and the cells within ``OWN_SPOT`` steps of it along that line (flat indices of the
-    field padded by one cell, whose border is 0: outside the field)."""
+    """The lines of a field of ``shape``, for the four axes (horizontal, falling diagonal, vertical, rising
+    diagonal: sectors k and k + 4) at once.
+
+    Returns ``(line, n_lines, near)``: ``line`` (4, h * w), each cell's line on each axis, numbered across the
+    axes (``n_lines`` in all); ``near`` (4, h * w, 2 * OWN_SPOT + 1), the cells within ``OWN_SPOT`` steps of it
+    along that line, as flat indices of the field padded by one cell (0, the padding's corner, where outside).
+    """
     H, W = shape
     y, x = np.mgrid[0:H, 0:W]
-    out = []
+    lines, nears, offset = [], [], 0
     for dx, dy, line in ((1, 0, y), (1, 1, x - y + H - 1), (0, 1, x), (-1, 1, x + y)):
         near = []
         for j in range(-OWN_SPOT, OWN_SPOT + 1):
             yy, xx = y + j * dy, x + j * dx
             ok = (yy >= 0) & (yy < H) & (xx >= 0) & (xx < W)
             near.append(np.where(ok, (yy + 1) * (W + 2) + xx + 1, 0).ravel())
-        line = line.ravel()
-        n_lines = int(line.max()) + 1
-        out.append((line, n_lines, (line[:, None] * N_SECTORS + np.arange(N_SECTORS)).ravel(), np.stack(near)))
-    return out
+        lines.append(line.ravel() + offset)
+        offset += int(line.max()) + 1
+        nears.append(np.stack(near, -1))
+    return np.stack(lines), offset, np.stack(nears)
 
 
-def _box3_padded(a: np.ndarray) -> np.ndarray:
-    """:func:`box3` of ``a`` (h, w, k), returned with a border of zeros (h + 2, w + 2, k)."""
-    return np.pad(box3(np.asarray(a, dtype=float)), ((1, 1), (1, 1), (0, 0)))
+#: Per sector (rows), the motion along each axis o (columns 0-3: ``|cos|`` of the angle between the sector's
+#: direction and the axis) and its signed part (columns 4-7: ``cos``, positive in sector o's sense), over 9 (the
+#: 3x3 pooling of :func:`line_surprise`).
+_ALONG = np.cos(2 * np.pi * (np.arange(N_SECTORS)[:, None] - np.arange(N_SECTORS // 2)[None, :]) / N_SECTORS)
+_ALONG = np.hstack([np.abs(_ALONG), _ALONG]) / 9.0
 
 
 def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) -> np.ndarray:
-    """Each coherent spot's surprise at its direction among the coherent spots on its line of motion, now.
+    """Each coherent spot's surprise at its direction among the motion along its line, now.
 
     The line is the field's cells along the spot's direction (both ways, the
     whole view) pooled three cells wide, less the spot's own cells (within
-    ``OWN_SPOT`` steps); the evidence is the number of coherent spot-sized
-    places on it (each cell's 3x3 neighbourhood's share of coherent cells) and
-    the frequency is that of the spot's direction among them. 1 at
-    ``rare_frequency``, 0 where the spot does not move coherently.
+    ``OWN_SPOT`` steps). The evidence is the coherent motion *along* the line,
+    in places (each cell's 3x3 neighbourhood's share of coherent cells), each
+    weighed by how much of its direction lies along the line (``|cos|`` of the
+    angle between them: 1 with or against it, 0 across it: an object that
+    crosses the line says nothing about which way it goes); the spot's
+    direction's share of it is the part moving its way (``max(cos, 0)``).
+    1 at ``rare_frequency``, 0 where the spot does not move coherently.
 
     Parameters
     ----------
@@ -141,27 +164,44 @@ def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) 
     if not len(flat):
         return out.reshape(H, W)
     s = sector.ravel()[flat].astype(np.int64)
-    onehot = np.zeros((H * W, N_SECTORS))
-    onehot[flat, s] = 1.0
-    c = _box3_padded(onehot.reshape(H, W, N_SECTORS)) / 9.0  # (H + 2, W + 2, 8), zero border
-    inner = c[1:-1, 1:-1].ravel()
-    cp = c.reshape(-1, N_SECTORS)
-    on_line = np.zeros((len(flat), N_SECTORS))
-    for o, (line, n_lines, line8, near) in enumerate(_line_index((H, W))):
-        pick = np.flatnonzero((s % 4) == o)
-        if not len(pick):
-            continue
-        cells = flat[pick]
-        total = np.bincount(line8, weights=inner, minlength=n_lines * N_SECTORS).reshape(n_lines, N_SECTORS)
-        on_line[pick] = total[line[cells]] - cp[near[:, cells]].sum(0)  # the line less the spot's own cells
-    on_line = _share(np.maximum(on_line, 0.0))
-    N = on_line.sum(-1)
-    n = on_line[np.arange(len(flat)), s]
-    out[flat] = np.log(wilson_upper(n, N, confidence)) / np.log(rare_frequency)
+    K = N_SECTORS // 2
+    p = np.zeros((H + 2, W + 2, 2 * K))  # per axis: the motion along it, and its signed part; a zero border
+    r, c = np.divmod(flat, W)
+    p[r + 1, c + 1] = _ALONG[s]
+    p = cv2.boxFilter(p, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    p[0, 0] = 0.0  # the padding's corner stands for every cell outside the field
+    line, n_lines, near = _line_index((H, W))
+    inner = p[1:-1, 1:-1].reshape(H * W, 2 * K)
+    ab = [np.bincount(line.ravel(), weights=inner[:, k * K:(k + 1) * K].T.ravel(), minlength=n_lines) for k in (0, 1)]
+    o = s % K
+    li = line[o, flat]
+    own = near[o, flat] * (2 * K) + o[:, None]  # (n, 2 OWN_SPOT + 1): the spot's own cells, its axis
+    p = p.ravel()
+    a = ab[0][li] - p[own].sum(1)
+    b = (ab[1][li] - p[own + K].sum(1)) * np.where(s < K, 1.0, -1.0)  # signed in the spot's own sense
+    N = np.maximum(a, 0.0)
+    n = np.clip(0.5 * (a + b), 0.0, N)  # max(cos, 0) = (|cos| + cos) / 2
+    u = wilson_upper(n, N, confidence)
+    out[flat] = np.where(u <= LINE_SHARE, np.log(u) / np.log(rare_frequency), 0.0)
     return out.reshape(H, W)
 
 
-def spot_motion(m: np.ndarray, direction: np.ndarray, min_speed: float, coherence: float):
+#: Cells per side of a spot (16 px at ``block = 8``): the largest square inside one walker at the working size
+#: (13-18 px wide and 26-37 px tall at 320x180). A 3x3-cell spot (24 px) is wider than a walker and mixes it with
+#: its neighbours in a lane, 10-40 px apart, whose motion against it cancels its own.
+SPOT = 2
+
+
+def spot_sums(v: np.ndarray) -> np.ndarray:
+    """Sums of ``v`` (k, h, w) over each cell's spot: the ``SPOT`` x ``SPOT`` cells from it down and right."""
+    v = np.asarray(v, float)
+    p = np.zeros(v.shape[:1] + (v.shape[1] + SPOT - 1, v.shape[2] + SPOT - 1))
+    p[:, :v.shape[1], :v.shape[2]] = v
+    h, w = v.shape[1:]
+    return sum(p[:, i:i + h, j:j + w] for i in range(SPOT) for j in range(SPOT))
+
+
+def spot_motion(m: np.ndarray, direction: np.ndarray, min_speed: float, coherence: float, motion=None):
     """Each spot's coherent motion: its sector (-1 where it is not coherently moving) and its speed.
 
     Parameters
@@ -174,6 +214,8 @@ def spot_motion(m: np.ndarray, direction: np.ndarray, min_speed: float, coherenc
         A spot moves when the mean motion of its cells is at least this (px / frame).
     coherence : float
         ... and its mean resultant length is at least this.
+    motion : (3, h, w) float, optional
+        ``m cos(direction), m sin(direction), m`` when already at hand.
 
     Returns
     -------
@@ -181,12 +223,15 @@ def spot_motion(m: np.ndarray, direction: np.ndarray, min_speed: float, coherenc
     speed : (h, w) float
         The spot's mean motion (px / frame), 0 where ``sector`` is -1.
     """
-    z = box3(np.stack([m * np.cos(direction), m * np.sin(direction), m], -1))
-    vx, vy, mass = z[..., 0], z[..., 1], z[..., 2]
+    if motion is None:
+        motion = np.stack([m * np.cos(direction), m * np.sin(direction), m])
+    vx, vy, mass = spot_sums(motion)
     res = np.hypot(vx, vy)
-    ok = (res / 9.0 >= min_speed) & (res >= coherence * np.maximum(mass, 1e-12)) & (mass > 0)
-    sec = np.round(np.arctan2(vy, vx) / (2 * np.pi / N_SECTORS)) % N_SECTORS
-    return np.where(ok, sec, -1).astype(np.int8), np.where(ok, res / 9.0, 0.0)
+    cells = SPOT * SPOT
+    ok = (res >= min_speed * cells) & (res >= coherence * mass) & (mass > 0)
+    sec = np.full(res.shape, -1, np.int8)
+    sec[ok] = np.round(np.arctan2(vy[ok], vx[ok]) / (2 * np.pi / N_SECTORS)) % N_SECTORS
+    return sec, np.where(ok, res / cells, 0.0)
 
 
 class DirectionReference:
