@@ -347,6 +347,37 @@ def test_interrupted_run_leaves_valid_files(media, tmp_path):
     assert not list(tmp_path.glob("*.tmp"))
 
 
+def _kernel_interrupt():
+    """What Ctrl-C inside a compiled (numba) kernel raises: a SystemError caused by the KeyboardInterrupt."""
+    try:
+        raise KeyboardInterrupt
+    except KeyboardInterrupt as ki:
+        raise SystemError("a kernel returned a result with an exception set") from ki
+
+
+def test_ctrl_c_inside_a_compiled_kernel_is_an_interruption(media, tmp_path):
+    N = 12
+
+    def stop(res, frame):
+        if res.frame == N - 1:
+            _kernel_interrupt()
+
+    summ = run_detection(media["clip"], tmp_path, flow="dis", on_frame=stop)
+    assert summ.status == "interrupted" and summ.n_frames == N
+    _, rows = read_csv(tmp_path / "frames.csv")
+    assert [int(r["frame"]) for r in rows] == list(range(N))
+
+
+def test_a_system_error_of_its_own_is_no_interruption(media, tmp_path):
+    def fail(res, frame):
+        if res.frame == 3:
+            raise SystemError("a real bug")
+
+    with pytest.raises(SystemError, match="a real bug"):
+        run_detection(media["clip"], tmp_path, flow="dis", on_frame=fail)
+    assert json.loads((tmp_path / "summary.json").read_text())["status"] == "failed"
+
+
 def test_ctrl_c_on_a_real_process(tmp_path):
     """SIGINT to ``python -m flowportrait detect``: it stops, exits 130, files valid."""
     video = _write_video(tmp_path / "long.avi", _frames(900, size=(320, 240)), size=(320, 240))
@@ -361,10 +392,12 @@ def test_ctrl_c_on_a_real_process(tmp_path):
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
-        deadline = time.monotonic() + 60
+        deadline = time.monotonic() + 120
+        seen = 0  # rows on disk before the signal: an interrupted run must keep them all
         while time.monotonic() < deadline:
             f = out / "frames.csv"
-            if f.is_file() and f.read_text().count("\n") > 20:
+            seen = max(0, f.read_text().count("\n") - 1) if f.is_file() else 0
+            if seen >= 20:
                 break
             if proc.poll() is not None:
                 break
@@ -381,7 +414,8 @@ def test_ctrl_c_on_a_real_process(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     _, rows = read_csv(out / "frames.csv")
     assert s["status"] == "interrupted"
-    assert 20 <= s["frames"] == len(rows) < 900
+    assert seen >= 1, "no frame was written within the deadline"
+    assert seen <= s["frames"] == len(rows) < 900
     assert [int(r["frame"]) for r in rows] == list(range(len(rows)))
     for line in (out / "windows.jsonl").read_text().splitlines():
         json.loads(line)

@@ -172,6 +172,13 @@ def run_detection(
                 break
     except KeyboardInterrupt:
         status = "interrupted"
+    except SystemError as exc:
+        # Ctrl-C that lands inside a compiled kernel (numba, the [fast] extra) surfaces as a
+        # SystemError whose cause is the KeyboardInterrupt: the same interruption.
+        if not isinstance(exc.__cause__ or exc.__context__, KeyboardInterrupt):
+            status, error = "failed", str(exc)
+            raise
+        status = "interrupted"
     except Exception as exc:
         status = "failed"
         error = str(exc)
