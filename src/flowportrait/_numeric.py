@@ -20,26 +20,28 @@ def fixed(a) -> bool:
 
 
 def by_identity(fn):
-    """``fn(a)`` of a fixed array cached per array object.
+    """``fn(a, *rest)`` of a fixed array ``a`` cached per array object.
 
     The cache holds arrays that own their data and are read-only (the
     cached geometry of a window layout, which repeats every frame): such an
     array's identity stands for its contents, and the key costs nothing
     where hashing its bytes costs a pass over them. Other arrays are passed
-    to ``fn`` every time. Bounded (cleared at 128 entries); the cache keeps
-    its arrays alive, so an ``id`` is never reused while cached.
+    to ``fn`` every time. ``rest`` is not part of the key: it must be
+    determined by ``a`` (e.g. the other arrays of the same cached layout).
+    Bounded (cleared at 128 entries); the cache keeps its arrays alive, so an
+    ``id`` is never reused while cached.
     """
     cache: dict = {}
 
     @functools.wraps(fn)
-    def cached(a):
+    def cached(a, *rest):
         if not fixed(a):
-            return fn(a)
+            return fn(a, *rest)
         hit = cache.get(id(a))
         if hit is None or hit[0] is not a:
             if len(cache) >= 128:
                 cache.clear()
-            hit = cache[id(a)] = (a, fn(a))
+            hit = cache[id(a)] = (a, fn(a, *rest))
         return hit[1]
 
     return cached

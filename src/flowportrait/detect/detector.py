@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .._numeric import fixed, mean
+from .._numeric import by_identity, fixed, mean
 from ..classify import PORTRAIT_TYPES, classify
 from ..classify._types import STILL
 from ..errors import InputError
@@ -104,22 +104,18 @@ class _Rows:
         return v
 
 
-_RECTS: dict = {}  # id(x) -> (x, rects): the window rectangles of the cached window layouts
-
-
 def _window_rects(data) -> np.ndarray:
     """(n, 4) ``x, y, width, height`` of the windows; read-only and cached for a cached (fixed) layout."""
-    x = data.x
-    if not fixed(x):
-        return np.stack([data.x, data.y, data.width, data.height], -1)
-    hit = _RECTS.get(id(x))
-    if hit is None or hit[0] is not x:
-        if len(_RECTS) >= 64:
-            _RECTS.clear()
-        rects = np.stack([data.x, data.y, data.width, data.height], -1)
+    return _layout_rects(data.x, data)
+
+
+@by_identity
+def _layout_rects(x, data) -> np.ndarray:
+    """:func:`_window_rects`, keyed by the layout's ``x`` (its ``y``, ``width`` and ``height`` come with it)."""
+    rects = np.stack([x, data.y, data.width, data.height], -1)
+    if fixed(x):  # cached: shared by every frame of the layout
         rects.flags.writeable = False
-        hit = _RECTS[id(x)] = (x, rects)
-    return hit[1]
+    return rects
 
 
 def _fit_options(method: str) -> dict:

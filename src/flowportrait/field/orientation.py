@@ -190,6 +190,20 @@ def _mask_share(mask, mk, bmean, key) -> np.ndarray:
     return share
 
 
+def _zero_nonfinite(u, v, planes, mk):
+    """Zero, in each of ``planes``, the pixels where the flow ``u, v`` is not finite.
+
+    Returns the pixels left out (those and the mask's ``mk``), or None where
+    every pixel is finite (then nothing is changed).
+    """
+    nonfinite = ~np.isfinite(u + v)
+    if not nonfinite.any():
+        return None
+    for p in planes:
+        np.copyto(p, 0.0, where=nonfinite)
+    return nonfinite if mk is None else (nonfinite | mk)
+
+
 def _area_means(planes: np.ndarray, h: int, w: int) -> np.ndarray:
     """Block means of ``k`` stacked float32 planes ``(k, h B, w B)``: ``(k, h, w)`` float64.
 
@@ -276,12 +290,9 @@ def _block_stats_f32(flow, block, h, w, mask):
         c2, s2, mu, mv, mean_g = moments()
         # as in _block_stats_numpy: the pixels to drop are looked for only when a block's sums are not finite
         finite = np.isfinite(c2 + mu + mv).all()
-    if not finite:
-        nonfinite = ~np.isfinite(u + v)
-        if nonfinite.any():
-            bad = nonfinite if mk is None else (nonfinite | mk)
-            np.copyto(uv, 0.0, where=nonfinite)
-            c2, s2, mu, mv, mean_g = moments()
+    if not finite and (dropped := _zero_nonfinite(u, v, (uv,), mk)) is not None:
+        bad = dropped
+        c2, s2, mu, mv, mean_g = moments()
     theta = 0.5 * np.arctan2(s2, c2)
     ct, st = np.cos(theta), np.sin(theta)
     if _stacked_nearest(h, w, block):  # cos and sin upsampled together, both products in one pass
@@ -349,13 +360,9 @@ def _block_stats_numpy(flow, block, h, w, mask):
         # block's sums non-finite: only then are the pixels to drop looked for
         # (a sum of finite means that overflows only makes the search find nothing).
         finite = np.isfinite(c2 + mu + mv).all()
-    if not finite:
-        nonfinite = ~np.isfinite(u + v)
-        if nonfinite.any():
-            bad = nonfinite if mk is None else (nonfinite | mk)
-            np.copyto(u, 0.0, where=nonfinite)
-            np.copyto(v, 0.0, where=nonfinite)
-            c2, s2, mu, mv = moments()
+    if not finite and (dropped := _zero_nonfinite(u, v, (u, v), mk)) is not None:
+        bad = dropped
+        c2, s2, mu, mv = moments()
     theta = 0.5 * np.arctan2(s2, c2)
     ct, st = np.cos(theta), np.sin(theta)
     size = (w * block, h * block)

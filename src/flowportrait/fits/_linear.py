@@ -33,7 +33,7 @@ from .._validate import check_rng as _rng
 from ..errors import FlowPortraitError
 from ._data import STATUS_OK, FitResult, WindowData
 from ._objective import ORIENTATION_NOISE_FLOOR, orientation_result, prepare, to_pixels
-from ._objective import _ml_eval, polish_best, translation_start, unit_rows
+from ._objective import _ml_eval, every_cell, polish_best, translation_start, unit_rows
 from .interface import register
 
 __all__ = ["fit_linear", "kmeans_orientations", "elbow", "fit_lines", "lines_point", "solve_A_homogeneous"]
@@ -470,7 +470,7 @@ def _tls_binned(pn, w, blab, binning, K):
     def by_bin(v):
         return np.bincount(flat, v.ravel(), size).reshape(n, P)
 
-    every = w.size == 0 or w.min() > 0
+    every = every_cell(w)
     nb = np.bincount(flat, minlength=size) if every else np.bincount(flat, (w > 0).ravel(), size)
     x, y = pn[..., 0], pn[..., 1]
     wx = w * x  # one cell product at a time
@@ -982,7 +982,7 @@ def fit_linear(
     p0_px = p0n * s_[:, None] + c_
     extras = dict(
         k=kk,
-        labels=labels if (w.size == 0 or w.min() > 0) else np.where(w > 0, labels, -1),
+        labels=labels if every_cell(w) else np.where(w > 0, labels, -1),
         distortion=J,
         lines=np.concatenate([normal, d_px[..., None]], -1),
         lines_kept=keep,

@@ -94,6 +94,11 @@ def abs_sin(theta: np.ndarray, pred: np.ndarray) -> np.ndarray:
     return np.divide(np.abs(cross), norm, out=np.zeros_like(norm), where=norm > 0)
 
 
+def every_cell(w: np.ndarray) -> bool:
+    """Whether weights ``w`` use every cell (all positive; true where there are none)."""
+    return w.size == 0 or bool(w.min() > 0)
+
+
 def _clean(data: WindowData) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Positions, orientations and weights with non-finite cells given zero weight."""
     p = np.asarray(data.positions, dtype=np.float64)
@@ -223,7 +228,7 @@ class Prepared:
         self.data = data
         self.p, self.theta, self.w = p, th, w
         n, m = w.shape
-        every = w.size == 0 or w.min() > 0
+        every = every_cell(w)
         used = None if every else w > 0
         self.n_cells = np.full(n, m, dtype=np.int64) if every else used.sum(1).astype(np.int64)
         # normalisation by the extent of the window's finite cells
