@@ -204,6 +204,24 @@ def _zero_nonfinite(u, v, planes, mk):
     return nonfinite if mk is None else (nonfinite | mk)
 
 
+def _block_result(theta, ct, st, mu, mv, mean_abs, mean_g, bad, mask, mk, bmean, key):
+    """The block statistics' tuple from the block means (both paths): the signed mean, ``valid`` and ``rho``.
+
+    ``bad``: the pixels left out (None: none; ``mk``: the mask's alone, whose
+    per-block share is the same every frame); ``bmean`` the path's block mean.
+    """
+    signed = ct * mu
+    signed += st * mv                          # mean G cos(theta - theta_hat)
+    if bad is None:  # every pixel valid: rho is the mean itself
+        valid = np.ones(theta.shape, bool)
+        rho = mean_abs
+    else:
+        frac = _mask_share(mask, mk, bmean, key) if bad is mk else bmean((~bad).astype(key[-1]))
+        valid = frac > 0
+        rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
+    return theta, mean_abs, mean_g, signed, valid, rho
+
+
 def _area_means(planes: np.ndarray, h: int, w: int) -> np.ndarray:
     """Block means of ``k`` stacked float32 planes ``(k, h B, w B)``: ``(k, h, w)`` float64.
 
@@ -307,20 +325,11 @@ def _block_stats_f32(flow, block, h, w, mask):
         proj = np.multiply(u, cv2.resize(ct.astype(dt), size, interpolation=cv2.INTER_NEAREST), out=S)
         proj += np.multiply(v, cv2.resize(st.astype(dt), size, interpolation=cv2.INTER_NEAREST), out=P[0])
     mean_abs = _area_means(np.abs(proj, out=proj)[None], h, w)[0]  # mean |G cos(theta - theta_hat)|
-    signed = ct * mu
-    signed += st * mv                          # mean G cos(theta - theta_hat)
-    if bad is None:  # every pixel valid: rho is the mean itself
-        valid = np.ones((h, w), bool)
-        rho = mean_abs
-    else:
-        def bmean(a):
-            return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA).astype(np.float64)
 
-        frac = (_mask_share(mask, mk, bmean, (h, w, block, dt)) if bad is mk  # the mask alone: the same every frame
-                else bmean((~bad).astype(dt)))
-        valid = frac > 0
-        rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
-    return theta, mean_abs, mean_g, signed, valid, rho
+    def bmean(a):
+        return cv2.resize(a, (w, h), interpolation=cv2.INTER_AREA).astype(np.float64)
+
+    return _block_result(theta, ct, st, mu, mv, mean_abs, mean_g, bad, mask, mk, bmean, (h, w, block, dt))
 
 
 def _block_stats_numpy(flow, block, h, w, mask):
@@ -371,17 +380,7 @@ def _block_stats_numpy(flow, block, h, w, mask):
     proj = np.multiply(u, cv2.resize(ct.astype(dt), size, interpolation=cv2.INTER_NEAREST), out=t)
     proj += np.multiply(v, cv2.resize(st.astype(dt), size, interpolation=cv2.INTER_NEAREST), out=vv)
     mean_abs = bmean(np.abs(proj, out=proj))   # mean |G cos(theta - theta_hat)|
-    signed = ct * mu
-    signed += st * mv                          # mean G cos(theta - theta_hat)
-    if bad is None:  # every pixel valid: rho is the mean itself
-        valid = np.ones((h, w), bool)
-        rho = mean_abs
-    else:
-        frac = (_mask_share(mask, mk, bmean, (h, w, block, dt)) if bad is mk  # the mask alone: the same every frame
-                else bmean((~bad).astype(dt)))
-        valid = frac > 0
-        rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
-    return theta, mean_abs, mean_g, signed, valid, rho
+    return _block_result(theta, ct, st, mu, mv, mean_abs, mean_g, bad, mask, mk, bmean, (h, w, block, dt))
 
 
 def _block_sums(flow, mask, use_mask, y0, x0, block, skip):
