@@ -17,7 +17,7 @@ from click.testing import CliRunner
 
 from flowportrait.errors import FlowPortraitError, InputError
 from flowportrait.evaluate.datasets import load_csv
-from flowportrait.synthetic.composites import make_composite, walking_speed, write_composite
+from flowportrait.synthetic.composites import LANE_MARGIN, make_composite, quiet_lane, walking_speed, write_composite
 
 DRIFT = 1.0  # px/frame of the test footage
 
@@ -94,6 +94,34 @@ def test_counterflow_goes_against_the_lane(footage):
         assert np.sign(i["velocity"][0]) == -i["lane_direction"]
         assert abs(i["velocity"][0]) == pytest.approx(i["walking_speed"], rel=0.15)
     assert ds.clips[0].labels[0] == 1
+
+
+def test_counterflow_lane_goes_with_the_footage(footage):
+    """The footage drifts left everywhere: a lane going right would have the whole footage against it."""
+    ds = make_composite("counterflow", footage, n_clips=2, n_frames=90, seed=1)
+    assert {c.info["lane_direction"] for c in ds.clips} == {-1.0}  # (the drift: -1 px/frame in x)
+    assert len({c.info["lane_y"] for c in ds.clips}) == 1  # one lane for the camera
+    assert all(c.info["lane_against"] == 0.0 for c in ds.clips)
+
+
+def test_quiet_lane_avoids_the_band_walked_against(rng):
+    """Two halves of a real texture drifting 1 px/frame, the top one right, the bottom one left (known motion):
+    the lane lies inside one half, going its way, wherever it is drawn."""
+    from skimage import data
+
+    tex = data.camera()
+    T, H, W = 40, 144, 256
+    frames = np.zeros((T, H, W), np.uint8)
+    for t in range(T):
+        frames[t, :72] = tex[100:172, 200 - t:456 - t]
+        frames[t, 72:] = tex[300:372, 100 + t:356 + t]
+    for seed in range(4):
+        y, d, against = quiet_lane([frames], [1.0], np.random.default_rng(seed))
+        if d > 0:  # going right: within the top half
+            assert y + LANE_MARGIN <= 72
+        else:
+            assert y - LANE_MARGIN >= 72
+        assert against == [0.0]
 
 
 def test_walker_uturn_turns_back_on_a_half_circle(footage):

@@ -6,7 +6,9 @@ textured walkers (crops of a real photograph) crossing real frames of the CUHK
 Avenue training footage (``../shared/data/avenue-normal``) at the walking
 speed measured on those frames, and one walker walking the lane the other way
 at that speed, in view from the first frame in the first clip; a frame is
-abnormal while a quarter of that walker is in view. AUCs by
+abnormal while a quarter of that walker is in view. The lane's row and
+direction come from the footage's own flow, where its pedestrians do not walk
+against the lane (:func:`~flowportrait.synthetic.composites.quiet_lane`). AUCs by
 :func:`sklearn.metrics.roc_auc_score`.
 """
 
@@ -56,8 +58,9 @@ def test_the_direction_criterion_raises_no_alarm(counterflow):
         assert np.array_equal(a.anomaly, b.anomaly)
 
 
-@pytest.mark.xfail(strict=True, reason="frame AUC about 0.75-0.85 (docs/results/detector.md): the avenue footage's "
-                                       "own pedestrians walk the lane's rows both ways, unlabelled")
+@pytest.mark.xfail(strict=True, reason="frame AUC 0.88-0.98 over seeds 0-5, 0.90 at seed 0 (docs/results/detector.md): "
+                                       "the speed and turn criteria's values below 1 on normal frames outrank the "
+                                       "direction criterion's 0.7-0.8 on the walker's")
 def test_counterflow_frame_auc_reaches_the_target(counterflow):
     _, runs = counterflow
     assert _auc(runs["default"]) >= 0.95

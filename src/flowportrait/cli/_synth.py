@@ -47,7 +47,9 @@ def synth_command(scene, out_dir, frames, seed, size, fps, codec, background, cl
     Composited over real footage (--background, required): walkway: a textured
     patch with wheels (the "bike") crosses at 2-3x the walking speed measured
     in the footage, in view from the first frame in every other clip;
-    counterflow: a lane of walkers in one direction and one walker against it;
+    counterflow: a lane of walkers in one direction and one walker against it,
+    the lane's row and direction chosen from the footage's own flow where its
+    pedestrians do not walk against it (one lane for all the clips);
     walker_uturn: two lanes of walkers, one each way, and one walker turning
     back from one lane into the other on a half circle (abnormal while it moves on its
     arc, as in uturn), on its arc from the first frame in every other clip.

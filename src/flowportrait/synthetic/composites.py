@@ -12,7 +12,15 @@ Three scenes, each a set of clips cut from real footage of ordinary pedestrians
 ``"counterflow"`` (a walker against the flow)
     A lane of textured walkers crosses the footage in one direction at walking
     speed; one walker walks the lane the other way, at the same speed. In every
-    other clip it is in view from the first frame.
+    other clip it is in view from the first frame. The lane's row and direction
+    are the camera's, one for all the clips, chosen from the footage's own flow
+    (:func:`quiet_lane`): the band its walkers cover is one that the footage's
+    own pedestrians do not walk against, so the premise holds (one walker
+    against the lane, everyone else in its band with it). Recipe version 4;
+    before it (version 3) the lane's row was drawn at 45-75 % of the height and
+    its direction at random for each clip, and in most clips the footage's own
+    pedestrians walked against the lane in its band through the normal frames
+    (in Avenue they walk along those rows both ways), labelled normal.
 ``"walker_uturn"`` (a walker turning back, the thesis's U-turn on a walkway)
     Two lanes of textured walkers cross the footage at walking speed, one each
     way, ``UTURN_LANE_GAP`` = 40 px apart (a tall walker, 35 px, and room).
@@ -75,6 +83,7 @@ __all__ = [
     "make_composite",
     "write_composite",
     "walking_speed",
+    "quiet_lane",
     "VIDEO_SUFFIXES",
 ]
 
@@ -82,7 +91,7 @@ __all__ = [
 COMPOSITES: tuple[str, ...] = ("walkway", "counterflow", "walker_uturn")
 
 #: Version of the scenes' recipe, written to ``scene.json``: a change of it changes the frames or the labels.
-COMPOSITE_VERSION = 3
+COMPOSITE_VERSION = 4
 
 #: Default clips per dataset and frames per clip.
 DEFAULT_CLIPS = 6
@@ -105,10 +114,20 @@ BIKE_HEIGHT = 0.15
 #: Distance between the two lanes of ``walker_uturn`` in px (walkers are 22-35 px tall); the U-turn's
 #: radius is half of it.
 UTURN_LANE_GAP = 40.0
+#: Half the height of the counterflow lane's band in px: the counter-flow walker walks 6-10 px off the lane's
+#: row and walkers are at most 38 px tall (19 px each side), so the walkers' motion lies within 29 px of it.
+LANE_MARGIN = 29
+#: Frame pairs whose flow chooses the counterflow lane (a walker takes 200 frames or more to cross a clip at the
+#: working size: every 5th pair of a 150-frame clip sees each one several times).
+LANE_PAIRS = 30
+#: A frame pair holds a walker against the counterflow lane where at least this many pixels of the lane's band
+#: move against it (an 8 x 8 px cell, a quarter of the smallest walker's box, 26 x 11 px).
+LANE_OBJECT_PX = 64
 
 _LABEL_CONVENTION = {
     "walkway": "1 while at least a quarter of the fast patch (the bike) is in view",
-    "counterflow": "1 while at least a quarter of the counter-flow walker is in view",
+    "counterflow": "1 while at least a quarter of the counter-flow walker is in view (the lane's band chosen where "
+                   "the footage's own pedestrians do not walk against it)",
     "walker_uturn": "1 while the turning walker moves on its half-circle arc (its motion from the frame before "
                     "lies on the arc), frames [turn_start + 1, turn_end + 1), and at least a quarter of it is in view",
 }
@@ -318,12 +337,58 @@ def _lane(rng, src, T, W, y, direction, v_walk, jitter, keep=None) -> tuple[list
     return tracks, sprites
 
 
-def _counterflow_clip(bg: np.ndarray, present: bool, rng) -> tuple[np.ndarray, np.ndarray, dict]:
+def quiet_lane(clips, speeds, rng, pairs: int = LANE_PAIRS) -> tuple[float, float, list[float]]:
+    """The row and direction of a lane whose band the footage's own walkers do not walk against.
+
+    For each clip (``(T, H, W)`` uint8 frames of one camera, its walking speed
+    in ``speeds``), the horizontal Farneback flow of ``pairs`` frame pairs spread
+    over it (the parameters of :func:`walking_speed`); a pixel moves against a
+    lane going ``d`` (+1 right, -1 left) where ``-d dx`` exceeds half the
+    walking speed. Candidates: every row ``y`` at least ``LANE_MARGIN`` px from
+    the top and the bottom, both directions; the lane's band is the rows within
+    ``LANE_MARGIN`` px of ``y`` (where its walkers and the counter-flow walker
+    are drawn). A pair *holds a walker against the lane* where at least
+    ``LANE_OBJECT_PX`` pixels of the band move against it. The lane is drawn at
+    random among the candidates with the fewest such pairs over all the clips:
+    one lane for the camera, as a walkway is. Nothing is fitted to a detector.
+
+    Returns
+    -------
+    (row, direction, against)
+        ``against``: per clip, the share of its pairs that hold a walker against the lane.
+    """
+    H = int(clips[0].shape[1])
+    m = int(LANE_MARGIN)
+    if H <= 2 * m:
+        return (H - 1) / 2.0, float(rng.choice([-1.0, 1.0])), [float("nan")] * len(clips)
+    y = np.arange(m, H - m)
+    dirty = []
+    for frames, v_walk in zip(clips, speeds):
+        T = frames.shape[0]
+        ts = np.linspace(0, T - 2, min(pairs, T - 1)).astype(int)
+        d = np.zeros((2, len(y)))
+        for t in ts:
+            dx = cv2.calcOpticalFlowFarneback(frames[t], frames[t + 1], None, 0.5, 3, 15, 3, 5, 1.2, 0)[..., 0]
+            rows = np.stack([np.count_nonzero(-dx > 0.5 * v_walk, axis=1),  # against a lane going right
+                             np.count_nonzero(dx > 0.5 * v_walk, axis=1)])  # against a lane going left
+            cs = np.concatenate([np.zeros((2, 1)), np.cumsum(rows, axis=1)], axis=1)
+            d += (cs[:, y + m + 1] - cs[:, y - m]) >= LANE_OBJECT_PX
+        dirty.append(d / len(ts))
+    total = np.sum(dirty, axis=0)
+    best = np.flatnonzero(total.ravel() == total.min())
+    k, i = divmod(int(rng.choice(best)), len(y))
+    return float(y[i]), (1.0, -1.0)[k], [float(d[k, i]) for d in dirty]
+
+
+def _counterflow_clip(bg: np.ndarray, present: bool, rng, lane=None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """``lane``: ``(row, direction, against)`` of :func:`quiet_lane` (default: from this clip alone)."""
     T, H, W = bg.shape
     v_walk = walking_speed(bg)
     src = _gray_sample("camera")
-    lane_y = rng.uniform(0.45, 0.75) * H
-    lane_dir = float(rng.choice([-1.0, 1.0]))
+    if lane is None:
+        y, d, against = quiet_lane([bg], [v_walk], rng)
+        lane = (y, d, against[0])
+    lane_y, lane_dir, against = lane
     tracks, sprites = _lane(rng, src, T, W, lane_y, lane_dir, v_walk, 6.0)
     counter = _walker_sprite(rng, src)
     h, w = counter.shape[:2]
@@ -339,7 +404,7 @@ def _counterflow_clip(bg: np.ndarray, present: bool, rng) -> tuple[np.ndarray, n
             _composite(frames[t], sp, tr[t, 0], tr[t, 1], 0.0, 1.0)
         _composite(frames[t], counter, track[t, 0], track[t, 1], 0.0, 1.0)
     labels = (_visible(track, w, h, W, H) >= VISIBLE_FRACTION).astype(np.int8)
-    info = {"walking_speed": v_walk, "lane_y": lane_y, "lane_direction": lane_dir,
+    info = {"walking_speed": v_walk, "lane_y": lane_y, "lane_direction": lane_dir, "lane_against": against,
             "lane_walkers": len(tracks), "speed": float(c_speed), "velocity": v.tolist(),
             "object_size": [w, h], "present_from_start": bool(present), "onset": onset,
             "track": track.astype(np.float32)}
@@ -462,9 +527,14 @@ def make_composite(
     windows, src_fps, size, picked = _read_windows(sources, int(n_clips), int(n_frames), size, rng)
     fps = float(fps) if fps is not None else src_fps
     maker = {"walkway": _walkway_clip, "counterflow": _counterflow_clip, "walker_uturn": _uturn_clip}[name]
+    lanes = [None] * len(windows)
+    if name == "counterflow":  # one lane for the camera, chosen from the footage of every clip
+        y, d, against = quiet_lane(windows, [walking_speed(bg) for bg in windows], rng)
+        lanes = [(y, d, a) for a in against]
     clips = []
     for k, (bg, (src, start)) in enumerate(zip(windows, picked)):
-        frames, labels, info = maker(bg, k % 2 == 0, rng)
+        frames, labels, info = (maker(bg, k % 2 == 0, rng) if lanes[k] is None
+                                else maker(bg, k % 2 == 0, rng, lane=lanes[k]))
         info.update({"background": src, "background_start": start, "clip": k + 1})
         frames.setflags(write=False)
         labels.setflags(write=False)
