@@ -6,12 +6,20 @@ import functools
 
 import numpy as np
 
-__all__ = ["norm2", "median", "quantile", "by_identity", "fixed", "solve", "mean"]
+__all__ = ["norm2", "median", "quantile", "by_identity", "fixed", "solve", "mean", "einsum"]
 
 try:  # the gufunc behind np.linalg.solve
     from numpy.linalg import _umath_linalg as _linalg_gufuncs
 except ImportError:  # pragma: no cover - another numpy layout: np.linalg.solve itself
     _linalg_gufuncs = None
+
+try:  # what np.einsum calls without ``optimize`` (its default): the same sums without its Python wrapper
+    from numpy._core.multiarray import c_einsum as einsum
+except ImportError:  # pragma: no cover - numpy 1.x
+    try:
+        from numpy.core.multiarray import c_einsum as einsum
+    except ImportError:
+        einsum = np.einsum
 
 
 def fixed(a) -> bool:

@@ -8,7 +8,7 @@ from functools import lru_cache
 import numpy as np
 from scipy import special
 
-from .._numeric import solve
+from .._numeric import einsum, solve
 from .._validate import check_float_range, check_stack
 from ..errors import InputError
 from ..fits._data import STATUS_OK, FitResult, critical_points
@@ -165,7 +165,7 @@ def _chi2_crit(z: float) -> float:
 def _se(g: np.ndarray, cov: np.ndarray | None) -> np.ndarray:
     if cov is None:
         return np.zeros(g.shape[:-1])
-    v = np.einsum("ni,nij,nj->n", g, cov, g)
+    v = einsum("ni,nij,nj->n", g, cov, g)
     v[~(v > 0)] = 0.0  # NaN (failed fits) and round-off negatives
     return np.sqrt(v)
 
@@ -211,9 +211,9 @@ def _rule(A: np.ndarray, cov, ok: np.ndarray, uni: np.ndarray, tol: "Tolerances"
         t[:, 1] = bb
         t[:, 2] = c
         J = _TRACELESS
-        St = np.einsum("ij,njk,lk->nil", J, np.where(np.isfinite(cov), cov, 0.0), J) + _TINY_EYE3
+        St = einsum("ij,njk,lk->nil", J, np.where(np.isfinite(cov), cov, 0.0), J) + _TINY_EYE3
         with np.errstate(all="ignore"):
-            chi2 = np.einsum("ni,ni->n", t, solve(St, t[..., None])[..., 0])
+            chi2 = einsum("ni,ni->n", t, solve(St, t[..., None])[..., 0])
         zf = z if np.ndim(z) == 0 else float(z[0])
         crit = _chi2_crit(float(zf)) if one_z and n else np.vectorize(_chi2_crit, otypes=[np.float64])(z)
         t_stat = np.isfinite(chi2) & (chi2 <= crit)
@@ -471,9 +471,9 @@ def window_geometry(data) -> tuple[np.ndarray, np.ndarray]:
     w = (np.asarray(data.weights) > 0).astype(np.float64)
     P = np.asarray(data.positions, dtype=np.float64)
     sw = np.maximum(w.sum(1), 1.0)
-    c = np.einsum("nm,nmi->ni", w, P) / sw[:, None]
+    c = einsum("nm,nmi->ni", w, P) / sw[:, None]
     Q = P - c[:, None, :]
-    S = np.einsum("nm,nmi,nmj->nij", w, Q, Q) / sw[:, None, None]
+    S = einsum("nm,nmi,nmj->nij", w, Q, Q) / sw[:, None, None]
     return c, S
 
 
@@ -501,12 +501,12 @@ def _uniform_determined(A, b, C, geo, uni, tol) -> np.ndarray:
     c, S = geo[0][idx], geo[1][idx]
     Cs = np.where(np.isfinite(C[idx]), C[idx], 0.0)
     lam, V = np.linalg.eigh(_linear_metric(S))
-    Kh = np.einsum("nik,nk,njk->nij", V, np.sqrt(np.clip(lam, 0.0, None)), V)
+    Kh = einsum("nik,nk,njk->nij", V, np.sqrt(np.clip(lam, 0.0, None)), V)
     top = np.linalg.eigvalsh(Kh @ Cs @ Kh)[:, -1]
     delta = (tol.z + tol.determined) * np.sqrt(np.clip(top, 0.0, None))
     Ai = np.where(np.isfinite(A[idx]), A[idx], 0.0)
-    est = np.sqrt(np.clip(np.einsum("nij,njk,nik->n", Ai, S, Ai), 0.0, None))
-    vbar = np.einsum("nij,nj->ni", Ai, c) + b[idx]
+    est = np.sqrt(np.clip(einsum("nij,njk,nik->n", Ai, S, Ai), 0.0, None))
+    vbar = einsum("nij,nj->ni", Ai, c) + b[idx]
     out[idx] = est + delta <= tol.uniform * np.linalg.norm(vbar, axis=1)
     return out
 
@@ -532,7 +532,7 @@ def _has_power(A, C, typ, zr) -> np.ndarray:
     se_p = _se(np.broadcast_to(np.array([1.0, 0.0, 0.0, 1.0]), (n, 4)), C)
     se_D = _se(np.stack([2 * (a - d), 4 * c, 4 * bb, -2 * (a - d)], -1), C)
     J = np.array([[0.5, 0, 0, -0.5], [0, 1.0, 0, 0], [0, 0, 1.0, 0]])
-    se_t = np.sqrt(np.clip(np.linalg.eigvalsh(np.einsum("ij,njk,lk->nil", J, C, J))[:, -1], 0.0, None))
+    se_t = np.sqrt(np.clip(np.linalg.eigvalsh(einsum("ij,njk,lk->nil", J, C, J))[:, -1], 0.0, None))
     ok = np.ones(n, bool)
     ok[typ == IMPROPER_NODE] = (zr * se_D < p * p)[typ == IMPROPER_NODE]
     ok[typ == CENTER] = (zr * se_p < 2.0 * np.sqrt(np.clip(q, 0.0, None)))[typ == CENTER]
@@ -585,7 +585,7 @@ def vector_bound(A, cov, A_vec, cov_vec) -> np.ndarray:
     D = (D + np.swapaxes(D, 1, 2)) / 2.0
     ok = np.isfinite(D).all((1, 2))
     lam, V = np.linalg.eigh(np.where(ok[:, None, None], D, 0.0))
-    new = C[i] + np.einsum("nik,nk,njk->nij", V, np.clip(lam, 0.0, None), V)
+    new = C[i] + einsum("nik,nk,njk->nij", V, np.clip(lam, 0.0, None), V)
     # keep it positive definite: the tests solve with it
     new += (1e-9 * np.trace(new, axis1=1, axis2=2) / 4.0)[:, None, None] * np.eye(4)
     out[i] = np.where(ok[:, None, None], new, C[i])

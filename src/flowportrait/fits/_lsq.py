@@ -7,7 +7,7 @@ from functools import lru_cache
 import numpy as np
 from scipy import special
 
-from .._numeric import by_identity, norm2
+from .._numeric import by_identity, einsum, norm2
 from .._validate import check_float_range, check_positive_int
 from ._data import (
     COLLINEAR_RTOL,
@@ -96,7 +96,7 @@ class _Moments:
             self.Mv = np.stack([wv.sum(1), (wv * qx).sum(1), (wv * qy).sum(1)], 1)
             self.q = q
             self.X = None
-        self.vv = np.einsum("nm,nm->n", w, uu)
+        self.vv = einsum("nm,nm->n", w, uu)
 
     def predict(self, G: np.ndarray, e: np.ndarray):
         """``G q + e`` at every cell: two (n, M) arrays."""
@@ -153,16 +153,16 @@ def _solve_moments(M, m: np.ndarray):
     G = Cvq @ Sinv
     G[~good] = 0.0
     # Local model v = G (q - c) + vbar = G q + e; in pixels p = o + q.
-    e = vbar - np.einsum("nij,nj->ni", G, c)
+    e = vbar - einsum("nij,nj->ni", G, c)
     A = G
-    b = e - np.einsum("nij,nj->ni", G, M.o)
+    b = e - einsum("nij,nj->ni", G, M.o)
     np.copyto(b, np.where(sw[:, None] > 0, vbar, 0.0), where=~good[:, None])
     # Residual sums without per-cell predictions: RSS_t = sum w |v - vbar|^2,
     # RSS_a = RSS_t - sw tr(G S G^T).
     rss_t = np.maximum(M.vv - sw * (vbar**2).sum(1), 0.0)
     S = np.empty((len(sw), 2, 2))
     S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1] = Sxx, Sxy, Sxy, Syy
-    explained = sw * np.einsum("nij,njk,nik->n", G, S, G)
+    explained = sw * einsum("nij,njk,nik->n", G, S, G)
     rss_a = np.maximum(rss_t - explained, 0.0)
     return _Solution(None, A, b, G, e, Sinv, sw, m, status, rss_a, rss_t)
 
@@ -201,7 +201,7 @@ def _fit_quality(M: _Moments, w: np.ndarray, px: np.ndarray, py: np.ndarray) -> 
     np.sqrt(px, out=px)
     np.divide(cross, px, out=cross, where=px > 0)  # where |v| |pred| = 0 the cross product is 0 too
     sw = w.sum(1)
-    return 1.0 - np.einsum("nm,nm->n", w, cross) / np.where(sw > 0, sw, 1.0)
+    return 1.0 - einsum("nm,nm->n", w, cross) / np.where(sw > 0, sw, 1.0)
 
 
 @lru_cache(maxsize=4096)

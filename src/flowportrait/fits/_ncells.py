@@ -45,7 +45,7 @@ import numpy as np
 
 from .. import _jit
 from .._jit import njit
-from .._numeric import by_identity
+from .._numeric import by_identity, einsum
 
 __all__ = ["grid_of", "inflation", "MIN_EFFECTIVE_CELLS"]
 
@@ -148,7 +148,7 @@ def _lag_sums(E: np.ndarray, C: int, h: int) -> tuple[np.ndarray, np.ndarray]:
     k, n, m = E.shape
     col = (E[:, :, h:] * E[:, :, :-h]).reshape(k * n, m - h) @ _lag_weights(m // C, C, h)
     s = h * C
-    row = np.einsum("knm,knm->kn", E[:, :, s:], E[:, :, :-s])
+    row = einsum("knm,knm->kn", E[:, :, s:], E[:, :, :-s])
     return col.reshape(k, n), row
 
 
@@ -290,7 +290,7 @@ def _lag_statistics_planes(planes: np.ndarray, mask: np.ndarray, grid) -> np.nda
             np.copyto(E[:k], 0.0, where=~mask)
             E[k] = mask
     out = np.empty((n, N_LAG_STATS))
-    sq = np.einsum("knm,knm->kn", E, E)
+    sq = einsum("knm,knm->kn", E, E)
     out[:, 0] = sq[:k].sum(0)
     out[:, 1] = float(m) if full else sq[k]
     for h in (1, 2):
