@@ -380,10 +380,11 @@ def quiet_lane(clips, speeds, rng, pairs: int = LANE_PAIRS) -> tuple[float, floa
     return float(y[i]), (1.0, -1.0)[k], [float(d[k, i]) for d in dirty]
 
 
-def _counterflow_clip(bg: np.ndarray, present: bool, rng, lane=None) -> tuple[np.ndarray, np.ndarray, dict]:
-    """``lane``: ``(row, direction, against)`` of :func:`quiet_lane` (default: from this clip alone)."""
+def _counterflow_clip(bg: np.ndarray, present: bool, rng, lane=None, v_walk=None) -> tuple[np.ndarray, np.ndarray, dict]:
+    """``lane``: ``(row, direction, against)`` of :func:`quiet_lane` (default: from this clip alone); ``v_walk``:
+    the clip's :func:`walking_speed` when already measured."""
     T, H, W = bg.shape
-    v_walk = walking_speed(bg)
+    v_walk = walking_speed(bg) if v_walk is None else v_walk
     src = _gray_sample("camera")
     if lane is None:
         y, d, against = quiet_lane([bg], [v_walk], rng)
@@ -527,14 +528,14 @@ def make_composite(
     windows, src_fps, size, picked = _read_windows(sources, int(n_clips), int(n_frames), size, rng)
     fps = float(fps) if fps is not None else src_fps
     maker = {"walkway": _walkway_clip, "counterflow": _counterflow_clip, "walker_uturn": _uturn_clip}[name]
-    lanes = [None] * len(windows)
+    extra = [{} for _ in windows]
     if name == "counterflow":  # one lane for the camera, chosen from the footage of every clip
-        y, d, against = quiet_lane(windows, [walking_speed(bg) for bg in windows], rng)
-        lanes = [(y, d, a) for a in against]
+        speeds = [walking_speed(bg) for bg in windows]
+        y, d, against = quiet_lane(windows, speeds, rng)
+        extra = [{"lane": (y, d, a), "v_walk": v} for a, v in zip(against, speeds)]
     clips = []
     for k, (bg, (src, start)) in enumerate(zip(windows, picked)):
-        frames, labels, info = (maker(bg, k % 2 == 0, rng) if lanes[k] is None
-                                else maker(bg, k % 2 == 0, rng, lane=lanes[k]))
+        frames, labels, info = maker(bg, k % 2 == 0, rng, **extra[k])
         info.update({"background": src, "background_start": start, "clip": k + 1})
         frames.setflags(write=False)
         labels.setflags(write=False)
