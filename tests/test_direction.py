@@ -21,6 +21,7 @@ from flowportrait.detect._direction import (
     PRIOR,
     DirectionReference,
     TurnTracker,
+    line_significance,
     line_surprise,
     spot_motion,
     turn_evidence,
@@ -157,38 +158,50 @@ def test_wilson_upper_bound():
     assert wilson_upper(0, 0, 0.95) == 1.0
 
 
+def test_line_significance_is_the_binomial_tail_against_an_eighth():
+    from scipy.stats import binom
+
+    for n, N in ((0, 11), (1, 20), (3, 40), (7, 30)):
+        p = binom.cdf(n, N, 1 / 8)  # at most n of N places going the spot's way, were its share one sector's
+        assert line_significance(n, N, 0.95) == pytest.approx(np.log(p) / np.log(0.05), rel=1e-9)
+    assert line_significance(0, 23, 0.95) > 1.0 > line_significance(0, 22, 0.95)  # rejected at 95 % from 23 on
+    assert line_significance(0.0, 0.0, 0.95) == 0.0  # no evidence
+    a, b = line_significance(np.array([2.0, 2.5, 3.0]), 30.0, 0.95)[:2], line_significance(3.0, 30.0, 0.95)
+    assert a[0] > a[1] > b  # continuous and decreasing in the places going its way
+
+
 def test_line_surprise_counts_the_motion_along_the_line_of_motion():
     """A band of cells moving right, one cell in it moving left: by hand, the left-mover's line (its row, pooled
     over the three rows) holds 13 places fully moving right and the two edge places two-thirds (zero padding),
     outside its own cells (2 steps either way); none moves left."""
     sec = np.zeros((3, 20), np.int8)
     sec[1, 10] = 4
-    got = line_surprise(sec, 0.05, 0.95)
+    got = line_surprise(sec, 0.95)
     N = 13 + 2 * 6 / 9
-    assert got[1, 10] == pytest.approx(np.log(_wilson(0.0, N)) / np.log(0.05))
+    assert got[1, 10] == pytest.approx(N * np.log(7 / 8) / np.log(0.05))  # P(0 of N | an eighth): (7/8)^N
     assert got[1, 3] < 0.05  # the right-movers: their line holds their own direction
     sec[:] = -1
     sec[1, 10] = 4
-    assert line_surprise(sec, 0.05, 0.95)[1, 10] == 0.0  # alone on its line: no evidence, no surprise
+    assert line_surprise(sec, 0.95)[1, 10] == 0.0  # alone on its line: no evidence, no surprise
     sec[1, :5] = 0  # ... and five right-movers: 0 of 5 / 3 places bounds the share at 0.62, no lane
-    assert line_surprise(sec, 0.05, 0.95)[1, 10] == 0.0
+    assert line_surprise(sec, 0.95)[1, 10] == 0.0
     wide = np.full((3, 30), -1, np.int8)
     wide[1, 20] = 4
     wide[:, :8] = 0  # 8 columns moving right, far from it: 8 - 1/3 places, 0 of them bounds the share at 0.26
-    assert line_surprise(wide, 0.05, 0.95)[1, 20] == 0.0  # not below a quarter (LINE_SHARE): no lane yet
+    assert line_surprise(wide, 0.95)[1, 20] == 0.0  # not below a quarter (LINE_SHARE): no lane yet
     wide[:, :9] = 0  # 9 - 1/3 places: 0.24, a lane against it
-    assert line_surprise(wide, 0.05, 0.95)[1, 20] == pytest.approx(np.log(_wilson(0.0, 9 - 1 / 3)) / np.log(0.05))
+    assert line_surprise(wide, 0.95)[1, 20] == pytest.approx((9 - 1 / 3) * np.log(7 / 8) / np.log(0.05))
     vertical = np.full((20, 3), 2, np.int8)
     vertical[10, 1] = 6  # up, in a column moving down: the same count on its line (the column)
-    assert line_surprise(vertical, 0.05, 0.95)[10, 1] == pytest.approx(got[1, 10])
+    assert line_surprise(vertical, 0.95)[10, 1] == pytest.approx(got[1, 10])
     vertical[:] = 0
     vertical[10, 1] = 2  # down, in a column moving right: crossing motion says nothing of its line's way
-    assert line_surprise(vertical, 0.05, 0.95)[10, 1] == 0.0
+    assert line_surprise(vertical, 0.95)[10, 1] == 0.0
     field = np.zeros((20, 20), np.int8)  # everything moving right ...
     field[10, 10] = 4  # ... one cell left: its line, the row, holds as many places as the diagonals through it
-    against = line_surprise(field, 0.05, 0.95)[10, 10]
+    against = line_surprise(field, 0.95)[10, 10]
     field[10, 10] = 3  # 45 degrees off the left: the right-movers on its line (the rising diagonal) weigh cos 45
-    off = line_surprise(field, 0.05, 0.95)[10, 10]
+    off = line_surprise(field, 0.95)[10, 10]
     assert 0.0 < off < against
 
 

@@ -45,10 +45,12 @@ from statistics import NormalDist
 
 import cv2
 import numpy as np
+from scipy import special
 
 from .._numeric import median
 
 __all__ = ["N_SECTORS", "PRIOR", "SPOT", "box3", "spot_sums", "spot_motion", "wilson_upper", "line_surprise",
+           "line_significance",
            "DirectionReference", "type_surprise", "TurnTracker", "turn_evidence"]
 
 #: Direction sectors of the spot histograms.
@@ -137,7 +139,7 @@ _ALONG = np.cos(2 * np.pi * (np.arange(N_SECTORS)[:, None] - np.arange(N_SECTORS
 _ALONG = np.hstack([np.abs(_ALONG), _ALONG]) / 9.0
 
 
-def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) -> np.ndarray:
+def line_surprise(sector: np.ndarray, confidence: float) -> np.ndarray:
     """Each coherent spot's surprise at its direction among the motion along its line, now.
 
     The line is the field's cells along the spot's direction (both ways, the
@@ -148,14 +150,18 @@ def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) 
     angle between them: 1 with or against it, 0 across it: an object that
     crosses the line says nothing about which way it goes); the spot's
     direction's share of it is the part moving its way (``max(cos, 0)``).
-    1 at ``rare_frequency``, 0 where the spot does not move coherently.
+    Where the line bounds that share below ``LINE_SHARE`` (its upper Wilson
+    bound at ``confidence``), the spot's value is the evidence's significance
+    against that share (:func:`line_significance`): 1 where it rejects it at
+    ``confidence`` (a lane of some 23 places against the spot); 0 where the
+    spot does not move coherently or its line holds no lane against it.
 
     Parameters
     ----------
     sector : (h, w) int
         Each spot's sector (:func:`spot_motion`), -1 where it does not move coherently.
-    rare_frequency, confidence : float
-        See :func:`wilson_upper`.
+    confidence : float
+        One-sided confidence of the line's test (``direction_confidence``).
     """
     sector = np.asarray(sector)
     H, W = sector.shape
@@ -182,8 +188,30 @@ def line_surprise(sector: np.ndarray, rare_frequency: float, confidence: float) 
     N = np.maximum(a, 0.0)
     n = np.clip(0.5 * (a + b), 0.0, N)  # max(cos, 0) = (|cos| + cos) / 2
     u = wilson_upper(n, N, confidence)
-    out[flat] = np.where(u <= LINE_SHARE, np.log(u) / np.log(rare_frequency), 0.0)
+    out[flat] = np.where(u <= LINE_SHARE, line_significance(n, N, confidence), 0.0)
     return out.reshape(H, W)
+
+
+#: The null of the line's significance: the spot's way holds the share of one direction sector of the eight
+#: (an ordinary direction of its line). ``LINE_SHARE`` decides whether the line holds a lane against the spot at all.
+LINE_NULL = 1.0 / N_SECTORS
+
+
+def line_significance(n, N, confidence: float):
+    """The line's evidence against its spot's direction, as its significance: ``log p / log(1 - confidence)``.
+
+    ``p`` is the probability of at most ``n`` of ``N`` places along the line
+    going the spot's way if that way held ``LINE_NULL`` (1/8) of the line's
+    motion (a binomial tail, continuous in ``n`` through the regularized
+    incomplete beta function); 1 where the evidence rejects that null at
+    ``confidence`` (0 of 23 places at 95 %: 0.875^23 = 0.046, a significance
+    of 1.03), 0 where it says nothing (``p = 1``).
+    """
+    n = np.asarray(n, float)
+    N = np.asarray(N, float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        p = np.where(N - n > 1e-9, special.betainc(np.maximum(N - n, 1e-9), n + 1.0, 1.0 - LINE_NULL), 1.0)
+    return np.log(np.clip(p, 1e-300, 1.0)) / np.log(1.0 - float(confidence))
 
 
 #: Cells per side of a spot (16 px at ``block = 8``): the largest square inside one walker at the working size

@@ -424,7 +424,7 @@ class SceneScorer:
             if "type" in self._use:  # portrait type rare for the window, among the frames it moved in
                 crit[2] = type_surprise(self._type_counts, typ, typ_moving, self._type_evidence, cfg.rare_frequency)
         if "direction" in self._use:  # a direction rare for its line, from the first frame, or (learnt) for its place
-            surprise = line_surprise(sector, cfg.rare_frequency, cfg.direction_confidence)
+            surprise = line_surprise(sector, cfg.direction_confidence)
             if self._learned is not None:
                 surprise = np.maximum(surprise, self._dirref.surprise(sector, cfg.direction_prior, cfg.rare_frequency,
                                                                       cfg.direction_confidence))
