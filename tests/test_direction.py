@@ -227,13 +227,15 @@ def test_turn_tracker_measures_a_steady_turn(rate_deg):
 
 def test_turn_tracker_adds_up_a_whole_u_turn_and_drops_when_it_ends():
     """20 frames east, a U-turn of 4 degrees a frame (45 frames, 180 degrees), 20 frames west: the whole turn
-    (not the 48 degrees of one 12-frame window) while it turns, nothing within a few frames of its end."""
+    (not the 48 degrees of one 12-frame window) while it turns, nothing from two frames after its end (the last
+    quarter of the window turned less than half the window's rate; the last half still turned more)."""
     heading = np.radians(4.0) * np.clip(np.arange(85) - 20, 0, 45)
     out = [o.max() for o in _turn_out(_blob_stream(heading))]
     assert np.degrees(out[65]) == pytest.approx(180.0, abs=1.0)  # frame 65: the last step of the turn
     assert np.degrees(out[40]) == pytest.approx(80.0, abs=1.0)  # on the way: the heading so far
     assert max(out[:22]) == 0.0  # straight, and a turn within the direction error (4 degrees)
-    assert max(out[69:]) == 0.0  # four frames after its end
+    assert np.degrees(out[66]) == pytest.approx(180.0, abs=1.0)  # one frame after: still turning in the flow's terms
+    assert max(out[67:]) == 0.0  # two frames after its end
     # the criterion: octaves above the direction error, 1 at turn_angle, the U-turn log(36) / log(12) at 60
     assert turn_evidence(out[65], np.radians(60.0)) == pytest.approx(np.log(180.0 / 5.0) / np.log(12.0), rel=0.01)
 

@@ -374,6 +374,13 @@ TURN_KEEP = 0.5
 #: changes from frame to frame (1.4826 x their median absolute deviation / sqrt(2)), which neither a steady
 #: rate nor the start of a turn within the window (one change) inflate.
 TURN_SIGNIFICANCE = 3.0
+#: Turning now: the last ``TURN_NOW`` of the window (a quarter, 3 frames of a 12-frame window) turned at least the
+#: window's mean rate over it less ``TURN_NOW_ERRORS`` robust standard errors of its steps (or, where the steps
+#: hardly scatter, at least ``TURN_KEEP`` of that rate). Where it did not, the turn is not counted in this frame
+#: but goes on (its start stays): the end of a turn counts within a quarter of a window, not half of one, and a
+#: noisy step on the arc costs that frame's value, not the turn's start.
+TURN_NOW = 0.25
+TURN_NOW_ERRORS = 1.5
 #: A neighbourhood whose cells nearly all move (more than this share) lies inside a larger moving body (a face,
 #: a hand close to the camera): its motion is a part of that body's, not an object's path, and is not followed.
 TURN_FILL = 0.9
@@ -404,8 +411,11 @@ class TurnTracker:
     run's first window. An object turning at a steady rate (a vehicle making a
     U-turn, at any rate its flow resolves) adds up to its whole turn (180
     degrees); a walker's gait, two objects in turn or a straight motion start
-    none; the angle drops to 0 within a few frames once the turning ends, and a
-    turn that is interrupted starts again. No look-ahead.
+    none. The angle is counted in a frame only while the motion turns now (its
+    last ``TURN_NOW`` of the window near the window's rate, ``TURN_NOW_ERRORS``):
+    it drops to 0 within a quarter of a window once the turning ends, a noisy
+    step costs that frame only, and a turn that is interrupted starts again. No
+    look-ahead.
     """
 
     def __init__(self, shape: tuple[int, int], frames: int):
@@ -420,6 +430,7 @@ class TurnTracker:
         self._base = np.zeros(n)  # the direction at the start of the current turn
         self._way = np.zeros(n)  # the sense of the current turn (+1, -1; 0: none)
         self._half = max(1, int(round(0.5 * self.frames)))
+        self._now = max(1, int(round(TURN_NOW * self.frames)))
         t = np.arange(self.frames + 1) - self.frames / 2.0
         self._t = t / (t ** 2).sum()
         self._tt = t
@@ -459,6 +470,7 @@ class TurnTracker:
         recent = (h[-1] - h[-1 - self._half]) * way  # the last half's turn, the window's way positive
         turning = (np.abs(net) > TURN_RESIDUAL) & (recent * F >= TURN_KEEP * np.abs(net) * self._half)
         sel = np.flatnonzero(turning)  # the tests of the whole window only where the cheap ones hold
+        now = np.zeros(len(idx), bool)
         if sel.size:
             hs = h[:, sel]
             hc = hs - hs.mean(0)
@@ -468,12 +480,17 @@ class TurnTracker:
             # the robust standard deviation of a step
             spread = (1.4826 / np.sqrt(2.0)) * median(np.abs(change - median(change, axis=0)), axis=0)
             turning[sel] = steady & (np.abs(net[sel]) >= TURN_SIGNIFICANCE * spread * np.sqrt(F))
+            # ... and turning now: the last quarter's turn against the window's rate and the steps' noise
+            q = self._now
+            last = (hs[-1] - hs[-1 - q]) * way[sel]
+            rate = np.abs(net[sel]) * q / F  # the window's mean rate over the last quarter
+            now[sel] = turning[sel] & (last >= np.minimum(rate - TURN_NOW_ERRORS * spread * np.sqrt(q), TURN_KEEP * rate))
         go_on = turning & (way == self._way[idx])  # the turn goes on: its start stays
         base = np.where(go_on, self._base[idx], h[0])
         self._base[idx] = base
         self._way[:] = 0.0
         self._way[idx] = np.where(turning, way, 0.0)
-        out[idx] = np.where(turning, np.abs(h[-1] - base), 0.0)
+        out[idx] = np.where(now, np.abs(h[-1] - base), 0.0)
         return out.reshape(self.shape)
 
 
