@@ -374,7 +374,8 @@ TURN_KEEP = 0.5
 #: changes from frame to frame (1.4826 x their median absolute deviation / sqrt(2)), which neither a steady
 #: rate nor the start of a turn within the window (one change) inflate.
 TURN_SIGNIFICANCE = 3.0
-#: Turning now: the last ``TURN_NOW`` of the window (a quarter, 3 frames of a 12-frame window) turned at least the
+#: Turning now, once a turn has gone on for half a window (the window's last half inside it, as ``TURN_KEEP``
+#: reads it): the last ``TURN_NOW`` of the window (a quarter, 3 frames of a 12-frame window) turned at least the
 #: window's mean rate over it less ``TURN_NOW_ERRORS`` robust standard errors of its steps (or, where the steps
 #: hardly scatter, at least ``TURN_KEEP`` of that rate). Where it did not, the turn is not counted in this frame
 #: but goes on (its start stays): the end of a turn counts within a quarter of a window, not half of one, and a
@@ -411,11 +412,11 @@ class TurnTracker:
     run's first window. An object turning at a steady rate (a vehicle making a
     U-turn, at any rate its flow resolves) adds up to its whole turn (180
     degrees); a walker's gait, two objects in turn or a straight motion start
-    none. The angle is counted in a frame only while the motion turns now (its
-    last ``TURN_NOW`` of the window near the window's rate, ``TURN_NOW_ERRORS``):
-    it drops to 0 within a quarter of a window once the turning ends, a noisy
-    step costs that frame only, and a turn that is interrupted starts again. No
-    look-ahead.
+    none. Once a turn has gone on for half a window, its angle is counted in a
+    frame only while the motion turns now (the last ``TURN_NOW`` of the window
+    near the window's rate, ``TURN_NOW_ERRORS``): it drops to 0 within a quarter
+    of a window once the turning ends, a noisy step costs that frame only, and
+    a turn that is interrupted starts again. No look-ahead.
     """
 
     def __init__(self, shape: tuple[int, int], frames: int):
@@ -431,6 +432,7 @@ class TurnTracker:
         self._way = np.zeros(n)  # the sense of the current turn (+1, -1; 0: none)
         self._half = max(1, int(round(0.5 * self.frames)))
         self._now = max(1, int(round(TURN_NOW * self.frames)))
+        self._len = np.zeros(n, np.int64)  # frames of the current turn
         t = np.arange(self.frames + 1) - self.frames / 2.0
         self._t = t / (t ** 2).sum()
         self._tt = t
@@ -462,6 +464,7 @@ class TurnTracker:
         idx = np.flatnonzero(self._run >= F)  # followed for a whole window (none before F + 1 frames)
         if idx.size == 0:
             self._way[:] = 0.0
+            self._len[:] = 0
             return out.reshape(self.shape)
         order = (self._pushed + np.arange(F + 1)) % (F + 1)  # oldest first
         h = self._ring[order][:, idx]
@@ -490,6 +493,10 @@ class TurnTracker:
         self._base[idx] = base
         self._way[:] = 0.0
         self._way[idx] = np.where(turning, way, 0.0)
+        length = np.where(go_on, self._len[idx] + 1, turning.astype(np.int64))
+        self._len[:] = 0
+        self._len[idx] = length
+        now |= turning & (length < self._half)  # a turn younger than half a window: its window's tests alone
         out[idx] = np.where(now, np.abs(h[-1] - base), 0.0)
         return out.reshape(self.shape)
 
