@@ -20,7 +20,8 @@ from ._data import (
 )
 from .. import _jit
 from .._jit import njit
-from ._ncells import N_LAG_STATS, _lag_weights_padded, _lag_window, grid_of, grid_positions, inflation_planes
+from ._ncells import (N_LAG_STATS, _lag_weights_padded, _lag_window, _residual_statistics, grid_of, grid_positions,
+                      inflation_from_groups, lag_statistics)
 from .interface import register
 
 __all__ = ["fit_lsq", "fit_irls", "fit_lsq_stacked"]
@@ -249,22 +250,39 @@ def _finish_groups(name, groups, sol, alpha, extras, effective_cells=True):
     exact = rss_a_c <= floor
     denom = np.maximum(rss_a_c, floor) / np.maximum(df2, 1)
     denom = np.where(denom > 0, denom, np.finfo(float).tiny)  # windows without motion
-    infl = np.ones(n)
     fit = np.empty(n)
+    stats, grids, covered = [], [], 0  # the lag statistics of the groups on a grid, their grids
     start = 0
     for data, w, M in groups:
         sl = slice(start, start + data.n_windows)
         start = sl.stop
         px, py = M.predict(sol.G[sl], sol.e[sl])
         # Spatially correlated errors: variance inflation f, M_eff = m / f cells.
-        if effective_cells:
-            g = good[sl]
-            used = (w > 0) & g[:, None]
-            res = np.empty((2,) + px.shape)  # the components' residuals, as a (n, M, 2) view
-            np.subtract(M.u, px, out=res[0])
-            np.subtract(M.v, py, out=res[1])
-            infl[sl] = np.where(g & ~exact[sl], inflation_planes(res, used, M.L), 1.0)
+        grid = grid_of(M.L) if effective_cells and data.n_windows else None
+        if grid is not None:
+            used = (w > 0) & good[sl][:, None]
+            if _jit.use():
+                res = np.empty(px.shape + (2,))
+                np.subtract(M.u, px, out=res[..., 0])
+                np.subtract(M.v, py, out=res[..., 1])
+                stats.append(lag_statistics(res, used, grid))
+            else:
+                stats.append(_residual_statistics(M.u, px, M.v, py, used, grid))
+            grids.append((sl, grid[0], grid[1]))
+            covered += data.n_windows
         fit[sl] = _fit_quality(M, data.weights, px, py)
+    infl = np.ones(n)
+    if stats:  # one pass of the inflation's steps over the groups' rows (the radial sums per group)
+        f = inflation_from_groups(stats[0] if len(stats) == 1 else np.concatenate(stats),
+                                  [(sl.stop - sl.start, R, C) for sl, R, C in grids])
+        if covered == n:  # every row, in order
+            infl = np.where(good & ~exact, f, 1.0)
+        else:
+            start = 0
+            for sl, _, _ in grids:
+                k = sl.stop - sl.start
+                infl[sl] = np.where(good[sl] & ~exact[sl], f[start:start + k], 1.0)
+                start += k
     m_eff = m / infl
     df2_eff = np.maximum(np.floor(2 * m_eff - 6), 1).astype(np.int64)
     F = np.maximum(rss_t_c - rss_a_c, 0.0) / 4.0 / denom

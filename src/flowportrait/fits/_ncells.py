@@ -289,15 +289,41 @@ def _lag_statistics_planes(planes: np.ndarray, mask: np.ndarray, grid) -> np.nda
         if not full:
             np.copyto(E[:k], 0.0, where=~mask)
             E[k] = mask
+    return _lag_sums_of(E, k, full, R, C)
+
+
+def _residual_statistics(u, px, v, py, mask: np.ndarray, grid) -> np.ndarray:
+    """:func:`lag_statistics` of the residuals ``u - px``, ``v - py`` (n, M) each: the two components
+    subtracted straight into the stack the lag sums read (the numbers of :func:`_lag_statistics_planes`)."""
+    R, C, flat = grid
+    n, m = mask.shape
+    full = bool(mask.all())
+    if _order(flat) is not None:  # cells not in grid order: the general path
+        res = np.empty((2, n, m))
+        np.subtract(u, px, out=res[0])
+        np.subtract(v, py, out=res[1])
+        return _lag_statistics_planes(res, mask, grid)
+    E = np.empty((2 + (not full), n, m))
+    np.subtract(u, px, out=E[0])
+    np.subtract(v, py, out=E[1])
+    if not full:
+        np.copyto(E[:2], 0.0, where=~mask)
+        E[2] = mask
+    return _lag_sums_of(E, 2, full, R, C)
+
+
+def _lag_sums_of(E: np.ndarray, k: int, full: bool, R: int, C: int) -> np.ndarray:
+    """The :func:`lag_statistics` columns of the stack ``E`` (``k`` components, then the mask unless ``full``)."""
+    n, m = E.shape[1:]
     out = np.empty((n, N_LAG_STATS))
     sq = einsum("knm,knm->kn", E, E)
-    out[:, 0] = sq[:k].sum(0)
+    np.add.reduce(sq[:k], 0, out=out[:, 0])
     out[:, 1] = float(m) if full else sq[k]
     for h in (1, 2):
         col, row = _lag_sums(E, C, h)
         o = 2 + 4 * (h - 1)
-        out[:, o] = col[:k].sum(0)
-        out[:, o + 2] = row[:k].sum(0)
+        np.add.reduce(col[:k], 0, out=out[:, o])
+        np.add.reduce(row[:k], 0, out=out[:, o + 2])
         if full:
             out[:, o + 1], out[:, o + 3] = float(R * (C - h)), float((R - h) * C)
         else:
@@ -312,6 +338,13 @@ def _radial_rmax(R: int, C: int) -> int:
 
 def inflation_from_statistics(S: np.ndarray, R: int, C: int) -> np.ndarray:
     """The inflation ``f`` of every window from its :func:`lag_statistics` ``S`` on an ``R x C`` grid."""
+    return inflation_from_groups(S, [(S.shape[0], R, C)])
+
+
+def inflation_from_groups(S: np.ndarray, grids) -> np.ndarray:
+    """:func:`inflation_from_statistics` of stacked groups of windows: ``grids`` lists ``(n_windows, R, C)``
+    of the groups of rows of ``S`` in order. Every step is elementwise per window but the radial sum,
+    which runs per group (its rings are the group's): row for row the numbers of separate calls."""
     n = S.shape[0]
     g0, cnt0 = S[:, 0], S[:, 1]
     ok = g0 > 0
@@ -323,7 +356,15 @@ def inflation_from_statistics(S: np.ndarray, R: int, C: int) -> np.ndarray:
     rho += np.divide(L[..., 2], cr, out=np.zeros((n, 2)), where=cr > 0)
     rho /= (2.0 * gam0)[:, None]
     # rows and columns pooled: an isotropic correlation
-    f = _radial_sum(rho[:, 0], rho[:, 1], _radial_rmax(R, C))
+    if len(grids) == 1:
+        f = _radial_sum(rho[:, 0], rho[:, 1], _radial_rmax(grids[0][1], grids[0][2]))
+    else:
+        f = np.empty(n)
+        start = 0
+        for k, R, C in grids:
+            sl = slice(start, start + k)
+            start = sl.stop
+            f[sl] = _radial_sum(rho[sl, 0], rho[sl, 1], _radial_rmax(R, C))
     cap = np.maximum(cnt0 / MIN_EFFECTIVE_CELLS, 1.0)
     return np.where(ok, np.minimum(np.maximum(f, 1.0), cap), 1.0)
 
