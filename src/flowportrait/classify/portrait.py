@@ -432,7 +432,7 @@ def classify_types(result: FitResult) -> PortraitTypes:
     A = np.asarray(result.A, dtype=np.float64).reshape(-1, 2, 2)
     n = A.shape[0]
     cov = None if result.cov is None else np.asarray(result.cov, dtype=np.float64).reshape(n, 4, 4)
-    ok = (np.asarray(result.status).reshape(n) == STATUS_OK) & np.isfinite(A).all(axis=(1, 2))
+    ok = (np.asarray(result.status).reshape(n) == STATUS_OK) & np.logical_and.reduce(np.isfinite(A), (1, 2))
     uni = np.zeros(n, bool) if result.uniform is None else np.asarray(result.uniform, bool).reshape(n)
     typ = _rule(A, cov, ok, uni, _DEFAULT_TOLERANCES)[0]
     return PortraitTypes(typ, _type_critical_points(A, result.b, typ))

@@ -20,6 +20,8 @@ except ImportError:  # pragma: no cover - a package without them
 
 __all__ = ["OrientationField", "dominant_orientation"]
 
+_clip = getattr(np, "_core", getattr(np, "core", None)).umath.clip
+
 
 @dataclass(frozen=True)
 class OrientationField:
@@ -537,7 +539,7 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
     theta, mean_abs, mean_g, signed, valid, rho = _block_stats_numpy(flow, block, h, w, mask)
     moving = mean_g > 0
     coherence = np.divide(mean_abs, mean_g, out=np.zeros((h, w)), where=moving)
-    np.clip(coherence, 0.0, 1.0, out=coherence)
+    _clip(coherence, 0.0, 1.0, out=coherence)  # the ufunc behind np.clip
     direction = np.where(signed < 0, theta + np.pi, theta)
     direction = np.arctan2(np.sin(direction), np.cos(direction))
     theta = np.mod(theta, np.pi, out=theta)

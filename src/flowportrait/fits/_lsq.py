@@ -29,6 +29,8 @@ __all__ = ["fit_lsq", "fit_irls", "fit_lsq_stacked"]
 #: Relative noise floor: residuals below ``NOISE_FLOOR * rms|v|`` count as exact.
 NOISE_FLOOR = 1e-6
 
+_TINY = np.finfo(float).tiny
+
 
 def _layout(data: WindowData):
     """Offsets (n, 2) and shared layout (M, 2) of the windows, or (offsets, None) if they differ."""
@@ -160,7 +162,7 @@ def _solve_moments(M, m: np.ndarray):
     np.copyto(b, np.where(sw[:, None] > 0, vbar, 0.0), where=~good[:, None])
     # Residual sums without per-cell predictions: RSS_t = sum w |v - vbar|^2,
     # RSS_a = RSS_t - sw tr(G S G^T).
-    rss_t = np.maximum(M.vv - sw * (vbar**2).sum(1), 0.0)
+    rss_t = np.maximum(M.vv - sw * np.add.reduce(vbar**2, 1), 0.0)
     S = np.empty((len(sw), 2, 2))
     S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1] = Sxx, Sxy, Sxy, Syy
     explained = sw * einsum("nij,njk,nik->n", G, S, G)
@@ -201,7 +203,7 @@ def _fit_quality(M: _Moments, w: np.ndarray, px: np.ndarray, py: np.ndarray) -> 
     px *= M.uu  # |v|^2 |pred|^2
     np.sqrt(px, out=px)
     np.divide(cross, px, out=cross, where=px > 0)  # where |v| |pred| = 0 the cross product is 0 too
-    sw = w.sum(1)
+    sw = np.add.reduce(w, 1)
     return 1.0 - einsum("nm,nm->n", w, cross) / np.where(sw > 0, sw, 1.0)
 
 
@@ -212,7 +214,7 @@ def _f_crit_one(alpha: float, df2: int) -> float:
 
 def _f_critical(alpha: float, df2: np.ndarray, top: int) -> np.ndarray:
     """Upper ``alpha`` quantiles of ``F(4, df2)`` for integer ``df2`` in ``1 .. top`` (a cached table)."""
-    top = max(int(df2.max()) if df2.size else 1, int(top), 1)
+    top = max(int(np.maximum.reduce(df2)) if df2.size else 1, int(top), 1)
     return _f_table(alpha, top)[df2 - 1]
 
 
@@ -249,7 +251,7 @@ def _finish_groups(name, groups, sol, alpha, extras, effective_cells=True):
     floor = (NOISE_FLOOR**2) * ms_v * np.maximum(m, 1)
     exact = rss_a_c <= floor
     denom = np.maximum(rss_a_c, floor) / np.maximum(df2, 1)
-    denom = np.where(denom > 0, denom, np.finfo(float).tiny)  # windows without motion
+    denom = np.where(denom > 0, denom, _TINY)  # windows without motion
     fit = np.empty(n)
     stats, grids, covered = [], [], 0  # the lag statistics of the groups on a grid, their grids
     start = 0
@@ -585,11 +587,12 @@ def fit_lsq_stacked(datas, *, alpha: float = 1e-3, effective_cells: bool = True)
     overhead once (the streaming detector fits its windows and the whole
     frame together).
     """
-    alpha = check_float_range("alpha", alpha, 0.0, 1.0, lo_open=True, hi_open=True)
+    if not (type(alpha) is float and 0.0 < alpha < 1.0):  # (the usual float in range needs no more checks)
+        alpha = check_float_range("alpha", alpha, 0.0, 1.0, lo_open=True, hi_open=True)
     if _jit.use() and all(_layout(d)[1] is not None for d in datas):
         return _fit_lsq_compiled(datas, alpha, bool(effective_cells))
     parts = [_Moments(d, d.weights) for d in datas]
-    m = np.concatenate([(d.weights > 0).sum(1) for d in datas])
+    m = np.concatenate([np.add.reduce(d.weights > 0, 1) for d in datas])
     sol = _solve_moments(parts[0] if len(parts) == 1 else _Stacked(parts), m)
     return _finish_groups("lsq", [(d, d.weights, p) for d, p in zip(datas, parts)], sol, alpha, {},
                           bool(effective_cells))

@@ -297,7 +297,7 @@ def _residual_statistics(u, px, v, py, mask: np.ndarray, grid) -> np.ndarray:
     subtracted straight into the stack the lag sums read (the numbers of :func:`_lag_statistics_planes`)."""
     R, C, flat = grid
     n, m = mask.shape
-    full = bool(mask.all())
+    full = bool(np.logical_and.reduce(mask, None))
     if _order(flat) is not None:  # cells not in grid order: the general path
         res = np.empty((2, n, m))
         np.subtract(u, px, out=res[0])
