@@ -127,14 +127,21 @@ def _solve(data: WindowData, w: np.ndarray):
 def _solve_moments(M, m: np.ndarray):
     """The closed-form solution of every window from its moments ``M`` (``Mw, Mu, Mv, vv, o``) and cell counts ``m``."""
     sw = M.Mw[:, 0]
+    n = len(sw)
     safe = np.where(sw > 0, sw, 1.0)
-    c = M.Mw[:, 1:3] / safe[:, None]
-    vbar = np.empty((len(sw), 2))
-    vbar[:, 0] = M.Mu[:, 0] / safe
-    vbar[:, 1] = M.Mv[:, 0] / safe
-    Sxx = M.Mw[:, 3] / safe - c[:, 0] ** 2
-    Sxy = M.Mw[:, 4] / safe - c[:, 0] * c[:, 1]
-    Syy = M.Mw[:, 5] / safe - c[:, 1] ** 2
+    per = safe[:, None]
+    c = M.Mw[:, 1:3] / per
+    W = M.Mw[:, 3:6] / per  # E[x^2], E[xy], E[y^2]
+    Un, Vn = M.Mu / per, M.Mv / per  # E[u], E[u x], E[u y] and the same of v
+    vbar = np.empty((n, 2))
+    vbar[:, 0] = Un[:, 0]
+    vbar[:, 1] = Vn[:, 0]
+    # the spread S of the positions, written where the residual sums read it
+    S = np.empty((n, 2, 2))
+    Sxx = np.subtract(W[:, 0], c[:, 0] ** 2, out=S[:, 0, 0])
+    Sxy = np.subtract(W[:, 1], c[:, 0] * c[:, 1], out=S[:, 0, 1])
+    Syy = np.subtract(W[:, 2], c[:, 1] ** 2, out=S[:, 1, 1])
+    S[:, 1, 0] = Sxy
     tr = Sxx + Syy
     s2 = np.where(tr > 0, tr / 2.0, 1.0)
     det_n = (Sxx * Syy - Sxy * Sxy) / (s2 * s2)
@@ -142,29 +149,27 @@ def _solve_moments(M, m: np.ndarray):
     status = np.where(m < MIN_CELLS, STATUS_TOO_FEW_CELLS,
                       np.where(det_n > COLLINEAR_RTOL, STATUS_OK, STATUS_SINGULAR)).astype(np.int8)
     good = status == STATUS_OK
+    bad = ~good
     dsafe = np.where(good, det_n * s2 * s2, 1.0)
     # Sqq^-1 in pixel units and the cross moments Cvq = E[v q^T] - vbar c^T.
-    Sinv = np.empty((len(sw), 2, 2))
-    Sinv[:, 0, 0], Sinv[:, 1, 1] = Syy / dsafe, Sxx / dsafe
+    Sinv = np.empty((n, 2, 2))
+    np.divide(Syy, dsafe, out=Sinv[:, 0, 0])
+    np.divide(Sxx, dsafe, out=Sinv[:, 1, 1])
     np.divide(-Sxy, dsafe, out=Sinv[:, 0, 1])
     Sinv[:, 1, 0] = Sinv[:, 0, 1]
-    Cvq = np.empty((len(sw), 2, 2))
-    Cvq[:, 0, 0] = M.Mu[:, 1] / safe - vbar[:, 0] * c[:, 0]
-    Cvq[:, 0, 1] = M.Mu[:, 2] / safe - vbar[:, 0] * c[:, 1]
-    Cvq[:, 1, 0] = M.Mv[:, 1] / safe - vbar[:, 1] * c[:, 0]
-    Cvq[:, 1, 1] = M.Mv[:, 2] / safe - vbar[:, 1] * c[:, 1]
+    Cvq = np.empty((n, 2, 2))
+    np.subtract(Un[:, 1:3], vbar[:, 0, None] * c, out=Cvq[:, 0])
+    np.subtract(Vn[:, 1:3], vbar[:, 1, None] * c, out=Cvq[:, 1])
     G = Cvq @ Sinv
-    G[~good] = 0.0
+    G[bad] = 0.0
     # Local model v = G (q - c) + vbar = G q + e; in pixels p = o + q.
     e = vbar - einsum("nij,nj->ni", G, c)
     A = G
     b = e - einsum("nij,nj->ni", G, M.o)
-    np.copyto(b, np.where(sw[:, None] > 0, vbar, 0.0), where=~good[:, None])
+    np.copyto(b, np.where(sw[:, None] > 0, vbar, 0.0), where=bad[:, None])
     # Residual sums without per-cell predictions: RSS_t = sum w |v - vbar|^2,
     # RSS_a = RSS_t - sw tr(G S G^T).
     rss_t = np.maximum(M.vv - sw * np.add.reduce(vbar**2, 1), 0.0)
-    S = np.empty((len(sw), 2, 2))
-    S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1] = Sxx, Sxy, Sxy, Syy
     explained = sw * einsum("nij,njk,nik->n", G, S, G)
     rss_a = np.maximum(rss_t - explained, 0.0)
     return _Solution(None, A, b, G, e, Sinv, sw, m, status, rss_a, rss_t)
