@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 
@@ -86,9 +87,12 @@ def _sorted(a, axis, kth=None):
     n = a.shape[axis]
     if not n:
         return None
+    s = a.copy(order="K")  # np.partition's and np.sort's own steps, without their wrappers
     if kth is not None and n >= PARTITION_MIN:
-        return np.partition(a, sorted({*kth(n), n - 1}), axis=axis), axis, n
-    return np.sort(a, axis=axis), axis, n
+        s.partition(sorted({*kth(n), n - 1}), axis=axis)
+    else:
+        s.sort(axis=axis)
+    return s, axis, n
 
 
 def _median_positions(n):
@@ -97,7 +101,7 @@ def _median_positions(n):
 
 def _nan_where_nan(s, axis, n, out):
     """``out``, NaN where the sorted slice holds a NaN (its last element), unpacked to a scalar when 0-d."""
-    return np.where(np.isnan(np.take(s, n - 1, axis=axis)), np.nan, out)[()]
+    return np.where(np.isnan(s.take(n - 1, axis)), np.nan, out)[()]
 
 
 def median(a, axis=None):
@@ -113,11 +117,11 @@ def median(a, axis=None):
         return np.median(a, axis=axis)  # numpy's warning and NaN
     s, axis, n = srt
     if s.ndim == 1:  # one slice: scalar indexing
-        if np.isnan(s[n - 1]):
+        if math.isnan(s[n - 1]):
             return np.float64(np.nan)
         return s[n // 2] if n % 2 else (s[n // 2 - 1] + s[n // 2]) / 2.0
-    hi = np.take(s, n // 2, axis=axis)
-    out = hi if n % 2 else (np.take(s, n // 2 - 1, axis=axis) + hi) / 2.0
+    hi = s.take(n // 2, axis)
+    out = hi if n % 2 else (s.take(n // 2 - 1, axis) + hi) / 2.0
     return _nan_where_nan(s, axis, n, out)
 
 
@@ -130,11 +134,11 @@ def quantile(a, q: float, axis=None):
     s, axis, n = srt
     lo, hi, gamma = _quantile_positions(n, q)
     one = s.ndim == 1  # one slice: scalar indexing
-    x0, x1 = (s[lo], s[hi]) if one else (np.take(s, lo, axis=axis), np.take(s, hi, axis=axis))
+    x0, x1 = (s[lo], s[hi]) if one else (s.take(lo, axis), s.take(hi, axis))
     d = x1 - x0
     out = x1 - d * (1 - gamma) if gamma >= 0.5 else x0 + d * gamma  # numpy's lerp, both branches
     if one:
-        return np.float64(np.nan) if np.isnan(s[n - 1]) else out
+        return np.float64(np.nan) if math.isnan(s[n - 1]) else out
     return _nan_where_nan(s, axis, n, out)
 
 
