@@ -87,21 +87,22 @@ def flow_residual(prev: np.ndarray, nxt: np.ndarray, flow: np.ndarray, block: in
     N = _coarse(nxt, w, h)
     F = cv2.resize(np.asarray(flow, np.float32), (w, h), interpolation=cv2.INTER_AREA)
     ok = None
-    if mask is not None and np.isfinite(float(F.sum())):
+    if mask is not None and np.isfinite(float(np.add.reduce(F, None))):
         # a finite flow: the coarse pixels left out are the mask's own, the same every frame
         nanmask = _coarse_mask(mask, w, h)
-        F *= np.array([w / W, h / H], np.float32)
-        keep = _coarse_keep(nanmask)
-        if keep is not None:
-            if not keep.any():
+        F *= _scale(w, h, W, H)
+        kept = _coarse_keep(nanmask)
+        if kept is not None:
+            keep, drop = kept
+            if drop is None:  # no pixel kept
                 return NO_RESIDUAL.copy()
-            np.copyto(F, np.float32(0.0), where=~keep[..., None])
+            np.copyto(F, np.float32(0.0), where=drop)
             ok = keep
     else:
         if mask is not None:  # NaN where a masked pixel enters the coarse flow (as a NaN flow there would)
             F += _coarse_mask(mask, w, h)[..., None]
-        F *= np.array([w / W, h / H], np.float32)
-        if not np.isfinite(float(F.sum())):  # masked pixels: left out
+        F *= _scale(w, h, W, H)
+        if not np.isfinite(float(np.add.reduce(F, None))):  # masked pixels: left out
             ok = np.isfinite(F[..., 0]) & np.isfinite(F[..., 1])
             if not ok.any():
                 return NO_RESIDUAL.copy()
@@ -114,8 +115,8 @@ def flow_residual(prev: np.ndarray, nxt: np.ndarray, flow: np.ndarray, block: in
         r0, r1 = r0[ok], r1[ok]
     u = float(mean(r1))
     changed = r0 > CHANGED_K * max(u, 1.0)
-    c0 = float(r0[changed].sum())
-    share = float(r1[changed].sum()) / c0 if c0 > 0 else 0.0
+    c0 = float(np.add.reduce(r0[changed], None))
+    share = float(np.add.reduce(r1[changed], None)) / c0 if c0 > 0 else 0.0
     return np.array([float(mean(r0)), u, share], dtype=np.float64)
 
 
@@ -154,7 +155,8 @@ _KEEP: list = [None]  # (the last coarse mask pattern, its kept pixels or None),
 
 
 def _coarse_keep(nanmask: np.ndarray):
-    """The coarse pixels a mask pattern of :func:`_coarse_mask` keeps (bool, read-only), None when it keeps all.
+    """``(keep, drop)``: the coarse pixels a mask pattern of :func:`_coarse_mask` keeps (bool) and the flow
+    entries it drops (``(h, w, 1)`` bool, None when it keeps none), read-only; None when it keeps all.
 
     None exactly where adding the pattern to a finite coarse flow leaves it
     finite (the check then reads every pixel); cached for the last pattern.
@@ -163,8 +165,18 @@ def _coarse_keep(nanmask: np.ndarray):
     if c is None or c[0] is not nanmask:
         keep = np.isfinite(nanmask)
         keep.setflags(write=False)
-        c = _KEEP[0] = (nanmask, None if keep.all() else keep)
+        drop = ~keep[..., None]
+        drop.setflags(write=False)
+        c = _KEEP[0] = (nanmask, None if keep.all() else (keep, drop if keep.any() else None))
     return c[1]
+
+
+@lru_cache(maxsize=8)
+def _scale(w: int, h: int, W: int, H: int) -> np.ndarray:
+    """The factors ``(w / W, h / H)`` (float32, read-only) that bring a flow to the coarse resolution."""
+    s = np.array([w / W, h / H], np.float32)
+    s.setflags(write=False)
+    return s
 
 
 @lru_cache(maxsize=8)

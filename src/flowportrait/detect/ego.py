@@ -86,7 +86,7 @@ def _weighted_affine(X: np.ndarray, U: np.ndarray, w: np.ndarray | None) -> np.n
     Xw = X if w is None else X * w[:, None]
     XwT = Xw.T
     G = XwT @ X
-    G[_DIAG] += 1e-9 * max(1.0, float(G[0, 0] + G[1, 1] + G[2, 2]))
+    G.reshape(9)[::4] += 1e-9 * max(1.0, float(G[0, 0] + G[1, 1] + G[2, 2]))  # the diagonal, as a view
     return solve(G, XwT @ U)
 
 
@@ -121,7 +121,7 @@ def estimate_ego_motion(fld: OrientationField, *, min_moving: float = MIN_MOVING
     # centre and scale the coordinates so the normal equations are well conditioned
     c = mean(pos, 0)
     d = pos - c
-    s = max(float(np.abs(d).max()), 1.0)
+    s = max(float(np.maximum.reduce(np.abs(d), None)), 1.0)
     X = np.empty((len(pos), 3))
     np.divide(d, s, out=X[:, :2])
     X[:, 2] = 1.0
