@@ -115,8 +115,9 @@ def flow_residual(prev: np.ndarray, nxt: np.ndarray, flow: np.ndarray, block: in
         r0, r1 = r0[ok], r1[ok]
     u = float(mean(r1))
     changed = r0 > CHANGED_K * max(u, 1.0)
-    c0 = float(np.add.reduce(r0[changed], None))
-    share = float(np.add.reduce(r1[changed], None)) / c0 if c0 > 0 else 0.0
+    changed = changed.ravel()  # the changed pixels in order, by compress (the boolean subscript's values, faster)
+    c0 = float(np.add.reduce(r0.ravel().compress(changed), None))
+    share = float(np.add.reduce(r1.ravel().compress(changed), None)) / c0 if c0 > 0 else 0.0
     return np.array([float(mean(r0)), u, share], dtype=np.float64)
 
 
@@ -156,7 +157,7 @@ _KEEP: list = [None]  # (the last coarse mask pattern, its kept pixels or None),
 
 def _coarse_keep(nanmask: np.ndarray):
     """``(keep, drop)``: the coarse pixels a mask pattern of :func:`_coarse_mask` keeps (bool) and the flow
-    entries it drops (``(h, w, 1)`` bool, None when it keeps none), read-only; None when it keeps all.
+    entries it drops (``(h, w, 2)`` bool, None when it keeps none), read-only; None when it keeps all.
 
     None exactly where adding the pattern to a finite coarse flow leaves it
     finite (the check then reads every pixel); cached for the last pattern.
@@ -165,7 +166,9 @@ def _coarse_keep(nanmask: np.ndarray):
     if c is None or c[0] is not nanmask:
         keep = np.isfinite(nanmask)
         keep.setflags(write=False)
-        drop = ~keep[..., None]
+        # the mask of both components, not one broadcast over them: a masked copy runs along the whole
+        # array instead of calling its inner loop pixel by pixel
+        drop = np.repeat(~keep[..., None], 2, axis=-1)
         drop.setflags(write=False)
         c = _KEEP[0] = (nanmask, None if keep.all() else (keep, drop if keep.any() else None))
     return c[1]

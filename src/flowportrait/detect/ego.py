@@ -116,8 +116,9 @@ def estimate_ego_motion(fld: OrientationField, *, min_moving: float = MIN_MOVING
     share = n_moving / n_valid if n_valid else 0.0
     if n_valid == 0 or share < min_moving or n_moving < 6:
         return EgoMotion(*_NONE, applied=False, moving=share, inliers=0.0)
-    pos = fld.positions()[moving]
-    U = fld.vectors[moving]
+    sel = moving.ravel()  # the moving cells' rows, by compress (a boolean subscript of rows costs several times more)
+    pos = fld.positions().reshape(-1, 2).compress(sel, axis=0)
+    U = fld.vectors.reshape(-1, 2).compress(sel, axis=0)
     # centre and scale the coordinates so the normal equations are well conditioned
     c = mean(pos, 0)
     d = pos - c

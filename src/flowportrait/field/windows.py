@@ -105,8 +105,8 @@ def make_windows(field: OrientationField, size=None, stride=None, cover: bool = 
     else:
         flat = g.flat
 
-        def take(a, k=()):
-            return a.reshape((-1,) + k)[flat]
+        def take(a, k=()):  # rows of k values by take (an index of rows costs several times more)
+            return a.reshape((-1,) + k).take(flat, axis=0) if k else a.reshape(-1)[flat]
     return WindowData(
         positions=g.positions,
         vectors=take(field.vectors, (2,)),
