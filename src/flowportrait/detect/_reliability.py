@@ -90,7 +90,7 @@ def flow_residual(prev: np.ndarray, nxt: np.ndarray, flow: np.ndarray, block: in
     if mask is not None and np.isfinite(float(np.add.reduce(F, None))):
         # a finite flow: the coarse pixels left out are the mask's own, the same every frame
         nanmask = _coarse_mask(mask, w, h)
-        F *= _scale(w, h, W, H)
+        _rescale(F, _scale(w, h, W, H))
         kept = _coarse_keep(nanmask)
         if kept is not None:
             keep, drop = kept
@@ -101,7 +101,7 @@ def flow_residual(prev: np.ndarray, nxt: np.ndarray, flow: np.ndarray, block: in
     else:
         if mask is not None:  # NaN where a masked pixel enters the coarse flow (as a NaN flow there would)
             F += _coarse_mask(mask, w, h)[..., None]
-        F *= _scale(w, h, W, H)
+        _rescale(F, _scale(w, h, W, H))
         if not np.isfinite(float(np.add.reduce(F, None))):  # masked pixels: left out
             ok = np.isfinite(F[..., 0]) & np.isfinite(F[..., 1])
             if not ok.any():
@@ -172,6 +172,15 @@ def _coarse_keep(nanmask: np.ndarray):
         drop.setflags(write=False)
         c = _KEEP[0] = (nanmask, None if keep.all() else (keep, drop if keep.any() else None))
     return c[1]
+
+
+def _rescale(F: np.ndarray, scale: np.ndarray) -> None:
+    """``F *= scale`` of an (h, w, 2) flow: by one scalar where both factors are one (the usual aspect ratio;
+    a product broadcast over the two components runs pixel by pixel), else per component."""
+    if scale[0] == scale[1]:
+        F *= scale[0]
+    else:
+        F *= scale
 
 
 @lru_cache(maxsize=8)

@@ -73,8 +73,8 @@ class _Moments:
 
     def __init__(self, data: WindowData, w: np.ndarray):
         self.o, self.L = _layout(data)
-        vec = data.vectors
-        u, v = vec[..., 0], vec[..., 1]
+        # the components contiguous (one copy): the passes over the cells below then run on plain arrays
+        u, v = np.moveaxis(data.vectors, -1, 0).copy()
         self.u, self.v = u, v
         uu = u * u
         uu += v * v
