@@ -207,7 +207,8 @@ def _zero_nonfinite(u, v, planes, mk):
 
 
 def _block_result(theta, ct, st, mu, mv, mean_abs, mean_g, bad, mask, mk, bmean, key):
-    """The block statistics' tuple from the block means (both paths): the signed mean, ``valid`` and ``rho``.
+    """The block statistics' tuple from the block means (both paths): the signed mean, ``valid`` and ``rho``
+    (and ``cos theta``, ``sin theta`` last: the direction reuses them where it is ``theta`` itself).
 
     ``bad``: the pixels left out (None: none; ``mk``: the mask's alone, whose
     per-block share is the same every frame); ``bmean`` the path's block mean.
@@ -221,7 +222,7 @@ def _block_result(theta, ct, st, mu, mv, mean_abs, mean_g, bad, mask, mk, bmean,
         frac = _mask_share(mask, mk, bmean, key) if bad is mk else bmean((~bad).astype(key[-1]))
         valid = frac > 0
         rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
-    return theta, mean_abs, mean_g, signed, valid, rho
+    return theta, mean_abs, mean_g, signed, valid, rho, ct, st
 
 
 def _area_means(planes: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -536,12 +537,18 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
             flow, np.zeros((1, 1), np.bool_) if mask is None else mask, mask is not None, block, h, w, noise_threshold)
         return OrientationField(theta=theta, direction=direction, magnitude=rho, coherence=coherence, weights=weights,
                                 valid=valid, block=block, input_shape=(H, W), noise_threshold=noise_threshold)
-    theta, mean_abs, mean_g, signed, valid, rho = _block_stats_numpy(flow, block, h, w, mask)
+    theta, mean_abs, mean_g, signed, valid, rho, ct, st = _block_stats_numpy(flow, block, h, w, mask)
     moving = mean_g > 0
     coherence = np.divide(mean_abs, mean_g, out=np.zeros((h, w)), where=moving)
     _clip(coherence, 0.0, 1.0, out=coherence)  # the ufunc behind np.clip
-    direction = np.where(signed < 0, theta + np.pi, theta)
-    direction = np.arctan2(np.sin(direction), np.cos(direction))
+    # the direction: theta, or theta + pi where the block's flow points the other way, wrapped to (-pi, pi]
+    # by atan2(sin, cos); where it is theta, its sine and cosine are those of the reduction
+    flip = signed < 0
+    if flip.any():
+        d = theta[flip] + np.pi
+        st, ct = st.copy(), ct.copy()
+        st[flip], ct[flip] = np.sin(d), np.cos(d)
+    direction = np.arctan2(st, ct)
     theta = np.mod(theta, np.pi, out=theta)
     theta[theta >= np.pi] = 0.0
     weights = (valid & (rho > noise_threshold)).astype(np.float64)
