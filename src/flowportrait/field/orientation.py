@@ -242,14 +242,14 @@ _SCRATCH = threading.local()  # per thread: the float32 work planes of the last 
 
 
 def _scratch(hb: int, wb: int):
-    """Float32 planes ``(4, hb, wb)`` and ``(hb, wb)`` reused from frame to frame (per thread).
+    """Float32 planes ``(5, hb, wb)`` and ``(hb, wb)`` reused from frame to frame (per thread).
 
     Fresh pages of the size of a frame cost the kernel a page fault each on
     their first write, every frame; reused ones are also still in cache.
     """
     got = getattr(_SCRATCH, "planes", None)
     if got is None or got[1].shape != (hb, wb):
-        got = (np.empty((4, hb, wb), np.float32), np.empty((hb, wb), np.float32))
+        got = (np.empty((5, hb, wb), np.float32), np.empty((hb, wb), np.float32))
         _SCRATCH.planes = got
     return got
 
@@ -271,14 +271,15 @@ def _block_stats_f32(flow, block, h, w, mask):
     Block means by OpenCV's INTER_AREA resize by an integer factor: the
     ``B x B`` mean, far faster than numpy reductions over short axes (it
     scales by a float32 ``1/B^2``, so float64 input takes numpy's exact sums).
-    Five reused planes: both components copied in by one de-interleave, the
-    moments ``u^2 - v^2``, ``u v``, ``u``, ``v`` reduced by one resize of their
-    stack, the orientation's ``cos`` and ``sin`` upsampled together.
+    Six reused planes: both components copied in by one de-interleave, the
+    moments ``u^2 - v^2``, ``u v``, ``u``, ``v`` and the length ``G`` reduced by
+    one resize of their stack, the orientation's ``cos`` and ``sin`` upsampled
+    together.
     """
     hb, wb = h * block, w * block
     dt = np.float32
-    P, S = _scratch(hb, wb)  # P: u^2 - v^2, u v, u, v; S: scratch
-    uv = P[2:]
+    P, S = _scratch(hb, wb)  # P: u^2 - v^2, u v, u, v, G; S: scratch
+    uv = P[2:4]
     u, v = P[2], P[3]
     src = flow[:hb, :wb]
     if src.dtype == np.float32 and src.strides[1:] == (8, 4):
@@ -289,13 +290,13 @@ def _block_stats_f32(flow, block, h, w, mask):
     def moments():
         np.multiply(u, u, out=S)
         np.multiply(v, v, out=P[0])
-        np.add(S, P[0], out=P[1])
-        mean_g = _area_means(np.sqrt(P[1], out=P[1])[None], h, w)[0]  # mean G
+        np.add(S, P[0], out=P[4])
+        np.sqrt(P[4], out=P[4])  # G
         np.subtract(S, P[0], out=P[0])
         np.multiply(u, v, out=P[1])
-        m = _area_means(P, h, w)
-        # mean G^2 cos 2theta, mean G^2 sin 2theta, the mean vector
-        return m[0], 2.0 * m[1], m[2], m[3], mean_g
+        m = _area_means(P, h, w)  # the five planes' block means in one resize
+        # mean G^2 cos 2theta, mean G^2 sin 2theta, the mean vector, mean G
+        return m[0], 2.0 * m[1], m[2], m[3], m[4]
 
     mk = None
     if mask is not None:
