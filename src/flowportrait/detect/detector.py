@@ -528,7 +528,7 @@ class Detector:
         if compensated:  # the camera's motion removed: the residual's own whole-frame fit
             _, rres, rpt = fits[2]
             residual_A = rres.A[0] if int(rpt.type[0]) != STILL else np.zeros((2, 2))
-        moving = data.weights > 0
+        moving = (data.weights > 0).astype(np.float64)  # 1 / 0: one cast where each use below made its own
         mag = data.magnitude * moving
         fitted = pt.type != STILL
         A = res.A
