@@ -20,13 +20,16 @@ from ._data import (
 )
 from .. import _jit
 from .._jit import njit
-from ._ncells import N_LAG_STATS, _lag_weights_padded, _lag_window, grid_of, grid_positions, inflation_planes
+from ._ncells import (N_LAG_STATS, _lag_weights_padded, _lag_window, _residual_statistics, grid_of, grid_positions,
+                      inflation_from_groups, lag_statistics)
 from .interface import register
 
 __all__ = ["fit_lsq", "fit_irls", "fit_lsq_stacked"]
 
 #: Relative noise floor: residuals below ``NOISE_FLOOR * rms|v|`` count as exact.
 NOISE_FLOOR = 1e-6
+
+_TINY = np.finfo(float).tiny
 
 
 def _layout(data: WindowData):
@@ -70,8 +73,8 @@ class _Moments:
 
     def __init__(self, data: WindowData, w: np.ndarray):
         self.o, self.L = _layout(data)
-        vec = data.vectors
-        u, v = vec[..., 0], vec[..., 1]
+        # the components contiguous (one copy): the passes over the cells below then run on plain arrays
+        u, v = np.moveaxis(data.vectors, -1, 0).copy()
         self.u, self.v = u, v
         uu = u * u
         uu += v * v
@@ -124,14 +127,21 @@ def _solve(data: WindowData, w: np.ndarray):
 def _solve_moments(M, m: np.ndarray):
     """The closed-form solution of every window from its moments ``M`` (``Mw, Mu, Mv, vv, o``) and cell counts ``m``."""
     sw = M.Mw[:, 0]
+    n = len(sw)
     safe = np.where(sw > 0, sw, 1.0)
-    c = M.Mw[:, 1:3] / safe[:, None]
-    vbar = np.empty((len(sw), 2))
-    vbar[:, 0] = M.Mu[:, 0] / safe
-    vbar[:, 1] = M.Mv[:, 0] / safe
-    Sxx = M.Mw[:, 3] / safe - c[:, 0] ** 2
-    Sxy = M.Mw[:, 4] / safe - c[:, 0] * c[:, 1]
-    Syy = M.Mw[:, 5] / safe - c[:, 1] ** 2
+    per = safe[:, None]
+    c = M.Mw[:, 1:3] / per
+    W = M.Mw[:, 3:6] / per  # E[x^2], E[xy], E[y^2]
+    Un, Vn = M.Mu / per, M.Mv / per  # E[u], E[u x], E[u y] and the same of v
+    vbar = np.empty((n, 2))
+    vbar[:, 0] = Un[:, 0]
+    vbar[:, 1] = Vn[:, 0]
+    # the spread S of the positions, written where the residual sums read it
+    S = np.empty((n, 2, 2))
+    Sxx = np.subtract(W[:, 0], c[:, 0] ** 2, out=S[:, 0, 0])
+    Sxy = np.subtract(W[:, 1], c[:, 0] * c[:, 1], out=S[:, 0, 1])
+    Syy = np.subtract(W[:, 2], c[:, 1] ** 2, out=S[:, 1, 1])
+    S[:, 1, 0] = Sxy
     tr = Sxx + Syy
     s2 = np.where(tr > 0, tr / 2.0, 1.0)
     det_n = (Sxx * Syy - Sxy * Sxy) / (s2 * s2)
@@ -139,29 +149,27 @@ def _solve_moments(M, m: np.ndarray):
     status = np.where(m < MIN_CELLS, STATUS_TOO_FEW_CELLS,
                       np.where(det_n > COLLINEAR_RTOL, STATUS_OK, STATUS_SINGULAR)).astype(np.int8)
     good = status == STATUS_OK
+    bad = ~good
     dsafe = np.where(good, det_n * s2 * s2, 1.0)
     # Sqq^-1 in pixel units and the cross moments Cvq = E[v q^T] - vbar c^T.
-    Sinv = np.empty((len(sw), 2, 2))
-    Sinv[:, 0, 0], Sinv[:, 1, 1] = Syy / dsafe, Sxx / dsafe
+    Sinv = np.empty((n, 2, 2))
+    np.divide(Syy, dsafe, out=Sinv[:, 0, 0])
+    np.divide(Sxx, dsafe, out=Sinv[:, 1, 1])
     np.divide(-Sxy, dsafe, out=Sinv[:, 0, 1])
     Sinv[:, 1, 0] = Sinv[:, 0, 1]
-    Cvq = np.empty((len(sw), 2, 2))
-    Cvq[:, 0, 0] = M.Mu[:, 1] / safe - vbar[:, 0] * c[:, 0]
-    Cvq[:, 0, 1] = M.Mu[:, 2] / safe - vbar[:, 0] * c[:, 1]
-    Cvq[:, 1, 0] = M.Mv[:, 1] / safe - vbar[:, 1] * c[:, 0]
-    Cvq[:, 1, 1] = M.Mv[:, 2] / safe - vbar[:, 1] * c[:, 1]
+    Cvq = np.empty((n, 2, 2))
+    np.subtract(Un[:, 1:3], vbar[:, 0, None] * c, out=Cvq[:, 0])
+    np.subtract(Vn[:, 1:3], vbar[:, 1, None] * c, out=Cvq[:, 1])
     G = Cvq @ Sinv
-    G[~good] = 0.0
+    G[bad] = 0.0
     # Local model v = G (q - c) + vbar = G q + e; in pixels p = o + q.
     e = vbar - einsum("nij,nj->ni", G, c)
     A = G
     b = e - einsum("nij,nj->ni", G, M.o)
-    np.copyto(b, np.where(sw[:, None] > 0, vbar, 0.0), where=~good[:, None])
+    np.copyto(b, np.where(sw[:, None] > 0, vbar, 0.0), where=bad[:, None])
     # Residual sums without per-cell predictions: RSS_t = sum w |v - vbar|^2,
     # RSS_a = RSS_t - sw tr(G S G^T).
-    rss_t = np.maximum(M.vv - sw * (vbar**2).sum(1), 0.0)
-    S = np.empty((len(sw), 2, 2))
-    S[:, 0, 0], S[:, 0, 1], S[:, 1, 0], S[:, 1, 1] = Sxx, Sxy, Sxy, Syy
+    rss_t = np.maximum(M.vv - sw * np.add.reduce(vbar**2, 1), 0.0)
     explained = sw * einsum("nij,njk,nik->n", G, S, G)
     rss_a = np.maximum(rss_t - explained, 0.0)
     return _Solution(None, A, b, G, e, Sinv, sw, m, status, rss_a, rss_t)
@@ -200,7 +208,7 @@ def _fit_quality(M: _Moments, w: np.ndarray, px: np.ndarray, py: np.ndarray) -> 
     px *= M.uu  # |v|^2 |pred|^2
     np.sqrt(px, out=px)
     np.divide(cross, px, out=cross, where=px > 0)  # where |v| |pred| = 0 the cross product is 0 too
-    sw = w.sum(1)
+    sw = np.add.reduce(w, 1)
     return 1.0 - einsum("nm,nm->n", w, cross) / np.where(sw > 0, sw, 1.0)
 
 
@@ -211,7 +219,7 @@ def _f_crit_one(alpha: float, df2: int) -> float:
 
 def _f_critical(alpha: float, df2: np.ndarray, top: int) -> np.ndarray:
     """Upper ``alpha`` quantiles of ``F(4, df2)`` for integer ``df2`` in ``1 .. top`` (a cached table)."""
-    top = max(int(df2.max()) if df2.size else 1, int(top), 1)
+    top = max(int(np.maximum.reduce(df2)) if df2.size else 1, int(top), 1)
     return _f_table(alpha, top)[df2 - 1]
 
 
@@ -248,23 +256,40 @@ def _finish_groups(name, groups, sol, alpha, extras, effective_cells=True):
     floor = (NOISE_FLOOR**2) * ms_v * np.maximum(m, 1)
     exact = rss_a_c <= floor
     denom = np.maximum(rss_a_c, floor) / np.maximum(df2, 1)
-    denom = np.where(denom > 0, denom, np.finfo(float).tiny)  # windows without motion
-    infl = np.ones(n)
+    denom = np.where(denom > 0, denom, _TINY)  # windows without motion
     fit = np.empty(n)
+    stats, grids, covered = [], [], 0  # the lag statistics of the groups on a grid, their grids
     start = 0
     for data, w, M in groups:
         sl = slice(start, start + data.n_windows)
         start = sl.stop
         px, py = M.predict(sol.G[sl], sol.e[sl])
         # Spatially correlated errors: variance inflation f, M_eff = m / f cells.
-        if effective_cells:
-            g = good[sl]
-            used = (w > 0) & g[:, None]
-            res = np.empty((2,) + px.shape)  # the components' residuals, as a (n, M, 2) view
-            np.subtract(M.u, px, out=res[0])
-            np.subtract(M.v, py, out=res[1])
-            infl[sl] = np.where(g & ~exact[sl], inflation_planes(res, used, M.L), 1.0)
+        grid = grid_of(M.L) if effective_cells and data.n_windows else None
+        if grid is not None:
+            used = (w > 0) & good[sl][:, None]
+            if _jit.use():
+                res = np.empty(px.shape + (2,))
+                np.subtract(M.u, px, out=res[..., 0])
+                np.subtract(M.v, py, out=res[..., 1])
+                stats.append(lag_statistics(res, used, grid))
+            else:
+                stats.append(_residual_statistics(M.u, px, M.v, py, used, grid))
+            grids.append((sl, grid[0], grid[1]))
+            covered += data.n_windows
         fit[sl] = _fit_quality(M, data.weights, px, py)
+    infl = np.ones(n)
+    if stats:  # one pass of the inflation's steps over the groups' rows (the radial sums per group)
+        f = inflation_from_groups(stats[0] if len(stats) == 1 else np.concatenate(stats),
+                                  [(sl.stop - sl.start, R, C) for sl, R, C in grids])
+        if covered == n:  # every row, in order
+            infl = np.where(good & ~exact, f, 1.0)
+        else:
+            start = 0
+            for sl, _, _ in grids:
+                k = sl.stop - sl.start
+                infl[sl] = np.where(good[sl] & ~exact[sl], f[start:start + k], 1.0)
+                start += k
     m_eff = m / infl
     df2_eff = np.maximum(np.floor(2 * m_eff - 6), 1).astype(np.int64)
     F = np.maximum(rss_t_c - rss_a_c, 0.0) / 4.0 / denom
@@ -567,11 +592,12 @@ def fit_lsq_stacked(datas, *, alpha: float = 1e-3, effective_cells: bool = True)
     overhead once (the streaming detector fits its windows and the whole
     frame together).
     """
-    alpha = check_float_range("alpha", alpha, 0.0, 1.0, lo_open=True, hi_open=True)
+    if not (type(alpha) is float and 0.0 < alpha < 1.0):  # (the usual float in range needs no more checks)
+        alpha = check_float_range("alpha", alpha, 0.0, 1.0, lo_open=True, hi_open=True)
     if _jit.use() and all(_layout(d)[1] is not None for d in datas):
         return _fit_lsq_compiled(datas, alpha, bool(effective_cells))
     parts = [_Moments(d, d.weights) for d in datas]
-    m = np.concatenate([(d.weights > 0).sum(1) for d in datas])
+    m = np.concatenate([np.add.reduce(d.weights > 0, 1) for d in datas])
     sol = _solve_moments(parts[0] if len(parts) == 1 else _Stacked(parts), m)
     return _finish_groups("lsq", [(d, d.weights, p) for d, p in zip(datas, parts)], sol, alpha, {},
                           bool(effective_cells))
