@@ -20,6 +20,8 @@ except ImportError:  # pragma: no cover - a package without them
 
 __all__ = ["OrientationField", "dominant_orientation"]
 
+_clip = getattr(np, "_core", getattr(np, "core", None)).umath.clip
+
 
 @dataclass(frozen=True)
 class OrientationField:
@@ -205,7 +207,8 @@ def _zero_nonfinite(u, v, planes, mk):
 
 
 def _block_result(theta, ct, st, mu, mv, mean_abs, mean_g, bad, mask, mk, bmean, key):
-    """The block statistics' tuple from the block means (both paths): the signed mean, ``valid`` and ``rho``.
+    """The block statistics' tuple from the block means (both paths): the signed mean, ``valid`` and ``rho``
+    (and ``cos theta``, ``sin theta`` last: the direction reuses them where it is ``theta`` itself).
 
     ``bad``: the pixels left out (None: none; ``mk``: the mask's alone, whose
     per-block share is the same every frame); ``bmean`` the path's block mean.
@@ -219,7 +222,7 @@ def _block_result(theta, ct, st, mu, mv, mean_abs, mean_g, bad, mask, mk, bmean,
         frac = _mask_share(mask, mk, bmean, key) if bad is mk else bmean((~bad).astype(key[-1]))
         valid = frac > 0
         rho = np.where(valid, mean_abs / np.where(valid, frac, 1.0), 0.0)
-    return theta, mean_abs, mean_g, signed, valid, rho
+    return theta, mean_abs, mean_g, signed, valid, rho, ct, st
 
 
 def _area_means(planes: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -239,14 +242,14 @@ _SCRATCH = threading.local()  # per thread: the float32 work planes of the last 
 
 
 def _scratch(hb: int, wb: int):
-    """Float32 planes ``(4, hb, wb)`` and ``(hb, wb)`` reused from frame to frame (per thread).
+    """Float32 planes ``(5, hb, wb)`` and ``(hb, wb)`` reused from frame to frame (per thread).
 
     Fresh pages of the size of a frame cost the kernel a page fault each on
     their first write, every frame; reused ones are also still in cache.
     """
     got = getattr(_SCRATCH, "planes", None)
     if got is None or got[1].shape != (hb, wb):
-        got = (np.empty((4, hb, wb), np.float32), np.empty((hb, wb), np.float32))
+        got = (np.empty((5, hb, wb), np.float32), np.empty((hb, wb), np.float32))
         _SCRATCH.planes = got
     return got
 
@@ -268,14 +271,15 @@ def _block_stats_f32(flow, block, h, w, mask):
     Block means by OpenCV's INTER_AREA resize by an integer factor: the
     ``B x B`` mean, far faster than numpy reductions over short axes (it
     scales by a float32 ``1/B^2``, so float64 input takes numpy's exact sums).
-    Five reused planes: both components copied in by one de-interleave, the
-    moments ``u^2 - v^2``, ``u v``, ``u``, ``v`` reduced by one resize of their
-    stack, the orientation's ``cos`` and ``sin`` upsampled together.
+    Six reused planes: both components copied in by one de-interleave, the
+    moments ``u^2 - v^2``, ``u v``, ``u``, ``v`` and the length ``G`` reduced by
+    one resize of their stack, the orientation's ``cos`` and ``sin`` upsampled
+    together.
     """
     hb, wb = h * block, w * block
     dt = np.float32
-    P, S = _scratch(hb, wb)  # P: u^2 - v^2, u v, u, v; S: scratch
-    uv = P[2:]
+    P, S = _scratch(hb, wb)  # P: u^2 - v^2, u v, u, v, G; S: scratch
+    uv = P[2:4]
     u, v = P[2], P[3]
     src = flow[:hb, :wb]
     if src.dtype == np.float32 and src.strides[1:] == (8, 4):
@@ -286,13 +290,13 @@ def _block_stats_f32(flow, block, h, w, mask):
     def moments():
         np.multiply(u, u, out=S)
         np.multiply(v, v, out=P[0])
-        np.add(S, P[0], out=P[1])
-        mean_g = _area_means(np.sqrt(P[1], out=P[1])[None], h, w)[0]  # mean G
+        np.add(S, P[0], out=P[4])
+        np.sqrt(P[4], out=P[4])  # G
         np.subtract(S, P[0], out=P[0])
         np.multiply(u, v, out=P[1])
-        m = _area_means(P, h, w)
-        # mean G^2 cos 2theta, mean G^2 sin 2theta, the mean vector
-        return m[0], 2.0 * m[1], m[2], m[3], mean_g
+        m = _area_means(P, h, w)  # the five planes' block means in one resize
+        # mean G^2 cos 2theta, mean G^2 sin 2theta, the mean vector, mean G
+        return m[0], 2.0 * m[1], m[2], m[3], m[4]
 
     mk = None
     if mask is not None:
@@ -534,12 +538,18 @@ def dominant_orientation(flow, block: int = 8, noise_threshold: float = 0.0, mas
             flow, np.zeros((1, 1), np.bool_) if mask is None else mask, mask is not None, block, h, w, noise_threshold)
         return OrientationField(theta=theta, direction=direction, magnitude=rho, coherence=coherence, weights=weights,
                                 valid=valid, block=block, input_shape=(H, W), noise_threshold=noise_threshold)
-    theta, mean_abs, mean_g, signed, valid, rho = _block_stats_numpy(flow, block, h, w, mask)
+    theta, mean_abs, mean_g, signed, valid, rho, ct, st = _block_stats_numpy(flow, block, h, w, mask)
     moving = mean_g > 0
     coherence = np.divide(mean_abs, mean_g, out=np.zeros((h, w)), where=moving)
-    np.clip(coherence, 0.0, 1.0, out=coherence)
-    direction = np.where(signed < 0, theta + np.pi, theta)
-    direction = np.arctan2(np.sin(direction), np.cos(direction))
+    _clip(coherence, 0.0, 1.0, out=coherence)  # the ufunc behind np.clip
+    # the direction: theta, or theta + pi where the block's flow points the other way, wrapped to (-pi, pi]
+    # by atan2(sin, cos); where it is theta, its sine and cosine are those of the reduction
+    flip = signed < 0
+    if flip.any():
+        d = theta[flip] + np.pi
+        st, ct = st.copy(), ct.copy()
+        st[flip], ct[flip] = np.sin(d), np.cos(d)
+    direction = np.arctan2(st, ct)
     theta = np.mod(theta, np.pi, out=theta)
     theta[theta >= np.pi] = 0.0
     weights = (valid & (rho > noise_threshold)).astype(np.float64)
