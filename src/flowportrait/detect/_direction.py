@@ -187,8 +187,8 @@ def line_surprise(sector: np.ndarray, confidence: float) -> np.ndarray:
     b = (ab[1][li] - p[own + K].sum(1)) * np.where(s < K, 1.0, -1.0)  # signed in the spot's own sense
     N = np.maximum(a, 0.0)
     n = np.clip(0.5 * (a + b), 0.0, N)  # max(cos, 0) = (|cos| + cos) / 2
-    u = wilson_upper(n, N, confidence)
-    out[flat] = np.where(u <= LINE_SHARE, line_significance(n, N, confidence), 0.0)
+    lane = wilson_upper(n, N, confidence) <= LINE_SHARE
+    out[flat[lane]] = line_significance(n[lane], N[lane], confidence)
     return out.reshape(H, W)
 
 
