@@ -58,9 +58,9 @@ def test_the_direction_criterion_raises_no_alarm(counterflow):
         assert np.array_equal(a.anomaly, b.anomaly)
 
 
-@pytest.mark.xfail(strict=True, reason="frame AUC 0.88-0.98 over seeds 0-5, 0.90 at seed 0 (docs/results/detector.md): "
-                                       "the speed and turn criteria's values below 1 on normal frames outrank the "
-                                       "direction criterion's 0.7-0.8 on the walker's")
+@pytest.mark.xfail(strict=True, reason="frame AUC 0.92-0.98 over seeds 0-5, 0.94 at seed 0 (docs/results/detector.md): "
+                                       "the walker's first frames in view score 0 on the direction criterion, and "
+                                       "the speed and turn criteria's values near 1 on some normal frames outrank it")
 def test_counterflow_frame_auc_reaches_the_target(counterflow):
     _, runs = counterflow
     assert _auc(runs["default"]) >= 0.95

@@ -15,8 +15,9 @@ units of ``-log rare_frequency`` (1 at the rare frequency), where ``u`` is the
 upper confidence bound (Wilson score, one-sided ``direction_confidence``) of its
 direction's frequency among ``N`` observations of coherent motion. A handful
 of observations never makes a direction rare (0 of 5 bounds the frequency at
-0.35 with 95 % confidence, a surprise of 0.35), a lane does. Two
-references, the larger surprise counts:
+0.35 with 95 % confidence, a surprise of 0.35), a lane does. Its line's
+evidence is scored as a significance instead (:func:`line_significance`).
+Two references, the larger surprise counts:
 
 *its line, now* (spatial contrast, :func:`line_surprise`)
     The coherent motion of this frame along the spot's line of motion (the

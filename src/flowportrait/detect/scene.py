@@ -25,7 +25,9 @@ criterion is 1 at its threshold:
     A coherently moving 2x2-cell spot (one object, not a walker's limbs) moves
     in a direction rare for its line of motion in this frame (the coherent
     motion along its direction across the view: a walker against a lane of
-    walkers, from the first frame it is in view), or, with a learned
+    walkers, from the first frame it is in view: the significance of the
+    line's evidence against the spot's way being one ordinary direction of
+    it, 1 where rejected at ``direction_confidence``), or, with a learned
     reference, for its place (its spot's lagged history): ``-log u`` in units
     of ``-log rare_frequency``, ``u`` the upper confidence bound
     (``direction_confidence``) of the direction's frequency there, so that a
@@ -127,9 +129,8 @@ CUT_RATIO = 4.0
 LEARN_MAX_ROWS = 3000
 #: Frame-level criteria are the median of the last this many frames (a one-frame glitch never scores).
 GLITCH_FRAMES = 3
-#: The direction criterion ranks up to this, just below 1: one frame's line never holds the evidence to decide
-#: (at 95 % confidence a direction is rare at 5 % only among some 50 objects on one line; a lane in view holds
-#: 5-10 walkers), so it orders frames and never raises the alarm alone.
+#: The direction criterion ranks up to this, just below 1: one frame's line is evidence about the 5-10 walkers of
+#: a lane in view now, never about the scene's rare events, so it orders frames and never raises the alarm alone.
 DIRECTION_RANK = 0.99
 #: Spots moving at least this fraction of the typical speed take part in the direction criterion.
 DIRECTION_MIN_SPEED = 0.5
