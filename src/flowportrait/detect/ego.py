@@ -121,10 +121,15 @@ def estimate_ego_motion(fld: OrientationField, *, min_moving: float = MIN_MOVING
     U = fld.vectors.reshape(-1, 2).compress(sel, axis=0)
     # centre and scale the coordinates so the normal equations are well conditioned
     c = mean(pos, 0)
-    d = pos - c
+    # column by column: an (n, 2) array less a (2,) one, or written into two columns of three, runs its
+    # inner loop row by row
+    d = np.empty_like(pos)
+    np.subtract(pos[:, 0], c[0], out=d[:, 0])
+    np.subtract(pos[:, 1], c[1], out=d[:, 1])
     s = max(float(np.maximum.reduce(np.abs(d), None)), 1.0)
     X = np.empty((len(pos), 3))
-    np.divide(d, s, out=X[:, :2])
+    np.divide(d[:, 0], s, out=X[:, 0])
+    np.divide(d[:, 1], s, out=X[:, 1])
     X[:, 2] = 1.0
     w = None
     for _ in range(ITERATIONS):
