@@ -165,7 +165,7 @@ def test_line_significance_is_the_binomial_tail_against_an_eighth():
         p = binom.cdf(n, N, 1 / 8)  # at most n of N places going the spot's way, were its share one sector's
         assert line_significance(n, N, 0.95) == pytest.approx(np.log(p) / np.log(0.05), rel=1e-9)
     assert line_significance(0, 23, 0.95) > 1.0 > line_significance(0, 22, 0.95)  # rejected at 95 % from 23 on
-    assert line_significance(0.0, 0.0, 0.95) == 0.0  # no evidence
+    assert line_significance(0.0, 0.0, 0.95) == pytest.approx(0.0, abs=1e-9)  # no evidence
     a, b = line_significance(np.array([2.0, 2.5, 3.0]), 30.0, 0.95)[:2], line_significance(3.0, 30.0, 0.95)
     assert a[0] > a[1] > b  # continuous and decreasing in the places going its way
 

@@ -40,6 +40,7 @@ Two references, the larger surprise counts:
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from functools import lru_cache
 from statistics import NormalDist
@@ -189,7 +190,8 @@ def line_surprise(sector: np.ndarray, confidence: float) -> np.ndarray:
     N = np.maximum(a, 0.0)
     n = np.clip(0.5 * (a + b), 0.0, N)  # max(cos, 0) = (|cos| + cos) / 2
     lane = wilson_upper(n, N, confidence) <= LINE_SHARE
-    out[flat[lane]] = line_significance(n[lane], N[lane], confidence)
+    if lane.any():
+        out[flat[lane]] = line_significance(n[lane], N[lane], confidence)
     return out.reshape(H, W)
 
 
@@ -209,10 +211,8 @@ def line_significance(n, N, confidence: float):
     of 1.03), 0 where it says nothing (``p = 1``).
     """
     n = np.asarray(n, float)
-    N = np.asarray(N, float)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        p = np.where(N - n > 1e-9, special.betainc(np.maximum(N - n, 1e-9), n + 1.0, 1.0 - LINE_NULL), 1.0)
-    return np.log(np.clip(p, 1e-300, 1.0)) / np.log(1.0 - float(confidence))
+    p = special.betainc(np.maximum(np.asarray(N, float) - n, 1e-12), n + 1.0, 1.0 - LINE_NULL)  # 1 where n = N
+    return np.log(np.maximum(p, 1e-300)) / math.log(1.0 - float(confidence))
 
 
 #: Cells per side of a spot (16 px at ``block = 8``): the largest square inside one walker at the working size
