@@ -154,3 +154,40 @@ def test_photometric_check_with_a_mask_equals_the_check_of_a_nan_flow():
     got = flow_residual(a, b, flow, 8, mask=mask)
     assert _same(got, flow_residual(a, b, nan, 8))
     assert got[1] < 0.5 * got[0]
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_field_from_vectors_is_the_plain_computation(dtype):
+    from flowportrait.field import OrientationField
+
+    rng = np.random.default_rng(11)
+    v = rng.normal(size=(30, 40, 2)).astype(dtype)
+    v[rng.random((30, 40)) < 0.1, rng.integers(0, 2)] = np.nan
+    valid = rng.random((30, 40)) > 0.2
+    for val in (None, valid):
+        f = OrientationField.from_vectors(v, block=8, input_shape=(240, 320), noise_threshold=0.3, valid=val)
+        w = np.asarray(v, np.float64)
+        ok = np.isfinite(w).all(-1) if val is None else (val & np.isfinite(w).all(-1))
+        w = np.where(ok[..., None], w, 0.0)
+        mag = np.sqrt(w[..., 0] * w[..., 0] + w[..., 1] * w[..., 1])
+        d = np.arctan2(w[..., 1], w[..., 0])
+        assert _same(f.valid, ok) and _same(f.magnitude, mag) and _same(f.direction, d)
+        assert _same(f.theta, np.mod(d, np.pi)) and _same(f.weights, (ok & (mag > 0.3)).astype(np.float64))
+
+
+def test_camera_motion_compensation_is_the_plain_computation():
+    from flowportrait.detect.ego import INLIER_TOLERANCE, EgoMotion, compensate
+
+    rng = np.random.default_rng(12)
+    fld = _field(rng, 30, 40, np.float32, nan=0.02, thr=0.0)
+    fit = estimate_ego_motion(fld, min_inliers=0.0)  # the field's own affine motion: most cells follow it
+    A, b = fit.A, fit.b
+    ego = EgoMotion(A=A, b=b, applied=True, moving=0.9, inliers=0.8)
+    got = compensate(fld, ego)
+    model = fld.positions() @ A.T + b
+    resid = fld.vectors - model
+    follows = np.hypot(resid[..., 0], resid[..., 1]) <= INLIER_TOLERANCE * np.hypot(model[..., 0], model[..., 1])
+    resid = np.where(((fld.weights > 0) & ~follows)[..., None], resid, 0.0)
+    assert _same(got.magnitude, np.sqrt(resid[..., 0] ** 2 + resid[..., 1] ** 2))
+    assert _same(got.direction, np.arctan2(resid[..., 1], resid[..., 0]))
+    assert _same(got.valid, fld.valid) and 0 < (got.weights > 0).sum() < (fld.weights > 0).sum()

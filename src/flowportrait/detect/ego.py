@@ -161,13 +161,20 @@ def compensate(fld: OrientationField, ego: EgoMotion) -> OrientationField:
     if not ego.applied:
         return fld
     p = fld.positions()
-    model = p @ ego.A.T + ego.b
+    model = p @ ego.A.T
+    m2 = model.reshape(-1, 2)  # the cells as rows, each component a column (an (h, w, 2) array and a (2,)
+    m2[:, 0] += ego.b[0]       # one broadcast over the components run their inner loop cell by cell)
+    m2[:, 1] += ego.b[1]
     moving = fld.weights > 0
-    resid = fld.vectors - model
+    r2 = (fld.vectors - model).reshape(-1, 2)
     # cells that follow the camera's motion within the fit's tolerance are the scene's background:
     # their residual is flow error, which grows with the camera's speed
-    follows = np.hypot(*np.moveaxis(resid, -1, 0)) <= INLIER_TOLERANCE * np.hypot(*np.moveaxis(model, -1, 0))
-    resid = np.where((moving & ~follows)[..., None], resid, 0.0)
+    follows = np.hypot(r2[:, 0], r2[:, 1]) <= INLIER_TOLERANCE * np.hypot(m2[:, 0], m2[:, 1])
+    keep = moving.ravel() & ~follows
+    resid = np.empty(model.shape)
+    out = resid.reshape(-1, 2)
+    out[:, 0] = np.where(keep, r2[:, 0], 0.0)
+    out[:, 1] = np.where(keep, r2[:, 1], 0.0)
     return OrientationField.from_vectors(
         resid, block=fld.block, input_shape=fld.input_shape, noise_threshold=fld.noise_threshold,
         valid=fld.valid, coherence=fld.coherence,

@@ -104,10 +104,15 @@ class OrientationField:
             Carried over as is (default 1 where there is motion).
         """
         v = np.asarray(vectors, dtype=np.float64)
-        ok = np.isfinite(v).all(-1) if valid is None else (np.asarray(valid, bool) & np.isfinite(v).all(-1))
-        v = np.where(ok[..., None], v, 0.0)
-        mag = norm2(v[..., 0], v[..., 1])
-        direction = np.arctan2(v[..., 1], v[..., 0])
+        shape = v.shape[:-1]
+        v2 = v.reshape(-1, v.shape[-1])  # the components as columns (a test or a choice over the last axis of
+        x, y = v2[:, 0], v2[:, 1]  # size 2 runs its inner loop cell by cell)
+        fin = (np.isfinite(x) & np.isfinite(y)).reshape(shape)
+        ok = fin if valid is None else (np.asarray(valid, bool) & fin)
+        keep = ok.ravel()
+        x, y = np.where(keep, x, 0.0), np.where(keep, y, 0.0)
+        mag = norm2(x, y).reshape(shape)
+        direction = np.arctan2(y, x).reshape(shape)
         coh = (mag > 0).astype(np.float64) if coherence is None else np.asarray(coherence, dtype=np.float64)
         return cls(
             theta=np.mod(direction, np.pi),
