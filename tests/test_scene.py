@@ -180,6 +180,28 @@ def test_fast_object_in_view_from_the_first_frame_is_not_learnt_as_normal():
     assert a.sum() == 0
 
 
+@pytest.mark.parametrize("seed", [3, 6])
+def test_a_lull_in_the_traffic_does_not_make_the_usual_traffic_rank(seed, monkeypatch):
+    """Eight walkers, then for 100 frames (a third of the reference) only two slow ones (0.25-0.3 px / frame),
+    then the walkers again: their fastest is no faster than before the lull. The lull's frames, in which the scene
+    moved less than half as much, set no level for the other things in view; counted, they would (the returning
+    walkers outrun the lull's slow things by more than the speed ratio) and every frame after the lull would rank
+    just below 1."""
+    import flowportrait.detect.scene as scene_mod
+
+    cfg = get_preset("default", criteria="speed")
+    maps = walkers(400, np.random.default_rng(seed), speed=1.0, n=8)
+    maps[150:250] = 0.0
+    maps = add_object(add_object(maps, 150, 250, 0.3, row=4), 150, 250, 0.25, row=22)
+    after = {}
+    for share in (scene_mod.SPEED_OTHER_ACTIVITY, 0.0):
+        monkeypatch.setattr(scene_mod, "SPEED_OTHER_ACTIVITY", share)
+        s, a, out = run(maps, cfg)
+        after[share] = np.array([r.components["speed"] for r in out])[260:]
+        assert a.sum() == 0
+    assert after[0.5].max() < 0.5 and np.median(after[0.0]) > 0.95
+
+
 def test_second_fastest_leaves_out_a_box_around_the_fastest_spot():
     from flowportrait.detect._speed import second_fastest
 

@@ -18,7 +18,8 @@ criterion is 1 at its threshold:
     object the reference holds in every frame (in view from the first
     frame), than the fastest spot outside its object (outside a window-sized
     box around it: the fastest other thing in view, :mod:`._speed`), as the
-    reference's lower quartile of that, confirmed by this frame's own: a bike among
+    reference's lower quartile of that (over the reference frames in which the
+    scene moved at least half as much as now), confirmed by this frame's own: a bike among
     walkers, wherever it is, however few cells it covers. Scored from the
     first frame (an empty reference: the frame's own levels).
 ``direction``
@@ -115,6 +116,11 @@ SPEED_QUANTILE = 0.5
 #: view reach in most frames, not raised by the moments a fast walker happens to be in view (it only ranks:
 #: this frame's own fastest other spot confirms).
 SPEED_OTHER_QUANTILE = 0.25
+#: ... among the reference frames in which the scene moved (the mean window level) at least this share of what it
+#: moves now. The fastest other thing is the fastest of the things in view but one, and the fastest of fewer
+#: things is slower: frames of a lull (traffic keeping clear of a junction, one slow vehicle left) would set a level
+#: that the usual traffic, once back, outruns by the speed ratio. Half: a scene moving half as much as now.
+SPEED_OTHER_ACTIVITY = 0.5
 #: An escape's score is held only when less than this share of its scene-wide frames had one object outrunning
 #: everything else in view by ``speed_ratio`` (a bike that lifts a quarter of the windows is no escape).
 LONE_SHARE = 0.5
@@ -410,7 +416,12 @@ class SceneScorer:
         top = np.log2(np.maximum(fast, 1e-6))
         with np.errstate(invalid="ignore", over="ignore"):  # a field of overflowing flow: no speed to compare
             normal = _level(self._fast.values(), float(fast.max(initial=0.0)), low, SPEED_QUANTILE)
-            other = np.minimum(top - _level(self._walk.values(), walk, low, SPEED_OTHER_QUANTILE),
+            # the other things' usual level from the reference frames in which the scene moved at least
+            # SPEED_OTHER_ACTIVITY of what it moves now (the fastest of fewer things is slower)
+            wref, act = self._walk.values(), self._act.values()
+            if len(act) == len(wref):
+                wref = wref[act >= SPEED_OTHER_ACTIVITY * g]
+            other = np.minimum(top - _level(wref, walk, low, SPEED_OTHER_QUANTILE),
                                np.maximum(top - np.log2(max(walk, low)), SPEED_RANK * unit))
             crit[0] = np.maximum(top - normal, other) / unit
             # this frame's fastest spot against everything else in view: >= 1 where one object outruns the rest
