@@ -95,3 +95,31 @@ def texture() -> np.ndarray:
     from skimage import data
 
     return data.camera()
+
+
+def _bitwise_same(a, b) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    return a.shape == b.shape and a.dtype == b.dtype and a.tobytes() == b.tobytes()
+
+
+@pytest.fixture(scope="session")
+def assert_stacked_is_separate():
+    """A check: ``fit_lsq_stacked(groups)`` gives each group's own ``lsq`` fit, row for row, bit for bit."""
+    from flowportrait.fits import get_method
+    from flowportrait.fits._lsq import fit_lsq_stacked
+
+    def check(groups):
+        stacked = fit_lsq_stacked(groups)
+        start = 0
+        for g in groups:
+            one = get_method("lsq")(g)
+            rows = slice(start, start + g.n_windows)
+            start = rows.stop
+            for k in ("A", "b", "fit", "status", "uniform", "n_cells", "residual", "cov", "n_effective"):
+                assert _bitwise_same(getattr(stacked, k)[rows], getattr(one, k)), k
+            for k, v in one.extras.items():
+                assert _bitwise_same(stacked.extras[k][rows], v), k
+        return stacked
+
+    return check
+

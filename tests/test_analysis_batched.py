@@ -19,9 +19,8 @@ import pytest
 from flowportrait.detect._reliability import flow_residual
 from flowportrait.detect.ego import estimate_ego_motion
 from flowportrait.field import dominant_orientation, make_windows
-from flowportrait.fits import WindowData, get_method
+from flowportrait.fits import WindowData
 from flowportrait.fits import _ncells
-from flowportrait.fits._lsq import fit_lsq_stacked
 
 
 def _field(rng, h, w, dtype, nan=0.0, thr=0.05):
@@ -85,24 +84,14 @@ def test_inflation_of_stacked_groups_is_each_groups_own():
 
 
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_stacked_fit_of_grid_and_scattered_groups_is_the_separate_fits(dtype):
+def test_stacked_fit_of_grid_and_scattered_groups_is_the_separate_fits(dtype, assert_stacked_is_separate):
     rng = np.random.default_rng(6)
     fld = _field(rng, 30, 40, dtype, nan=0.03)
     grid = make_windows(fld, 10, 10, cover=True)
     whole = make_windows(fld, None)
     # the same cells without a shared layout (points, no grid): the inflation is 1 there
     pts = WindowData.from_points(grid.positions[3].copy(), grid.vectors[3].copy(), weights=grid.weights[3].copy())
-    groups = [grid, pts, whole, make_windows(fld, (7, 9), 4)]
-    stacked = fit_lsq_stacked(groups)
-    start = 0
-    for g in groups:
-        one = get_method("lsq")(g)
-        rows = slice(start, start + g.n_windows)
-        start = rows.stop
-        for k in ("A", "b", "fit", "status", "uniform", "n_cells", "residual", "cov", "n_effective"):
-            assert _same(getattr(stacked, k)[rows], getattr(one, k)), k
-        for k, v in one.extras.items():
-            assert _same(stacked.extras[k][rows], v), k
+    stacked = assert_stacked_is_separate([grid, pts, whole, make_windows(fld, (7, 9), 4)])
     assert (stacked.extras["inflation"][grid.n_windows] == 1.0) and (stacked.extras["inflation"] > 1.0).any()
 
 

@@ -18,7 +18,6 @@ pytest.importorskip("skimage")
 from flowportrait.detect import Detector  # noqa: E402
 from flowportrait.field import dominant_orientation, make_windows  # noqa: E402
 from flowportrait.fits import get_method  # noqa: E402
-from flowportrait.fits._lsq import fit_lsq_stacked  # noqa: E402
 from flowportrait.fits._ncells import MIN_EFFECTIVE_CELLS, inflation  # noqa: E402
 from flowportrait.synthetic.warps import texture, warp_image  # noqa: E402
 
@@ -151,17 +150,10 @@ def test_effective_cells_match_explicit_lag_loops(real_flows):
     np.testing.assert_allclose(got, want, rtol=1e-9)
 
 
-def test_stacked_fit_is_the_separate_fits_row_for_row(real_flows):
+def test_stacked_fit_is_the_separate_fits_row_for_row(real_flows, assert_stacked_is_separate):
     fld = dominant_orientation(real_flows[0], 8, 0.05, MASK)
-    groups = [make_windows(fld, 10, 10, cover=True), make_windows(fld, None), make_windows(fld, (7, 9), 4)]
-    stacked = fit_lsq_stacked(groups)
-    start = 0
-    for g in groups:
-        one = get_method("lsq")(g)
-        rows = slice(start, start + g.n_windows)
-        start = rows.stop
-        for k in ("A", "b", "fit", "status", "uniform", "n_cells", "residual", "cov", "n_effective"):
-            np.testing.assert_array_equal(getattr(stacked, k)[rows], getattr(one, k), err_msg=k)
+    assert_stacked_is_separate([make_windows(fld, 10, 10, cover=True), make_windows(fld, None),
+                                make_windows(fld, (7, 9), 4)])
 
 
 def test_detector_features_equal_its_separate_window_and_whole_frame_fits(real_flows):
