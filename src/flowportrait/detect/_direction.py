@@ -176,7 +176,7 @@ def line_surprise(sector: np.ndarray, confidence: float) -> np.ndarray:
     p = np.zeros((H + 2, W + 2, 2 * K))  # per axis: the motion along it, and its signed part; a zero border
     r, c = np.divmod(flat, W)
     p[r + 1, c + 1] = _ALONG[s]
-    p = cv2.boxFilter(p, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    p = _box(p, 3)
     p[0, 0] = 0.0  # the padding's corner stands for every cell outside the field
     line, n_lines, near = _line_index((H, W))
     inner = p[1:-1, 1:-1].reshape(H * W, 2 * K)
@@ -417,7 +417,8 @@ TURN_FILL = 0.9
 
 
 def _box(a: np.ndarray, k: int) -> np.ndarray:
-    """Sum over each cell's k x k neighbourhood (zero padding, k odd) of a 2-d array."""
+    """Sum over each cell's k x k neighbourhood (zero padding, k odd) of a 2-d array (or of each channel,
+    the last axis, of a 3-d one)."""
     return cv2.boxFilter(np.asarray(a, np.float64), -1, (k, k), normalize=False, borderType=cv2.BORDER_CONSTANT)
 
 

@@ -420,7 +420,7 @@ class SceneScorer:
             # the other things' usual level from the reference frames in which the scene moved at least
             # SPEED_OTHER_ACTIVITY of what it moves now (the fastest of fewer things is slower)
             wref, act = self._walk.values(), self._act.values()
-            if len(act) == len(wref):
+            if len(act) == len(wref):  # (not while rows of a learned reference without activity are held: all)
                 wref = wref[act >= SPEED_OTHER_ACTIVITY * g]
             other = np.minimum(top - _level(wref, walk, low, SPEED_OTHER_QUANTILE),
                                np.maximum(top - np.log2(max(walk, low)), SPEED_RANK * unit))

@@ -280,16 +280,12 @@ def _lag_statistics_planes(planes: np.ndarray, mask: np.ndarray, grid) -> np.nda
     if full and order is None:
         E = np.ascontiguousarray(planes, dtype=np.float64)
     else:
-        # each component's residuals contiguous, 0 off the mask; the cell mask rides along as one more
-        # component: its lag sums are the pair counts
+        # each component's residuals contiguous, in grid order (_lag_sums_of zeroes them off the mask)
         if order is not None:
             planes, mask = planes[:, :, order], mask[:, order]
         E = np.empty((k + (not full), n, m))
         E[:k] = planes
-        if not full:
-            np.copyto(E[:k], 0.0, where=~mask)
-            E[k] = mask
-    return _lag_sums_of(E, k, full, R, C)
+    return _lag_sums_of(E, k, mask, full, R, C)
 
 
 def _residual_statistics(u, px, v, py, mask: np.ndarray, grid) -> np.ndarray:
@@ -306,14 +302,16 @@ def _residual_statistics(u, px, v, py, mask: np.ndarray, grid) -> np.ndarray:
     E = np.empty((2 + (not full), n, m))
     np.subtract(u, px, out=E[0])
     np.subtract(v, py, out=E[1])
+    return _lag_sums_of(E, 2, mask, full, R, C)
+
+
+def _lag_sums_of(E: np.ndarray, k: int, mask: np.ndarray, full: bool, R: int, C: int) -> np.ndarray:
+    """The :func:`lag_statistics` columns of the stack ``E``: its ``k`` components in grid order, then,
+    unless ``full`` (every cell on the mask), a row that takes the cell ``mask`` (the components are zeroed
+    off it here: the mask rides along as one more component, whose lag sums are the pair counts)."""
     if not full:
-        np.copyto(E[:2], 0.0, where=~mask)
-        E[2] = mask
-    return _lag_sums_of(E, 2, full, R, C)
-
-
-def _lag_sums_of(E: np.ndarray, k: int, full: bool, R: int, C: int) -> np.ndarray:
-    """The :func:`lag_statistics` columns of the stack ``E`` (``k`` components, then the mask unless ``full``)."""
+        np.copyto(E[:k], 0.0, where=~mask)
+        E[k] = mask
     n, m = E.shape[1:]
     out = np.empty((n, N_LAG_STATS))
     sq = einsum("knm,knm->kn", E, E)
@@ -356,15 +354,12 @@ def inflation_from_groups(S: np.ndarray, grids) -> np.ndarray:
     rho += np.divide(L[..., 2], cr, out=np.zeros((n, 2)), where=cr > 0)
     rho /= (2.0 * gam0)[:, None]
     # rows and columns pooled: an isotropic correlation
-    if len(grids) == 1:
-        f = _radial_sum(rho[:, 0], rho[:, 1], _radial_rmax(grids[0][1], grids[0][2]))
-    else:
-        f = np.empty(n)
-        start = 0
-        for k, R, C in grids:
-            sl = slice(start, start + k)
-            start = sl.stop
-            f[sl] = _radial_sum(rho[sl, 0], rho[sl, 1], _radial_rmax(R, C))
+    f = np.empty(n)
+    start = 0
+    for k, R, C in grids:
+        sl = slice(start, start + k)
+        start = sl.stop
+        f[sl] = _radial_sum(rho[sl, 0], rho[sl, 1], _radial_rmax(R, C))
     cap = np.maximum(cnt0 / MIN_EFFECTIVE_CELLS, 1.0)
     return np.where(ok, np.minimum(np.maximum(f, 1.0), cap), 1.0)
 
